@@ -25,20 +25,22 @@ from origami_rc_interfaces.srv import SolveReadout
 # lark (used by rosidl when the type support is first imported) warns on Python 3.11
 pytestmark = pytest.mark.filterwarnings('ignore:module .sre_:DeprecationWarning')
 
-SRC = Path(__file__).resolve().parent.parent / 'interfaces' / 'origami_rc_interfaces'
+SRC = Path(__file__).resolve().parent.parent / 'origami_rc_interfaces'
 
 EXPECTED_FIELDS = {
     ReadoutOutput: {'header': 'std_msgs/Header', 'step': 'uint64', 'output': 'sequence<double>',
                     'reference': 'sequence<double>', 'phase': 'double', 'closed_loop': 'boolean'},
     TaskScore: {'header': 'std_msgs/Header', 'task': 'string', 'mse': 'sequence<double>',
-                'mse_combined': 'double', 'steps_scored': 'uint64', 'final': 'boolean'},
+                'mse_combined': 'double', 'steps_scored': 'uint64', 'final': 'boolean',
+                'recovered': 'boolean', 'recovery_time_s': 'double'},
     TeacherSignal: {'header': 'std_msgs/Header', 'step': 'uint64', 'teacher': 'sequence<double>',
                     'input': 'sequence<double>', 'phase': 'uint8'},
     AnchorState: {'header': 'std_msgs/Header', 'segment': 'sequence<string>',
                   'anchored': 'sequence<boolean>', 'crease_angle': 'sequence<double>'},
     SimulatorStatus: {'header': 'std_msgs/Header', 'step': 'uint64', 'sim_time': 'double',
                       'state': 'uint8', 'missed_commands': 'uint64',
-                      'missing_command_policy': 'string', 'message': 'string'},
+                      'missing_command_policy': 'string', 'fault_active': 'boolean',
+                      'message': 'string'},
     SolveReadout.Request: {'washout_s': 'double', 'fit_s': 'double', 'ridge': 'double',
                            'noise': 'double'},
     SolveReadout.Response: {'success': 'boolean', 'message': 'string',
@@ -88,7 +90,7 @@ def _sample(cls):
                           phase=math.nan, closed_loop=True)
     elif cls is TaskScore:
         m = TaskScore(task='van_der_pol', mse=[1.7e-4, 3.6e-4], mse_combined=2.7e-4,
-                      steps_scored=200000, final=True)
+                      steps_scored=200000, final=True, recovered=True, recovery_time_s=7.0)
     elif cls is TeacherSignal:
         m = TeacherSignal(step=7, teacher=[0.1, 0.2], input=[0.05], phase=TeacherSignal.TRAINING)
     elif cls is AnchorState:
@@ -96,7 +98,7 @@ def _sample(cls):
                         crease_angle=[1.2, 4.9])
     elif cls is SimulatorStatus:
         m = SimulatorStatus(step=1000, sim_time=1.0, state=SimulatorStatus.DIVERGED,
-                            missed_commands=3, missing_command_policy='hold',
+                            missed_commands=3, missing_command_policy='hold', fault_active=True,
                             message='diverged at step 1000')
     elif cls is SolveReadout.Request:
         return SolveReadout.Request(washout_s=15.0, fit_s=51.0, ridge=1e-6, noise=1e-5)

@@ -17,8 +17,10 @@ pytest.importorskip('origami_rc_interfaces.msg')
 from origami_rc_ros.config import load_config  # noqa: E402
 from origami_rc_ros.nodes.bringup import (bringup, node_parameters, ros_env, stop,  # noqa: E402
                                           task_settings, write_parameters)
-from origami_rc_ros.nodes.simulator import check_command  # noqa: E402
-from origami_rc_ros.reservoir.tasks import default_settings, pattern_generation  # noqa: E402
+from origami_rc_ros.nodes.simulator import check_command, fault_window  # noqa: E402
+from origami_rc_ros.reservoir.readout import Readout  # noqa: E402
+from origami_rc_ros.reservoir.tasks import (default_settings, failure_recovery,  # noqa: E402
+                                           pattern_generation, stability)
 
 ROOT = Path(__file__).resolve().parents[1]
 _DOMAIN = [100 + os.getpid() % 50]
@@ -67,6 +69,20 @@ def test_bad_parameter_stops_node_with_message():
         assert 'invalid parameter' in out and field in out and 'allowed' in out
 
 
+def test_fault_window_and_scenario_parameters():
+    assert fault_window(13.0, 1.0, 1e-3) == (13000, 14000)
+    assert fault_window(13.0, 0.0, 1e-3) == (0, 0)
+    env = ros_env(next_domain())
+    for args, field in ((['-p', 'task:=failure_recovery'], 'fault_duration_s'),
+                        (['-p', 'task:=failure_recovery', '-p', 'fault_start_s:=5.0',
+                          '-p', 'fault_duration_s:=1.0'], 'fault_start_s'),
+                        (['-p', 'task:=stability', '-p', 'pattern:=circle'], 'pattern')):
+        p = node('task', None, env, *args)
+        out, _ = p.communicate(timeout=60)
+        assert p.returncode == 2, out
+        assert 'invalid parameter' in out and field in out, out
+
+
 def test_van_der_pol_over_dds_is_bit_identical_to_in_process(tmp_path):
     """The whole quick Van der Pol task through topics (teacher forcing, SolveReadout, closed
     loop) gives exactly the in-process closed-loop MSE: lockstep makes it deterministic."""
@@ -84,6 +100,57 @@ def test_van_der_pol_over_dds_is_bit_identical_to_in_process(tmp_path):
     assert result['score']['mse_combined'] == local.metrics['mse_combined']
     assert all(code == 0 for code in result['exit_codes'].values()), result['exit_codes']
     assert not shm_left, f'Fast DDS shared memory left behind: {sorted(shm_left)}'
+
+
+def test_failure_recovery_over_dds_is_bit_identical_to_in_process(tmp_path):
+    """The failure test over DDS: the simulator injects the sensor and actuator failure
+    (commands dropped, sensors read 0) and reports it; the closed-loop outputs, the MSE and the
+    recovery time equal the in-process failure_recovery's bit for bit."""
+    design = tmp_path / 'small.yaml'
+    design.write_text('geometry: {n: 5, m: 5}\n')
+    spans = {'train': 12.0, 'washout': 2.0, 'fit': 8.0}
+    failure = {'before': 1.0, 'outage': 1.0, 'after': 4.0}
+    result = bringup('failure_recovery', tmp_path, str(design), timeout=600,
+                     domain_id=next_domain(), overrides=spans, spans=failure)
+    local = failure_recovery(load_config(design), task_settings('van_der_pol', overrides=spans),
+                             **failure)
+    with np.load(result['files']['closed_loop'], allow_pickle=False) as d:
+        output = d['output']
+    assert output.shape == (6000, 2)
+    assert np.array_equal(output[::5], local.arrays['output'])          # bit for bit
+    assert result['score']['recovery_time_s'] == local.metrics['recovery_time_s']
+    assert result['score']['recovered'] == local.metrics['recovered']
+    fault = output[1000:2000]                     # the failure: the readout sees zeros, so its
+    assert np.all(fault == fault[0])              # output is the bias throughout
+    assert not np.all(output[2000:] == fault[0])
+    sim_log = (tmp_path / 'simulator.log').read_text()
+    assert 'step 13000: sensor and actuator failure starts' in sim_log
+    assert 'step 14000: sensor and actuator failure ends' in sim_log
+    assert all(code == 0 for code in result['exit_codes'].values()), result['exit_codes']
+
+
+def test_stability_over_dds_is_bit_identical_to_in_process(tmp_path):
+    """Stability over DDS: a readout saved by a DDS training run drives a fresh simulator from
+    total rest; the outputs and the stability verdict equal the in-process stability() run with
+    the same weights file."""
+    design = tmp_path / 'small.yaml'
+    design.write_text('geometry: {n: 5, m: 5}\n')
+    spans = {'train': 12.0, 'washout': 2.0, 'fit': 8.0, 'closed_loop': 1.0}
+    result = bringup('stability', tmp_path, str(design), timeout=600, domain_id=next_domain(),
+                     overrides=spans, spans={'duration': 14.0})
+    weights = Path(result['training_run']['files']['readout'])
+    assert weights.is_file() and result['files']['readout'] == str(weights)
+    local = stability('van_der_pol', load_config(design), duration=14.0,
+                      readout=Readout.load(weights))
+    with np.load(result['files']['closed_loop'], allow_pickle=False) as d:
+        output = d['output']
+    assert output.shape == (14000, 2)
+    assert np.array_equal(output[::10], local.arrays['output'])         # bit for bit
+    sc = result['score']
+    assert sc['pass'] == local.metrics['pass'] and sc['recovered'] == local.metrics['pass']
+    assert sc['recovery_time_s'] == local.metrics['recovered_by_s']
+    assert sc['windows'] == local.metrics['windows']
+    assert all(code == 0 for code in result['exit_codes'].values()), result['exit_codes']
 
 
 def test_readout_killed_mid_run_simulator_applies_policy(tmp_path):

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Builds interfaces/origami_rc_interfaces (the project's .msg/.srv types) with the real rosidl
+# Builds origami_rc_interfaces/ (the project's .msg/.srv types) with the real rosidl
 # pipeline against the ROS 2 Jazzy wheel prefix in .venv, and installs it into that same prefix
 # (the venv root), exactly where the wheels put their own message packages:
 #   .venv/lib/python3.11/site-packages/origami_rc_interfaces/   Python package (importable as is)
@@ -17,7 +17,7 @@ ROOT=$(pwd)
 VENV="$ROOT/.venv"
 PY="$VENV/bin/python"
 PKG=origami_rc_interfaces
-SRC="$ROOT/interfaces/$PKG"
+SRC="$ROOT/$PKG"
 BUILD="$ROOT/build/interfaces"
 MANIFEST="$VENV/.$PKG-install-manifest.txt"
 

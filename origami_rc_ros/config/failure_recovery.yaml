@@ -6,7 +6,7 @@ simulator:
     mode: lockstep
     command_timeout: 10.0
     missing_command_policy: hold
-    max_steps: 110000
+    max_steps: 170000
     command_joints:
     - crease_066
     - crease_106
@@ -43,6 +43,8 @@ simulator:
     - crease_088
     - crease_004
     marker_period: 0.1
+    fault_start_s: 120.0
+    fault_duration_s: 10.0
 readout:
   ros__parameters:
     design_file: ''
@@ -93,13 +95,18 @@ readout:
     - crease_096
     - crease_088
     - crease_004
+    weights_file: ''
+    use_teacher: true
 task:
   ros__parameters:
-    task: van_der_pol
+    task: failure_recovery
     dt: 0.001
     train_s: 100.0
     washout_s: 15.0
     fit_s: 51.0
-    closed_loop_s: 10.0
+    closed_loop_s: 70.0
     ridge: 0.0
     state_noise: 1.0e-05
+    pattern: van_der_pol
+    fault_start_s: 120.0
+    fault_duration_s: 10.0

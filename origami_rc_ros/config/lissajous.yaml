@@ -43,6 +43,8 @@ simulator:
     - crease_090
     - crease_006
     marker_period: 0.1
+    fault_start_s: 0.0
+    fault_duration_s: 0.0
 readout:
   ros__parameters:
     design_file: ''
@@ -93,6 +95,8 @@ readout:
     - crease_089
     - crease_090
     - crease_006
+    weights_file: ''
+    use_teacher: true
 task:
   ros__parameters:
     task: lissajous
@@ -103,3 +107,6 @@ task:
     closed_loop_s: 10.0
     ridge: 0.0
     state_noise: 1.0e-05
+    pattern: van_der_pol
+    fault_start_s: 0.0
+    fault_duration_s: 0.0

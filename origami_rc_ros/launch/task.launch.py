@@ -2,7 +2,8 @@
 
     ros2 launch origami_rc_ros task.launch.py task:=van_der_pol
 
-Parameters come from config/<task>.yaml (written by `origami-rc bringup TASK --write-config`);
+Parameters come from config/<task>.yaml (written by `origami-rc bringup TASK --write-config`;
+stability needs a weights file: write its parameters with --weights and pass them yourself);
 the task node ends the run after its final score and shuts the launch down.
 """
 
@@ -33,6 +34,6 @@ def _nodes(context):
 def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument('task', default_value='van_der_pol',
-                              description='quadratic | van_der_pol | lissajous'),
+                              description='quadratic | van_der_pol | lissajous | modulation | emulation | failure_recovery'),
         OpaqueFunction(function=_nodes),
     ])

@@ -6,7 +6,7 @@ simulator:
     mode: lockstep
     command_timeout: 10.0
     missing_command_policy: hold
-    max_steps: 110000
+    max_steps: 100000
     command_joints:
     - crease_066
     - crease_106
@@ -25,37 +25,22 @@ simulator:
     - crease_034
     - crease_081
     - crease_010
-    - crease_072
-    - crease_011
-    - crease_020
-    - crease_008
-    - crease_094
-    - crease_009
-    - crease_037
-    - crease_050
-    - crease_022
-    - crease_019
-    - crease_075
-    - crease_087
-    - crease_090
-    - crease_105
-    - crease_096
-    - crease_088
-    - crease_004
     marker_period: 0.1
+    fault_start_s: 0.0
+    fault_duration_s: 0.0
 readout:
   ros__parameters:
     design_file: ''
-    n_outputs: 2
+    n_outputs: 3
     layout_seed: 0
-    feedback_fraction: 0.3
-    input_fraction: 0.0
+    feedback_fraction: 0.0
+    input_fraction: 0.15
     sensors: all
     w_fb: 0.5
     w_in: 0.5
-    feedback_scale: 3.0
+    feedback_scale: 1.0
     state_noise: 1.0e-05
-    teacher_noise: 0.003
+    teacher_noise: 0.0
     noise_seed: 1
     train_steps: 100000
     command_joints:
@@ -76,30 +61,18 @@ readout:
     - crease_034
     - crease_081
     - crease_010
-    - crease_072
-    - crease_011
-    - crease_020
-    - crease_008
-    - crease_094
-    - crease_009
-    - crease_037
-    - crease_050
-    - crease_022
-    - crease_019
-    - crease_075
-    - crease_087
-    - crease_090
-    - crease_105
-    - crease_096
-    - crease_088
-    - crease_004
+    weights_file: ''
+    use_teacher: true
 task:
   ros__parameters:
-    task: quadratic
+    task: emulation
     dt: 0.001
     train_s: 100.0
-    washout_s: 15.0
-    fit_s: 51.0
+    washout_s: 50.0
+    fit_s: 45.0
     closed_loop_s: 10.0
     ridge: 0.0
     state_noise: 1.0e-05
+    pattern: van_der_pol
+    fault_start_s: 0.0
+    fault_duration_s: 0.0

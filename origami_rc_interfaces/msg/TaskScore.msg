@@ -11,7 +11,7 @@ string task
 # per output, in (target unit)^2 (dimensionless for the paper's tasks).
 float64[] mse
 
-# The task's single figure of merit: the mean of mse over the outputs.
+# The task's single figure of merit: the Euclidean norm of mse over the outputs (paper: "a norm").
 float64 mse_combined
 
 # Number of samples (simulator steps) that entered mse.
@@ -19,3 +19,11 @@ uint64 steps_scored
 
 # False for running scores, true for the final score of the run (no more scores follow).
 bool final
+
+# Stability and failure-recovery tasks (false / NaN for the others).
+# stability: recovered = on the target cycle from some 10 s window within the first 100 s on
+# and staying there; recovery_time_s = start of that window [s].
+# failure_recovery: recovered = back on the cycle after the failure ended; recovery_time_s =
+# seconds from the end of the failure to the first one-period window on the cycle.
+bool recovered
+float64 recovery_time_s

@@ -69,6 +69,12 @@ class ReadoutNode(Node):
                                    'wait for the task node\'s TeacherSignal every step')
         weights_file = declare(self, 'weights_file', '', 'start in closed loop with these weights')
         self.weights_out = declare(self, 'weights_out', '', 'save the solved readout here')
+        # saved with the weights, under the reservoir.tasks.TaskSettings names, so that a
+        # stability run (over DDS or in process) rebuilds the same crease layout
+        self.settings = {'seed': seed, 'feedback_fraction': fb_frac, 'input_fraction': in_frac,
+                         'sensors': sensors, 'w_fb': w_fb, 'w_in': w_in,
+                         'feedback_scale': self.scale, 'state_noise': self.state_noise,
+                         'teacher_noise': self.teacher_noise, 'noise_seed': self.noise_seed}
         sheet = build_sheet(self.cfg.geometry, self.cfg.imperfection)
         self.layout = draw_layout(sheet.rest_angles[:sheet.n_creases], n_outputs=n_out,
                                   feedback_fraction=fb_frac, input_fraction=in_frac,
@@ -163,7 +169,8 @@ class ReadoutNode(Node):
         self.targets.clear()
         if self.weights_out:
             Readout(weights=self.weights, layout=self.layout.to_dict(), design=self.cfg.to_dict(),
-                    task='ros', meta={'settings': {'feedback_scale': self.scale}}).save(self.weights_out)
+                    task='readout_node', meta={'settings': {**self.settings, 'dt': self.res.dt}}
+                    ).save(self.weights_out)
         self.get_logger().info(f'solved readout on {len(ks)} samples, train MSE {response.train_mse}')
         return response
 

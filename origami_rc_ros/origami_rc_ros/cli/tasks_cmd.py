@@ -48,7 +48,7 @@ def run_named_task(task: str, args: argparse.Namespace, design):
     if task == 'stability':
         if not args.pattern:
             raise ParameterError('--pattern', None, "one of 'quadratic', 'van_der_pol', 'lissajous'")
-        duration = args.duration if args.duration is not None else (200.0 if args.quick else 1000.0)
+        duration = args.duration if args.duration is not None else T.stability_duration(args.quick)
         readout = None
         if getattr(args, 'weights', None):
             from ..reservoir.readout import Readout

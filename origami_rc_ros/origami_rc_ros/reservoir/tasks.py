@@ -23,7 +23,8 @@ from .targets import PATTERNS, emulation_targets, limit_cycle_period, quadratic_
 
 __all__ = ['TaskSettings', 'TaskResult', 'make_reservoir',
            'pattern_generation', 'emulation', 'stability', 'failure_recovery', 'modulation',
-           'CycleTemplate', 'measured_period', 'ModulationInput', 'default_settings']
+           'CycleTemplate', 'measured_period', 'stability_windows', 'recovery_time',
+           'FAILURE_SPANS', 'stability_duration', 'ModulationInput', 'default_settings']
 
 
 @dataclass(frozen=True)
@@ -181,6 +182,55 @@ def measured_period(x: np.ndarray, dt: float) -> float | None:
     return float(np.mean(np.diff(up)) * dt) if len(up) >= 2 else None
 
 
+
+# failure test: closed loop before the failure, the failure, closed loop after it [s]
+FAILURE_SPANS = (20.0, 10.0, 40.0)
+
+
+def stability_duration(quick: bool = False) -> float:
+    """Closed loop from total rest of the stability test [s] (paper: 1000 s)."""
+    return 200.0 if quick else 1000.0
+
+
+def stability_windows(z: np.ndarray, pattern: str, dt: float, every: float = 10.0,
+                      threshold: float = 0.05,
+                      pass_by: float = 100.0) -> tuple[list[dict[str, float]], float | None, bool]:
+    """Scores a closed-loop run ``z`` (sampled every ``dt`` s from total rest) against the
+    target cycle: every ``every`` s a two-period window, phase-aligned NMSE.  Returns the
+    windows, the start of the first window from which on every window is below ``threshold``
+    (None if the last one is not), and pass = that start is at most ``pass_by`` s."""
+    tpl = CycleTemplate(pattern)
+    zs = z[::_steps(tpl.dt, dt)]
+    win = int(round(2 * tpl.period / tpl.dt))
+    duration = len(z) * dt
+    rows = []
+    for start in np.arange(0.0, duration - 2 * tpl.period, every):
+        k = int(round(start / tpl.dt))
+        nmse, shift = tpl.aligned_nmse(zs[k:k + win])
+        rows.append({'t_start': float(start), 'aligned_nmse': nmse, 'shift_s': shift})
+    recovered = None
+    for i in range(len(rows) - 1, -1, -1):
+        if rows[i]['aligned_nmse'] >= threshold:
+            break
+        recovered = rows[i]['t_start']
+    return rows, recovered, bool(recovered is not None and recovered <= pass_by)
+
+
+def recovery_time(z: np.ndarray, pattern: str, dt: float, restored: float,
+                  threshold: float = 0.05, every: float = 0.5) -> float | None:
+    """Seconds from ``restored`` (time in ``z``, sampled every ``dt`` s, at which a failure
+    ended) to the start of the first one-period window, tried every ``every`` s, whose
+    phase-aligned NMSE is below ``threshold``; None if none is."""
+    tpl = CycleTemplate(pattern)
+    zs = z[::_steps(tpl.dt, dt)]
+    win = int(round(tpl.period / tpl.dt))
+    first = int(round(restored / tpl.dt))
+    for k in range(first, len(zs) - win, int(round(every / tpl.dt))):
+        if tpl.aligned_nmse(zs[k:k + win])[0] < threshold:
+            return float(k * tpl.dt - restored)
+    return None
+
+
 # ----------------------------------------------------------------------------- tasks
 
 def pattern_generation(pattern: str, design: DesignConfig | None = None,
@@ -275,26 +325,11 @@ def stability(pattern: str, design: DesignConfig | None = None,
     m = _steps(duration, s.dt)
     z, _ = res.closed_loop(state, readout.weights, m, z_prev=np.zeros(2))
     z = z * s.feedback_scale
-    tpl = CycleTemplate(pattern)
-    stride = _steps(tpl.dt, s.dt)
-    zs = z[::stride]
-    win = int(round(2 * tpl.period / tpl.dt))
-    rows = []
-    for start in np.arange(0.0, duration - 2 * tpl.period, every):
-        k = int(round(start / tpl.dt))
-        nmse, shift = tpl.aligned_nmse(zs[k:k + win])
-        rows.append({'t_start': float(start), 'aligned_nmse': nmse, 'shift_s': shift})
-    # recovered: the first window from which on every window is on the cycle
-    recovered = None
-    for i in range(len(rows) - 1, -1, -1):
-        if rows[i]['aligned_nmse'] >= threshold:
-            break
-        recovered = rows[i]['t_start']
-    passed = bool(recovered is not None and recovered <= 100.0)
+    rows, recovered, passed = stability_windows(z, pattern, s.dt, every, threshold)
     tail = z[m // 2:, 1]
     metrics = {'pattern': pattern, 'duration_s': duration, 'every_s': every,
                'threshold_nmse': threshold, 'pass': passed, 'recovered_by_s': recovered,
-               'period_target_s': tpl.period, 'period_measured_s': measured_period(tail, s.dt),
+               'period_target_s': limit_cycle_period(pattern), 'period_measured_s': measured_period(tail, s.dt),
                'windows': rows, 'training_mse': training_mse}
     keep = slice(0, m, 10)
     t = (np.arange(m) + 0.5) * s.dt
@@ -304,8 +339,9 @@ def stability(pattern: str, design: DesignConfig | None = None,
 
 
 def failure_recovery(design: DesignConfig | None = None, settings: TaskSettings | None = None,
-                     sensors: Any = 'all', before: float = 20.0, outage: float = 10.0,
-                     after: float = 40.0, threshold: float = 0.05) -> TaskResult:
+                     sensors: Any = 'all', before: float = FAILURE_SPANS[0],
+                     outage: float = FAILURE_SPANS[1], after: float = FAILURE_SPANS[2],
+                     threshold: float = 0.05) -> TaskResult:
     """Van der Pol generation; all feedback and sensor signals are zero for ``outage`` s, then
     restored.  Time to recover: from the end of the outage to the start of the first one-period
     window (tried every 0.5 s) whose phase-aligned NMSE is below ``threshold``."""
@@ -315,24 +351,17 @@ def failure_recovery(design: DesignConfig | None = None, settings: TaskSettings 
     t0 = time.perf_counter()
     res = make_reservoir(design, s, n_outputs=2)
     n = _steps(s.train, s.dt)
-    target = PATTERNS['van_der_pol']((np.arange(n) + 0.5) * s.dt)
-    weights, state, phi = _train(res, target, s)
     m = _steps(before + outage + after, s.dt)
+    # the target over the whole run, as pattern generation computes it (the limit-cycle
+    # integration's steps depend on the span, so a shorter span differs in the last bits)
+    target = PATTERNS['van_der_pol']((np.arange(n + m) + 0.5) * s.dt)[:n]
+    weights, state, phi = _train(res, target, s)
     fail = np.zeros(m, dtype=bool)
     fail[_steps(before, s.dt):_steps(before + outage, s.dt)] = True
     z, _ = res.closed_loop(state, weights, m, z_prev=res.output(weights, phi[-1]), fail=fail)
     z = z * s.feedback_scale
     t = (np.arange(m) + 0.5) * s.dt
-    tpl = CycleTemplate('van_der_pol')
-    stride = _steps(tpl.dt, s.dt)
-    zs = z[::stride]
-    win = int(round(tpl.period / tpl.dt))
-    recover = None
-    restored = int(round((before + outage) / tpl.dt))
-    for k in range(restored, len(zs) - win, int(round(0.5 / tpl.dt))):
-        if tpl.aligned_nmse(zs[k:k + win])[0] < threshold:
-            recover = float(k * tpl.dt - (before + outage))
-            break
+    recover = recovery_time(z, 'van_der_pol', s.dt, before + outage, threshold)
     metrics = {'sensors': sensors, 'n_sensors': len(res.sensor_ids), 'outage_s': outage,
                'recovery_time_s': recover, 'recovered': recover is not None,
                'threshold_nmse': threshold}

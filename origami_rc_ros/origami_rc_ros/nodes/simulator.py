@@ -12,6 +12,11 @@ command received drives step n); after ``command_timeout`` s of wall time withou
 ``missing_command_policy`` applies: ``hold`` (keep the last command) or ``zero`` (no actuation:
 rest angles back to phi0, as in the paper's failure test).  Free running: steps on a wall-clock
 timer at ``real_time_factor`` x real time with the newest command.
+
+Fault injection (the paper's failure test): for ``fault_duration_s`` s of sim time from
+``fault_start_s`` on, commands are dropped (rest angles phi0: no actuation) and every sensor
+crease reads 0, as a failed sheet would; lockstep still waits for each command, so the step
+count of the run is unchanged.  SimulatorStatus.fault_active reports it.
 """
 
 from __future__ import annotations
@@ -40,7 +45,7 @@ from ..physics.model import build_model
 from .common import (QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS, RunFinished,
                      crease_id, crease_name, declare, run_node)
 
-__all__ = ['SimulatorNode', 'main', 'check_command']
+__all__ = ['SimulatorNode', 'main', 'check_command', 'fault_window']
 
 
 def stamp(t: float) -> Time:
@@ -58,6 +63,12 @@ def check_command(data, n_expected: int) -> str | None:
     if np.any(arr <= 0.0) or np.any(arr >= 2 * np.pi):
         return 'command rest angle outside (0, 2 pi) rad'
     return None
+
+
+def fault_window(start_s: float, duration_s: float, dt: float) -> tuple[int, int]:
+    """Steps [first, end) of an injected failure (empty when duration_s is 0)."""
+    first = int(round(start_s / dt))
+    return (first, first + int(round(duration_s / dt))) if duration_s > 0 else (0, 0)
 
 
 class SimulatorNode(Node):
@@ -81,6 +92,13 @@ class SimulatorNode(Node):
                                  int_range=(0, 2**62))
         self.marker_period = declare(self, 'marker_period', 0.1, 'sim seconds between markers (0: off)',
                                      float_range=(0.0, 1e6))
+        fault_start = declare(self, 'fault_start_s', 0.0,
+                              'sim time at which the sensor and actuator failure starts [s]',
+                              read_only=True, float_range=(0.0, 1e9))
+        fault_duration = declare(self, 'fault_duration_s', 0.0,
+                                 'length of the failure [s] (0: no failure)', read_only=True,
+                                 float_range=(0.0, 1e9))
+        self.fault_steps = fault_window(fault_start, fault_duration, self.dt)
         sheet = build_sheet(cfg.geometry, cfg.imperfection)
         n = sheet.n_creases
         sensors = declare(self, 'sensor_creases', [crease_name(k) for k in range(n)],
@@ -111,6 +129,7 @@ class SimulatorNode(Node):
         self.last_warning: dict[str, float] = {}
         self.status_state = SimulatorStatus.WAITING
         self.status_message = ''
+        self.fault_active = False
 
         self.pub_states = self.create_publisher(JointState, TOPICS['joint_states'], QOS_LOCKSTEP)
         self.pub_clock = self.create_publisher(Clock, '/clock', QOS_CLOCK)
@@ -139,7 +158,23 @@ class SimulatorNode(Node):
         self.pending.append(np.array(msg.data, dtype=float))
 
     # -- stepping
+    def update_fault(self) -> bool:
+        """Whether the next step is inside the injected failure (reported on change)."""
+        fault = self.fault_steps[0] <= self.state.step < self.fault_steps[1]
+        if fault != self.fault_active:
+            self.fault_active = fault
+            self.get_logger().info(f'step {self.state.step}: sensor and actuator failure '
+                                   + ('starts' if fault else 'ends'))
+            self.publish_status()
+        if fault:
+            if self.pending:                    # dropped: the failed sheet does not actuate
+                self.pending.popleft()
+            self.model.rest_angles[self.command_ids] = self.phi0
+        return fault
+
     def apply_next_command(self, have_command: bool) -> None:
+        if self.update_fault():
+            return
         if have_command:
             self.model.rest_angles[self.command_ids] = self.pending.popleft()
             return
@@ -163,8 +198,12 @@ class SimulatorNode(Node):
         msg = JointState()
         msg.header.stamp = stamp(t_sample)
         msg.name = self.sensor_names
-        msg.position = self.integrator.phi[self.sensor_ids].tolist()
-        msg.velocity = self.integrator.phi_rate[self.sensor_ids].tolist()
+        if self.fault_active:             # failed sensors read 0
+            msg.position = [0.0] * len(self.sensor_ids)
+            msg.velocity = [0.0] * len(self.sensor_ids)
+        else:
+            msg.position = self.integrator.phi[self.sensor_ids].tolist()
+            msg.velocity = self.integrator.phi_rate[self.sensor_ids].tolist()
         self.pub_states.publish(msg)
         self.pub_clock.publish(Clock(clock=stamp(self.state.t)))
         if self.marker_period > 0 and k % max(1, int(round(self.marker_period / self.dt))) == 0:
@@ -190,7 +229,7 @@ class SimulatorNode(Node):
             raise RunFinished()
         while len(self.pending) > 1:        # newest command wins in free running
             self.pending.popleft()
-        if self.pending:
+        if not self.update_fault() and self.pending:
             self.model.rest_angles[self.command_ids] = self.pending.popleft()
         self.status_state = SimulatorStatus.RUNNING
         self.step_and_publish()
@@ -209,6 +248,7 @@ class SimulatorNode(Node):
         msg.state = int(self.status_state)
         msg.missed_commands = int(self.missed)
         msg.missing_command_policy = self.policy
+        msg.fault_active = bool(self.fault_active)
         msg.message = self.status_message
         self.pub_status.publish(msg)
 

@@ -403,9 +403,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser('bringup', help='run a task over DDS: simulator, readout and task nodes')
     p.add_argument('name', choices=('quadratic', 'van_der_pol', 'lissajous', 'modulation',
-                                    'emulation'))
+                                    'emulation', 'failure_recovery', 'stability'))
     p.add_argument('--config', metavar='YAML', default='', help='design file')
     p.add_argument('--quick', action='store_true', help='shorter training (a smoke run)')
+    p.add_argument('--pattern', default='van_der_pol', choices=('quadratic', 'van_der_pol', 'lissajous'),
+                   help='failure_recovery, stability: the target cycle (default van_der_pol)')
+    p.add_argument('--weights', metavar='NPZ', default='',
+                   help='stability: trained readout (default: train over DDS first)')
+    p.add_argument('--duration', type=float, default=None,
+                   help='stability: closed loop from total rest [s] (default 1000, --quick 200)')
+    p.add_argument('--sensor-set', choices=('all', 'feedback'), default='all',
+                   help='failure_recovery: N_s = N or only the feedback creases')
+    p.add_argument('--failure', type=float, nargs=3, metavar=('BEFORE', 'OUTAGE', 'AFTER'),
+                   default=None, help='failure_recovery spans [s] (default 20 10 40)')
     p.add_argument('--out-dir', default=None)
     p.add_argument('--timeout', type=float, default=1800.0, help='wall seconds for the whole run')
     p.add_argument('--write-config', metavar='YAML',
@@ -417,18 +427,41 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_bringup(args: argparse.Namespace) -> dict[str, Any]:
     from ..nodes.bringup import bringup, node_parameters, write_parameters
+    overrides = {'sensors': 'actuated'} if args.sensor_set == 'feedback' else None
+    spans: dict[str, float] = {}
+    if args.failure:
+        spans.update(zip(('before', 'outage', 'after'), args.failure))
+    if args.duration is not None:
+        spans['duration'] = args.duration
+    extra = {'pattern': args.pattern, 'weights_file': args.weights, 'spans': spans}
     if args.write_config:
         path = write_parameters(Path(args.write_config),
-                                node_parameters(args.name, args.config, args.quick))
+                                node_parameters(args.name, args.config, args.quick, overrides,
+                                                **extra))
         print(f'wrote {path}')
         return {'parameters': str(path)}
     out = Path(args.out_dir or f'out/bringup/{args.name}')
-    result = bringup(args.name, out, args.config, args.quick, args.timeout)
+    result = bringup(args.name, out, args.config, args.quick, args.timeout, None, overrides,
+                     **extra)
     sc = result['score']
-    print(f"bringup {args.name} over DDS (domain {result['domain_id']}): closed-loop MSE "
-          f"{sc['mse_combined']:.3e} (per output {', '.join(f'{x:.3e}' for x in sc['mse'])}) "
-          f"over {sc['steps_scored']} steps, {result['wall_s']:.1f} s wall; "
-          f"exit codes {result['exit_codes']}")
+    if 'training_run' in result:
+        tr = result['training_run']
+        print(f"bringup {tr['task']} over DDS (training the readout): closed-loop MSE "
+              f"{tr['score']['mse_combined']:.3e}, {tr['wall_s']:.1f} s wall")
+    if args.name in ('stability', 'failure_recovery'):
+        rt = sc.get('recovery_time_s')
+        what = (f"recovered {'by' if args.name == 'stability' else 'after'} {rt:.1f} s"
+                if sc.get('recovered') else 'not recovered')
+        if args.name == 'stability':
+            what += f" ({'PASS' if sc.get('pass') else 'FAIL'})"
+        print(f"bringup {args.name} ({args.pattern}) over DDS (domain {result['domain_id']}): "
+              f"{what}, {sc['steps_scored']} closed-loop steps, {result['wall_s']:.1f} s wall; "
+              f"exit codes {result['exit_codes']}")
+    else:
+        print(f"bringup {args.name} over DDS (domain {result['domain_id']}): closed-loop MSE "
+              f"{sc['mse_combined']:.3e} (per output {', '.join(f'{x:.3e}' for x in sc['mse'])}) "
+              f"over {sc['steps_scored']} steps, {result['wall_s']:.1f} s wall; "
+              f"exit codes {result['exit_codes']}")
     for f in result['files'].values():
         print(f'wrote {f}')
     return result

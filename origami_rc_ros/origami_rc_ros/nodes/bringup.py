@@ -23,12 +23,15 @@ import yaml
 
 from ..config import DesignConfig
 from ..physics.errors import OrigamiError, ParameterError
-from ..reservoir.tasks import default_settings, make_reservoir
+from ..reservoir.readout import Readout
+from ..reservoir.tasks import (FAILURE_SPANS, TaskSettings, default_settings, make_reservoir,
+                               stability_duration)
 
 __all__ = ['node_parameters', 'task_settings', 'write_parameters', 'bringup', 'ros_env', 'stop',
            'BRINGUP_TASKS']
 
-BRINGUP_TASKS = ('quadratic', 'van_der_pol', 'lissajous', 'modulation', 'emulation')
+BRINGUP_TASKS = ('quadratic', 'van_der_pol', 'lissajous', 'modulation', 'emulation',
+                 'failure_recovery', 'stability')
 NODES = ('simulator', 'readout', 'task')
 
 
@@ -38,26 +41,48 @@ def task_settings(task: str, quick: bool = False, overrides: dict[str, Any] | No
 
 
 def node_parameters(task: str, design_file: str = '', quick: bool = False,
-                    overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """ros__parameters of the three nodes for a pattern task (paper spans, or --quick), so that
-    the run over DDS is the in-process ``pattern_generation(task, design, task_settings(...))``."""
+                    overrides: dict[str, Any] | None = None, *, pattern: str = 'van_der_pol',
+                    weights_file: str = '', spans: dict[str, float] | None = None) -> dict[str, Any]:
+    """ros__parameters of the three nodes (paper spans, or --quick), so that the run over DDS
+    is the in-process task: ``pattern_generation(task, design, task_settings(...))``,
+    ``emulation``, ``modulation``, ``failure_recovery`` (Van der Pol by default; ``spans``
+    before/outage/after [s], ``overrides`` e.g. sensors='actuated') or ``stability(pattern,
+    readout=Readout.load(weights_file))`` (``spans`` duration [s])."""
     if task not in BRINGUP_TASKS:
         raise ParameterError('task', task, f'one of {BRINGUP_TASKS}')
     from ..config import load_config
     design = load_config(design_file or None)
-    s = task_settings(task, quick, overrides)
+    spans = dict(spans or {})
+    if task == 'stability':
+        if not weights_file:
+            raise ParameterError('weights_file', weights_file, 'trained readout weights (.npz)')
+        saved = Readout.load(weights_file, design=design.to_dict()).meta.get('settings') or {}
+        s = replace(TaskSettings(**{k: (tuple(v) if isinstance(v, list) else v)
+                                    for k, v in saved.items()}), **(overrides or {}))
+    else:
+        s = task_settings(pattern if task == 'failure_recovery' else task, quick, overrides)
     s.validate()
     emulation = task == 'emulation'      # open loop: three outputs, scored in the test span
     n_outputs = 3 if emulation else 2
     res = make_reservoir(design, s, n_outputs=n_outputs)
     joints = [f'crease_{k:03d}' for k in res.layout.actuated_ids]
-    n_train = int(round(s.train / s.dt))
-    n_closed = 0 if emulation else int(round(s.closed_loop / s.dt))
+    n_train = 0 if task == 'stability' else int(round(s.train / s.dt))
+    closed_s = s.closed_loop
+    fault = (0.0, 0.0)
+    if task == 'failure_recovery':
+        before, outage, after = (float(spans.get(k, d)) for k, d in zip(('before', 'outage', 'after'),
+                                                                        FAILURE_SPANS))
+        closed_s = before + outage + after
+        fault = (n_train * s.dt + before, outage)
+    elif task == 'stability':
+        closed_s = float(spans.get('duration', stability_duration(quick)))
+    n_closed = 0 if emulation else int(round(closed_s / s.dt))
     return {
         'simulator': {'ros__parameters': {
             'design_file': design_file, 'dt': s.dt, 'mode': 'lockstep', 'command_timeout': 10.0,
             'missing_command_policy': 'hold', 'max_steps': n_train + n_closed,
-            'command_joints': list(joints), 'marker_period': 0.1}},
+            'command_joints': list(joints), 'marker_period': 0.1,
+            'fault_start_s': fault[0], 'fault_duration_s': fault[1]}},
         'readout': {'ros__parameters': {
             'design_file': design_file, 'n_outputs': n_outputs, 'layout_seed': s.seed,
             'feedback_fraction': s.feedback_fraction, 'input_fraction': s.input_fraction,
@@ -65,10 +90,13 @@ def node_parameters(task: str, design_file: str = '', quick: bool = False,
             'w_in': s.w_in, 'feedback_scale': 1.0 if emulation else s.feedback_scale,
             'state_noise': s.state_noise,
             'teacher_noise': s.teacher_noise, 'noise_seed': s.noise_seed,
-            'train_steps': n_train, 'command_joints': list(joints)}},
+            'train_steps': max(n_train, 1), 'command_joints': list(joints),
+            'weights_file': weights_file if task == 'stability' else '',
+            'use_teacher': task != 'stability'}},
         'task': {'ros__parameters': {
             'task': task, 'dt': s.dt, 'train_s': s.train, 'washout_s': s.washout, 'fit_s': s.fit,
-            'closed_loop_s': s.closed_loop, 'ridge': s.ridge, 'state_noise': s.state_noise}},
+            'closed_loop_s': closed_s, 'ridge': s.ridge, 'state_noise': s.state_noise,
+            'pattern': pattern, 'fault_start_s': fault[0], 'fault_duration_s': fault[1]}},
     }
 
 
@@ -120,16 +148,31 @@ def stop(procs: dict[str, subprocess.Popen], grace: float = 10.0,
 
 def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False,
             timeout: float = 1800.0, domain_id: int | None = None,
-            overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Runs the task end to end over DDS; returns the score and the children's exit codes."""
-    params_dict = node_parameters(task, design_file, quick, overrides)
+            overrides: dict[str, Any] | None = None, *, pattern: str = 'van_der_pol',
+            weights_file: str = '', spans: dict[str, float] | None = None) -> dict[str, Any]:
+    """Runs the task end to end over DDS; returns the score and the children's exit codes.
+    The solved readout is saved to ``out_dir/<task>_readout.npz``.  ``stability`` without
+    ``weights_file`` first runs the ``pattern`` task over DDS (in ``out_dir/<pattern>``) and
+    then the closed loop from total rest with a fresh simulator and readout."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    t0 = time.monotonic()
+    first = None
+    if task == 'stability' and not weights_file:
+        first = bringup(pattern, out_dir / pattern, design_file, quick, timeout, domain_id,
+                        overrides)
+        weights_file = first['files']['readout']
+    params_dict = node_parameters(task, design_file, quick, overrides, pattern=pattern,
+                                  weights_file=weights_file, spans=spans)
     result_file = (out_dir / f'{task}_closed_loop.npz').resolve()
+    readout_file = (out_dir / f'{task}_readout.npz').resolve()
     params_dict['task']['ros__parameters']['result_file'] = str(result_file)
+    if task != 'stability':
+        params_dict['readout']['ros__parameters']['weights_out'] = str(readout_file)
     params = write_parameters(out_dir / f'{task}.yaml', params_dict)
     env = ros_env(domain_id)
     logs = {n: open(out_dir / f'{n}.log', 'w') for n in NODES}
     procs: dict[str, subprocess.Popen] = {}
-    t0 = time.monotonic()
+    out = None
     try:
         for name in NODES:
             stdout = subprocess.PIPE if name == 'task' else logs[name]
@@ -151,14 +194,19 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
         raise OrigamiError(f'bringup {task}: task node exited {procs["task"].returncode} without a '
                            f'score; exit codes {codes}; logs in {out_dir}')
     score = json.loads(score_lines[-1])
-    plot = _plot(task, result_file, out_dir / f'{task}_closed_loop.png')
-    return {'task': task, 'score': score, 'exit_codes': codes, 'wall_s': time.monotonic() - t0,
-            'domain_id': int(env['ROS_DOMAIN_ID']), 'parameters': str(params),
-            'files': {'closed_loop': str(result_file), 'plot': str(plot)}}
+    plot = _plot(task, result_file, out_dir / f'{task}_closed_loop.png', score)
+    files = {'closed_loop': str(result_file), 'plot': str(plot)}
+    files['readout'] = str(readout_file) if task != 'stability' else str(weights_file)
+    result = {'task': task, 'score': score, 'exit_codes': codes, 'wall_s': time.monotonic() - t0,
+              'domain_id': int(env['ROS_DOMAIN_ID']), 'parameters': str(params), 'files': files}
+    if first is not None:
+        result['training_run'] = first
+    return result
 
 
-def _plot(task: str, npz: Path, png: Path) -> Path:
-    """Closed-loop output over DDS against the target: time series and phase portrait."""
+def _plot(task: str, npz: Path, png: Path, score: dict[str, Any] | None = None) -> Path:
+    """Closed-loop output over DDS against the target: time series and phase portrait (for
+    stability the target is shown from t = 0, the phase the output need not have)."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -178,7 +226,12 @@ def _plot(task: str, npz: Path, png: Path) -> Path:
     ax = fig.add_subplot(grid[:, 2])
     ax.plot(target[:, 0], target[:, 1], 'k--', lw=1)
     ax.plot(output[:, 0], output[:, 1], 'C3', lw=0.8)
-    ax.set_title(f'{task}: MSE {float(np.linalg.norm(per)):.2e}', fontsize=9)
+    title = f'{task}: MSE {float(np.linalg.norm(per)):.2e}'
+    if score and task in ('stability', 'failure_recovery'):
+        rt = score.get('recovery_time_s')
+        title = (f"{task} ({score.get('pattern')}): "
+                 + (f'recovered, {rt:.1f} s' if score.get('recovered') else 'not recovered'))
+    ax.set_title(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(png, dpi=110)
     plt.close(fig)

@@ -24,5 +24,10 @@ uint64 missed_commands
 # "zero" (no actuation) or "wait" (do not step until the command arrives).
 string missing_command_policy
 
+# True while an injected sensor and actuator failure is active (parameters fault_start_s,
+# fault_duration_s): commands are dropped (no actuation, rest angles phi0) and every sensor
+# crease reads 0 (position and velocity), as in the paper's failure test.
+bool fault_active
+
 # Human-readable detail: the cause of a divergence (step, time and cause), else empty.
 string message

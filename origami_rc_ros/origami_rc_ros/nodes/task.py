@@ -20,7 +20,7 @@ from origami_rc_interfaces.srv import SolveReadout
 from ..physics.errors import OrigamiError, ParameterError
 from ..reservoir.readout import combined_mse, mse
 from ..reservoir.targets import PATTERNS, emulation_targets, quadratic_limit_cycle
-from ..reservoir.tasks import ModulationInput
+from ..reservoir.tasks import ModulationInput, recovery_time, stability_windows
 from .common import QOS_LOCKSTEP, QOS_STATUS, TOPICS, RunFinished, declare, run_node
 from .readout import msg_step
 from .simulator import stamp
@@ -28,6 +28,7 @@ from .simulator import stamp
 __all__ = ['TaskNode', 'main']
 
 
+SCENARIOS = ('failure_recovery', 'stability')
 LEAD = 200   # teacher signals published ahead of the simulator (QoS depth is 1000)
 
 
@@ -35,8 +36,22 @@ class TaskNode(Node):
     def __init__(self) -> None:
         super().__init__('task')
         self.task = declare(self, 'task', 'van_der_pol',
-                            'pattern to generate, modulation or emulation', read_only=True,
-                            choices=tuple(sorted(PATTERNS)) + ('modulation', 'emulation'))
+                            'pattern to generate, modulation, emulation, failure_recovery or '
+                            'stability', read_only=True,
+                            choices=tuple(sorted(PATTERNS)) + ('modulation', 'emulation') + SCENARIOS)
+        self.pattern = declare(self, 'pattern', 'van_der_pol',
+                               'failure_recovery, stability: the target cycle', read_only=True,
+                               choices=tuple(sorted(PATTERNS)))
+        self.fault = (declare(self, 'fault_start_s', 0.0, 'failure_recovery: failure start '
+                              '(sim time, as the simulator\'s) [s]', read_only=True,
+                              float_range=(0.0, 1e9)),
+                      declare(self, 'fault_duration_s', 0.0, 'failure_recovery: failure length [s]',
+                              read_only=True, float_range=(0.0, 1e9)))
+        self.threshold = declare(self, 'threshold_nmse', 0.05,
+                                 'on the cycle: phase-aligned NMSE below this', read_only=True,
+                                 float_range=(1e-9, 10.0))
+        self.every = declare(self, 'every_s', 10.0, 'stability: window spacing [s]',
+                             read_only=True, float_range=(0.01, 1e6))
         self.dt = declare(self, 'dt', 1e-3, 'control period [s]', read_only=True,
                           float_range=(1e-5, 0.01))
         train = declare(self, 'train_s', 100.0, 'teacher forcing [s]', read_only=True,
@@ -52,8 +67,16 @@ class TaskNode(Node):
                              float_range=(0.0, 1.0))
         self.result_file = declare(self, 'result_file', '',
                                    'write targets and closed-loop outputs here (.npz) at the end')
-        if self.washout + self.fit > train + 1e-9:
+        if self.task == 'stability':
+            train = 0.0                   # trained weights: the closed loop starts at step 0
+        elif self.washout + self.fit > train + 1e-9:
             raise ParameterError('fit_s', self.fit, f'washout_s + fit_s <= train_s = {train}')
+        if self.task == 'failure_recovery':
+            if self.fault[1] <= 0:
+                raise ParameterError('fault_duration_s', self.fault[1], '> 0 for failure_recovery')
+            if not (train <= self.fault[0] and self.fault[0] + self.fault[1] <= train + closed):
+                raise ParameterError('fault_start_s', self.fault[0],
+                                     f'a failure inside the closed loop [{train}, {train + closed}) s')
         self.n = int(round(train / self.dt))
         self.m = int(round(closed / self.dt))
         # the readout is solved before this step; the score covers [score_start, score_start + m)
@@ -69,6 +92,8 @@ class TaskNode(Node):
             eps_fn = ModulationInput(float(t[-1]))
             self.target = quadratic_limit_cycle(t, epsilon=lambda tt: float(eps_fn(tt)))
             self.input = eps_fn(t) - 1.0
+        elif self.task in SCENARIOS:
+            self.target = PATTERNS[self.pattern](t)
         else:
             self.target = PATTERNS[self.task](t)
         self.outputs: dict[int, np.ndarray] = {}
@@ -87,12 +112,15 @@ class TaskNode(Node):
 
     # -- callbacks
     def on_status(self, msg: SimulatorStatus) -> None:
-        if not self.sent0 and msg.state == SimulatorStatus.WAITING and msg.step == 0:
+        if not self.sent0 and msg.state == SimulatorStatus.WAITING and msg.step == 0 \
+                and self.task != 'stability':
             self.sent0 = True
             self.publish_ahead(-1)
 
     def on_state(self, msg: JointState) -> None:
         k = msg_step(msg, self.dt)
+        if self.task == 'stability':
+            return                        # no teacher, no solve: the readout has its weights
         if k == self.solve_step - 1 and not self.solved and not self.solving:
             self.solving = True
             self.solve(self.solve_step)
@@ -158,6 +186,7 @@ class TaskNode(Node):
         steps = sorted(self.outputs)
         z = np.stack([self.outputs[k] for k in steps])
         per = mse(self.target[self.score_start:self.score_start + self.m], z)
+        extra = self.scenario_score(z)
         msg = TaskScore()
         msg.header.stamp = stamp((self.n + self.m) * self.dt)
         msg.task = self.task
@@ -165,14 +194,32 @@ class TaskNode(Node):
         msg.mse_combined = combined_mse(per)
         msg.steps_scored = len(steps)
         msg.final = True
+        msg.recovered = bool(extra.get('recovered', False))
+        msg.recovery_time_s = float(extra.get('recovery_time_s') if extra.get('recovery_time_s')
+                                    is not None else np.nan)
         self.pub_score.publish(msg)
         if self.result_file:
             span = slice(self.score_start, self.score_start + self.m)
             np.savez(self.result_file, t=(np.arange(self.n + self.m)[span] + 0.5) * self.dt,
                      target=self.target[span], output=z, mse=per)
         print(json.dumps({'task': self.task, 'mse': per.tolist(), 'mse_combined': msg.mse_combined,
-                          'steps_scored': len(steps)}), flush=True)
+                          'steps_scored': len(steps), **extra}), flush=True)
         raise RunFinished()
+
+    def scenario_score(self, z: np.ndarray) -> dict:
+        """Recovery figures of the failure and stability scenarios (pure functions of the
+        closed-loop outputs shared with the in-process tasks)."""
+        if self.task == 'failure_recovery':
+            restored = self.fault[0] + self.fault[1] - self.n * self.dt
+            rec = recovery_time(z, self.pattern, self.dt, restored, self.threshold)
+            return {'pattern': self.pattern, 'recovered': rec is not None, 'recovery_time_s': rec,
+                    'fault_s': list(self.fault)}
+        if self.task == 'stability':
+            rows, recovered, passed = stability_windows(z, self.pattern, self.dt, self.every,
+                                                        self.threshold)
+            return {'pattern': self.pattern, 'recovered': passed, 'recovery_time_s': recovered,
+                    'pass': passed, 'windows': rows}
+        return {}
 
 
 def main(args=None) -> int:
