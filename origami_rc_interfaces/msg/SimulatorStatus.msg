@@ -20,8 +20,8 @@ uint8 state
 # Steps at which no fresh actuation command had arrived and missing_command_policy applied.
 uint64 missed_commands
 
-# What the simulator does when a command is missing at a step: "hold" (keep the last command),
-# "zero" (no actuation) or "wait" (do not step until the command arrives).
+# What the simulator does when no command has arrived within command_timeout: "hold" (keep the
+# last command) or "zero" (no actuation: rest angles back to phi0).
 string missing_command_policy
 
 # True while an injected sensor and actuator failure is active (parameters fault_start_s,

@@ -220,12 +220,20 @@ def _plot(task: str, npz: Path, png: Path, score: dict[str, Any] | None = None) 
         ax.plot(t, target[:, j], 'k--', lw=1, label='target')
         ax.plot(t, output[:, j], 'C3', lw=0.8, label='closed loop over DDS')
         ax.set_ylabel(f'$x_{j + 1}$')
+        if score and score.get('fault_s'):   # the readout's bias while the sensors read 0
+            start, length = score['fault_s']
+            ax.axvspan(start, start + length, color='0.85', label='sensor and actuator failure')
+            lo, hi = float(target[:, j].min()), float(target[:, j].max())
+            ax.set_ylim(lo - 0.5 * (hi - lo), hi + 0.5 * (hi - lo))
         if j == 0:
             ax.legend(fontsize=7, loc='upper left')
     ax.set_xlabel('time [s]')
     ax = fig.add_subplot(grid[:, 2])
     ax.plot(target[:, 0], target[:, 1], 'k--', lw=1)
-    ax.plot(output[:, 0], output[:, 1], 'C3', lw=0.8)
+    shown = np.ones(len(t), dtype=bool)
+    if score and score.get('fault_s'):     # phase portrait after the failure
+        shown = t >= sum(score['fault_s'])
+    ax.plot(output[shown, 0], output[shown, 1], 'C3', lw=0.8)
     title = f'{task}: MSE {float(np.linalg.norm(per)):.2e}'
     if score and task in ('stability', 'failure_recovery'):
         rt = score.get('recovery_time_s')
