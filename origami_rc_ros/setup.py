@@ -28,6 +28,8 @@ setup(
             'simulator = origami_rc_ros.nodes.simulator:main',
             'readout = origami_rc_ros.nodes.readout:main',
             'task = origami_rc_ros.nodes.task:main',
+            'recorder = origami_rc_ros.nodes.recorder:main',
+            'player = origami_rc_ros.nodes.player:main',
         ],
     },
 )

@@ -34,7 +34,8 @@ EXPECTED_FIELDS = {
                 'mse_combined': 'double', 'steps_scored': 'uint64', 'final': 'boolean',
                 'recovered': 'boolean', 'recovery_time_s': 'double'},
     TeacherSignal: {'header': 'std_msgs/Header', 'step': 'uint64', 'teacher': 'sequence<double>',
-                    'input': 'sequence<double>', 'phase': 'uint8'},
+                    'input': 'sequence<double>', 'reference': 'sequence<double>',
+                    'phase': 'uint8'},
     AnchorState: {'header': 'std_msgs/Header', 'segment': 'sequence<string>',
                   'anchored': 'sequence<boolean>', 'crease_angle': 'sequence<double>'},
     SimulatorStatus: {'header': 'std_msgs/Header', 'step': 'uint64', 'sim_time': 'double',
@@ -92,7 +93,8 @@ def _sample(cls):
         m = TaskScore(task='van_der_pol', mse=[1.7e-4, 3.6e-4], mse_combined=2.7e-4,
                       steps_scored=200000, final=True, recovered=True, recovery_time_s=7.0)
     elif cls is TeacherSignal:
-        m = TeacherSignal(step=7, teacher=[0.1, 0.2], input=[0.05], phase=TeacherSignal.TRAINING)
+        m = TeacherSignal(step=7, teacher=[0.1, 0.2], input=[0.05], reference=[0.11, 0.19],
+                          phase=TeacherSignal.TRAINING)
     elif cls is AnchorState:
         m = AnchorState(segment=['segment_0', 'segment_1'], anchored=[True, False],
                         crease_angle=[1.2, 4.9])

@@ -24,5 +24,9 @@ float64[] teacher
 # Empty when the task has no input creases.
 float64[] input
 
+# Target of the readout output of sample `step` (what the task scores it against), in every
+# phase where the task has one; never fed back. Lets a recorded run be plotted from the bag.
+float64[] reference
+
 # One of the phase constants above.
 uint8 phase

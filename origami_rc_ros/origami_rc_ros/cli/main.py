@@ -401,6 +401,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .tasks_cmd import add_task_parsers
     add_task_parsers(sub, _design_options, lambda q: q.add_argument('--json', metavar='PATH'))
 
+    from .bag_cmd import add_bag_parsers
+    add_bag_parsers(sub, lambda q: q.add_argument('--json', metavar='PATH'))
+
     p = sub.add_parser('bringup', help='run a task over DDS: simulator, readout and task nodes')
     p.add_argument('name', choices=('quadratic', 'van_der_pol', 'lissajous', 'modulation',
                                     'emulation', 'failure_recovery', 'stability'))
@@ -418,6 +421,9 @@ def build_parser() -> argparse.ArgumentParser:
                    default=None, help='failure_recovery spans [s] (default 20 10 40)')
     p.add_argument('--out-dir', default=None)
     p.add_argument('--timeout', type=float, default=1800.0, help='wall seconds for the whole run')
+    p.add_argument('--record', metavar='BAG', help='record every project topic into this MCAP bag')
+    p.add_argument('--replay', metavar='BAG',
+                   help='a player replays this bag in the simulator\'s place (lockstep)')
     p.add_argument('--write-config', metavar='YAML',
                    help='only write the three nodes\' parameter file and exit')
     p.add_argument('--json', metavar='PATH')
@@ -442,7 +448,7 @@ def cmd_bringup(args: argparse.Namespace) -> dict[str, Any]:
         return {'parameters': str(path)}
     out = Path(args.out_dir or f'out/bringup/{args.name}')
     result = bringup(args.name, out, args.config, args.quick, args.timeout, None, overrides,
-                     **extra)
+                     record=args.record, replay=args.replay, **extra)
     sc = result['score']
     if 'training_run' in result:
         tr = result['training_run']

@@ -149,8 +149,12 @@ def stop(procs: dict[str, subprocess.Popen], grace: float = 10.0,
 def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False,
             timeout: float = 1800.0, domain_id: int | None = None,
             overrides: dict[str, Any] | None = None, *, pattern: str = 'van_der_pol',
-            weights_file: str = '', spans: dict[str, float] | None = None) -> dict[str, Any]:
+            weights_file: str = '', spans: dict[str, float] | None = None,
+            record: str | Path | None = None, replay: str | Path | None = None) -> dict[str, Any]:
     """Runs the task end to end over DDS; returns the score and the children's exit codes.
+    ``record``: a recorder node writes every project topic into this bag (MCAP).
+    ``replay``: a player node replays the simulator's topics of this bag in lockstep in the
+    simulator's place (the readout and task nodes run as against the simulator).
     The solved readout is saved to ``out_dir/<task>_readout.npz``.  ``stability`` without
     ``weights_file`` first runs the ``pattern`` task over DDS (in ``out_dir/<pattern>``) and
     then the closed loop from total rest with a fresh simulator and readout."""
@@ -159,7 +163,7 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
     first = None
     if task == 'stability' and not weights_file:
         first = bringup(pattern, out_dir / pattern, design_file, quick, timeout, domain_id,
-                        overrides)
+                        overrides, record=Path(str(record) + '.training') if record else None)
         weights_file = first['files']['readout']
     params_dict = node_parameters(task, design_file, quick, overrides, pattern=pattern,
                                   weights_file=weights_file, spans=spans)
@@ -168,25 +172,57 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
     params_dict['task']['ros__parameters']['result_file'] = str(result_file)
     if task != 'stability':
         params_dict['readout']['ros__parameters']['weights_out'] = str(readout_file)
+    first_node = 'simulator'
+    if replay is not None:
+        first_node = 'player'
+        params_dict['player'] = {'ros__parameters': {'bag': str(Path(replay).resolve()),
+                                                     'lockstep': True, 'command_timeout': 30.0}}
+    if record is not None:
+        params_dict['recorder'] = {'ros__parameters': {'path': str(Path(record).resolve())}}
+        # the loop starts once the recorder hears every lockstep stream from its first message
+        # (discovery between two processes can take seconds; the lockstep topics keep only
+        # the last 1000 messages for late joiners)
+        params_dict[first_node]['ros__parameters']['min_subscribers'] = 3   # readout, task, rec.
+        params_dict['readout']['ros__parameters']['min_subscribers'] = 2    # simulator, rec.
+        if task != 'stability':
+            params_dict['task']['ros__parameters']['min_subscribers'] = 2   # readout, rec.
     params = write_parameters(out_dir / f'{task}.yaml', params_dict)
     env = ros_env(domain_id)
-    logs = {n: open(out_dir / f'{n}.log', 'w') for n in NODES}
+    names = ([('recorder')] if record is not None else []) + [first_node, 'readout', 'task']
+    logs = {n: open(out_dir / f'{n}.log', 'w') for n in names}
     procs: dict[str, subprocess.Popen] = {}
     out = None
     try:
-        for name in NODES:
-            stdout = subprocess.PIPE if name == 'task' else logs[name]
+        for name in names:
+            stdout = subprocess.PIPE if name in ('task', 'recorder') else logs[name]
             procs[name] = subprocess.Popen(_node_cmd(name, params), env=env, stdout=stdout,
                                            stderr=logs[name], text=True)
-        try:
-            out, _ = procs['task'].communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            raise OrigamiError(f'bringup {task}: no final score within {timeout:g} s '
-                               f'(logs in {out_dir})') from None
+            if name == 'recorder':      # subscribed before anything is published
+                line = procs[name].stdout.readline()
+                if not line.startswith('recording'):
+                    raise OrigamiError(f'bringup {task}: the recorder did not start: '
+                                       f'{line.strip()} (log {out_dir / "recorder.log"})')
+        deadline = time.monotonic() + timeout
+        while procs['task'].poll() is None:
+            failed = {k: p.returncode for k, p in procs.items()
+                      if k != 'task' and p.poll() not in (None, 0)}
+            if failed:       # a node died: no score can come
+                raise OrigamiError(f'bringup {task}: {", ".join(failed)} exited with '
+                                   f'{failed}; logs in {out_dir}')
+            if time.monotonic() > deadline:
+                raise OrigamiError(f'bringup {task}: no final score within {timeout:g} s '
+                                   f'(logs in {out_dir})')
+            time.sleep(0.2)
+        out = procs['task'].stdout.read()
     finally:
-        # the simulator ends by itself after its last step; the readout is stopped by SIGINT
-        codes = stop({'simulator': procs['simulator']}, natural=10.0) if 'simulator' in procs else {}
-        codes.update(stop({k: p for k, p in procs.items() if k != 'simulator'}))
+        # the simulator (player) ends by itself after its last step; the readout is stopped by
+        # SIGINT; the recorder last, so that it has everything
+        codes = stop({first_node: procs[first_node]}, natural=10.0) if first_node in procs else {}
+        codes.update(stop({k: p for k, p in procs.items() if k not in (first_node, 'recorder')}))
+        if 'recorder' in procs:
+            time.sleep(0.5)
+            codes.update(stop({'recorder': procs['recorder']}))
+            logs['recorder'].write(procs['recorder'].stdout.read())
         for f in logs.values():
             f.close()
     score_lines = [ln for ln in (out or '').splitlines() if ln.startswith('{')]
@@ -199,6 +235,8 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
     files['readout'] = str(readout_file) if task != 'stability' else str(weights_file)
     result = {'task': task, 'score': score, 'exit_codes': codes, 'wall_s': time.monotonic() - t0,
               'domain_id': int(env['ROS_DOMAIN_ID']), 'parameters': str(params), 'files': files}
+    if record is not None:
+        files['bag'] = str(Path(record).resolve())
     if first is not None:
         result['training_run'] = first
     return result

@@ -33,6 +33,7 @@ from ..reservoir.layout import draw_layout
 from ..reservoir.loop import Reservoir
 from ..reservoir.readout import Readout, fit_readout, mse
 from .common import QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_name, declare, run_node
+from .simulator import stamp
 
 __all__ = ['ReadoutNode', 'main']
 
@@ -69,6 +70,9 @@ class ReadoutNode(Node):
                                    'wait for the task node\'s TeacherSignal every step')
         weights_file = declare(self, 'weights_file', '', 'start in closed loop with these weights')
         self.weights_out = declare(self, 'weights_out', '', 'save the solved readout here')
+        self.min_subscribers = declare(
+            self, 'min_subscribers', 0, 'wait for this many command subscribers before the '
+            'first command (e.g. simulator and a recorder)', read_only=True, int_range=(0, 1000))
         # saved with the weights, under the reservoir.tasks.TaskSettings names, so that a
         # stability run (over DDS or in process) rebuilds the same crease layout
         self.settings = {'seed': seed, 'feedback_fraction': fb_frac, 'input_fraction': in_frac,
@@ -121,8 +125,16 @@ class ReadoutNode(Node):
     # -- callbacks (thin)
     def on_status(self, msg: SimulatorStatus) -> None:
         if not self.started and msg.state == SimulatorStatus.WAITING and msg.step == 0:
-            self.started = True
-            self.try_command()
+            if getattr(self, 'start_timer', None) is None:
+                self.start_timer = self.create_timer(0.02, self.try_start)
+            self.try_start()
+
+    def try_start(self) -> None:
+        if self.started or self.pub_cmd.get_subscription_count() < self.min_subscribers:
+            return
+        self.started = True
+        self.destroy_timer(self.start_timer)
+        self.try_command()
 
     def on_teacher(self, msg: TeacherSignal) -> None:
         self.teacher[int(msg.step)] = msg
@@ -217,6 +229,7 @@ class ReadoutNode(Node):
 
     def publish_output(self, k: int, z: np.ndarray, closed: bool) -> None:
         msg = ReadoutOutput()
+        msg.header.stamp = stamp((k + 0.5) * self.res.dt)    # the sample's sim time
         msg.step = int(k)
         msg.output = z.tolist()
         msg.phase = math.nan

@@ -38,14 +38,14 @@ from origami_rc_interfaces.msg import SimulatorStatus
 
 from ..config import load_config
 from ..physics.analysis import static_equilibrium
-from ..physics.errors import ParameterError, SimulationDiverged
+from ..physics.errors import OrigamiError, ParameterError, SimulationDiverged
 from ..physics.geometry import build_sheet
 from ..physics.integrate import FixedStepIntegrator, rest_state
 from ..physics.model import build_model
 from .common import (QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS, RunFinished,
                      crease_id, crease_name, declare, run_node)
 
-__all__ = ['SimulatorNode', 'main', 'check_command', 'fault_window']
+__all__ = ['SimulatorNode', 'main', 'check_command', 'fault_window', 'wait_for_subscribers']
 
 
 def stamp(t: float) -> Time:
@@ -71,6 +71,16 @@ def fault_window(start_s: float, duration_s: float, dt: float) -> tuple[int, int
     return (first, first + int(round(duration_s / dt))) if duration_s > 0 else (0, 0)
 
 
+def wait_for_subscribers(node: Node, pub, n: int, timeout: float = 60.0) -> None:
+    """Spins until ``pub`` has ``n`` matched subscriptions (discovery can take seconds)."""
+    deadline = time.monotonic() + timeout
+    while pub.get_subscription_count() < n and rclpy.ok():
+        if time.monotonic() > deadline:
+            raise OrigamiError(f'{node.get_name()}: {pub.get_subscription_count()} of {n} '
+                               f'subscribers of {pub.topic_name} after {timeout:g} s')
+        rclpy.spin_once(node, timeout_sec=0.05)
+
+
 class SimulatorNode(Node):
     def __init__(self) -> None:
         super().__init__('simulator')
@@ -90,6 +100,10 @@ class SimulatorNode(Node):
                               choices=('hold', 'zero'))
         self.max_steps = declare(self, 'max_steps', 0, 'stop after this many steps (0: never)',
                                  int_range=(0, 2**62))
+        self.min_subscribers = declare(
+            self, 'min_subscribers', 0, 'lockstep: wait for this many joint_states subscribers '
+            'before step 0 (e.g. a recorder, so that it misses nothing)', read_only=True,
+            int_range=(0, 1000))
         self.marker_period = declare(self, 'marker_period', 0.1, 'sim seconds between markers (0: off)',
                                      float_range=(0.0, 1e6))
         fault_start = declare(self, 'fault_start_s', 0.0,
@@ -210,6 +224,7 @@ class SimulatorNode(Node):
             self.pub_markers.publish(self.markers())
 
     def run_lockstep(self) -> None:
+        wait_for_subscribers(self, self.pub_states, self.min_subscribers)
         self.status_state = SimulatorStatus.WAITING
         self.publish_status()
         while rclpy.ok() and (self.max_steps == 0 or self.state.step < self.max_steps):

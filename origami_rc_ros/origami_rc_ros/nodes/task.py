@@ -65,6 +65,10 @@ class TaskNode(Node):
         self.ridge = declare(self, 'ridge', 0.0, 'ridge regularisation (0: pinv)', float_range=(0.0, 1e9))
         self.noise = declare(self, 'state_noise', 1e-5, 'state noise of the fit [rad]',
                              float_range=(0.0, 1.0))
+        self.min_subscribers = declare(
+            self, 'min_subscribers', 0, 'wait for this many teacher subscribers before the '
+            'first teacher signal (e.g. readout and a recorder)', read_only=True,
+            int_range=(0, 1000))
         self.result_file = declare(self, 'result_file', '',
                                    'write targets and closed-loop outputs here (.npz) at the end')
         if self.task == 'stability':
@@ -114,8 +118,16 @@ class TaskNode(Node):
     def on_status(self, msg: SimulatorStatus) -> None:
         if not self.sent0 and msg.state == SimulatorStatus.WAITING and msg.step == 0 \
                 and self.task != 'stability':
-            self.sent0 = True
-            self.publish_ahead(-1)
+            if getattr(self, 'start_timer', None) is None:
+                self.start_timer = self.create_timer(0.02, self.try_start)
+            self.try_start()
+
+    def try_start(self) -> None:
+        if self.sent0 or self.pub_teacher.get_subscription_count() < self.min_subscribers:
+            return
+        self.sent0 = True
+        self.destroy_timer(self.start_timer)
+        self.publish_ahead(-1)
 
     def on_state(self, msg: JointState) -> None:
         k = msg_step(msg, self.dt)
@@ -163,6 +175,8 @@ class TaskNode(Node):
         msg.phase = self.phase(j)
         if 1 <= j <= min(self.n, len(self.target)):
             msg.teacher = self.target[j - 1].tolist()     # drives step j: the target at t_{j-1}
+        if j < len(self.target):
+            msg.reference = self.target[j].tolist()       # what output j is scored against
         if self.input is not None and j < len(self.input):
             msg.input = [float(self.input[j])]            # u(t_j), common to all input creases
         self.pub_teacher.publish(msg)

@@ -1,0 +1,28 @@
+"""Errors of the bag subpackage: plain exception classes, each message says what to do."""
+
+from __future__ import annotations
+
+from ..physics.errors import OrigamiError
+
+__all__ = ['BagError', 'BagNotFoundError', 'BagExistsError', 'BagIncompleteError',
+           'ForeignFileError']
+
+
+class BagError(OrigamiError):
+    """Any problem with a bag."""
+
+
+class BagNotFoundError(BagError):
+    """The path does not exist."""
+
+
+class BagExistsError(BagError):
+    """A recording would overwrite an existing path."""
+
+
+class BagIncompleteError(BagError):
+    """The bag was not closed (recorder killed): no metadata.yaml or no MCAP summary."""
+
+
+class ForeignFileError(BagError):
+    """The path is neither a rosbag2 bag nor an MCAP file."""

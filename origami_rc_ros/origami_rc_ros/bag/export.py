@@ -1,0 +1,123 @@
+"""Arrays from a bag: crease angles, readout outputs, targets; written as .npz and CSV."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .reader import BagReader
+
+__all__ = ['bag_arrays', 'export_bag', 'bag_summary']
+
+JOINT_STATES = 'joint_states'
+READOUT = 'origami/readout_output'
+TEACHER = 'origami/teacher'
+SCORE = 'origami/task_score'
+
+
+def _t(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def bag_summary(reader: BagReader) -> dict[str, Any]:
+    """Topics, types, counts and time span of a bag (what ``origami-rc bag info`` prints)."""
+    return {'path': str(reader.path), 'messages': reader.message_count,
+            'start_s': reader.start_ns * 1e-9, 'end_s': reader.end_ns * 1e-9,
+            'duration_s': (reader.end_ns - reader.start_ns) * 1e-9,
+            'topics': [{'topic': t.topic, 'type': t.msgtype, 'count': t.count,
+                        'qos': [q.reliability.name.lower() + '/' + q.durability.name.lower()
+                                + f'/depth {q.depth}' for q in t.offered_qos]}
+                       for t in sorted(reader.topics(), key=lambda t: t.topic)]}
+
+
+def bag_arrays(reader: BagReader) -> dict[str, dict[str, np.ndarray]]:
+    """{'crease_angles': t, names, position, velocity; 'outputs': step, t, output, closed_loop;
+    'targets': step, t, teacher, reference, input, phase; 'score': ...} for what the bag holds."""
+    js_t, js_pos, js_vel, names = [], [], [], None
+    out_step, out_t, out_z, out_closed = [], [], [], []
+    tg_step, tg_t, tg_teacher, tg_ref, tg_in, tg_phase = [], [], [], [], [], []
+    score = None
+    for topic, _, msg in reader.messages([JOINT_STATES, READOUT, TEACHER, SCORE]):
+        if topic == JOINT_STATES:
+            names = list(msg.name) if names is None else names
+            js_t.append(_t(msg.header.stamp))
+            js_pos.append(np.asarray(msg.position, dtype=float))
+            js_vel.append(np.asarray(msg.velocity, dtype=float))
+        elif topic == READOUT:
+            out_step.append(int(msg.step))
+            out_t.append(_t(msg.header.stamp))
+            out_z.append(np.asarray(msg.output, dtype=float))
+            out_closed.append(bool(msg.closed_loop))
+        elif topic == TEACHER:
+            tg_step.append(int(msg.step))
+            tg_t.append(_t(msg.header.stamp))
+            tg_teacher.append(np.asarray(msg.teacher, dtype=float))
+            tg_ref.append(np.asarray(getattr(msg, 'reference', []), dtype=float))
+            tg_in.append(np.asarray(msg.input, dtype=float))
+            tg_phase.append(int(msg.phase))
+        elif topic == SCORE and msg.final:
+            score = {'task': np.array(msg.task), 'mse': np.asarray(msg.mse, dtype=float),
+                     'mse_combined': np.array(msg.mse_combined),
+                     'steps_scored': np.array(msg.steps_scored)}
+    res: dict[str, dict[str, np.ndarray]] = {}
+    if js_t:
+        res['crease_angles'] = {'t': np.array(js_t), 'names': np.array(names),
+                                'position': np.stack(js_pos), 'velocity': _stack(js_vel)}
+    if out_step:
+        res['outputs'] = {'step': np.array(out_step), 't': np.array(out_t),
+                          'output': np.stack(out_z), 'closed_loop': np.array(out_closed)}
+    if tg_step:
+        res['targets'] = {'step': np.array(tg_step), 't': np.array(tg_t),
+                          'teacher': _stack(tg_teacher), 'reference': _stack(tg_ref),
+                          'input': _stack(tg_in), 'phase': np.array(tg_phase)}
+    if score is not None:
+        res['score'] = score
+    return res
+
+
+def _stack(rows: list[np.ndarray]) -> np.ndarray:
+    """Rows of equal length as a 2-D array; ragged rows (empty in some phases) padded with NaN."""
+    width = max((len(r) for r in rows), default=0)
+    out = np.full((len(rows), width), np.nan)
+    for i, r in enumerate(rows):
+        out[i, :len(r)] = r
+    return out
+
+
+def export_bag(path: str | Path, out_dir: str | Path, csv_files: bool = True) -> list[Path]:
+    """Writes <name>.npz per array group (and .csv with a header row) into ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    with BagReader(path) as reader:
+        groups = bag_arrays(reader)
+    for name, arrays in groups.items():
+        p = out / f'{name}.npz'
+        np.savez(p, **arrays)
+        written.append(p)
+        if csv_files and name != 'score':
+            written.append(_write_csv(out / f'{name}.csv', name, arrays))
+    return written
+
+
+def _write_csv(path: Path, name: str, arrays: dict[str, np.ndarray]) -> Path:
+    cols: list[tuple[str, np.ndarray]] = []
+    for key, a in arrays.items():
+        if key == 'names':
+            continue
+        if a.ndim == 1:
+            cols.append((key, a))
+        else:
+            labels = list(arrays['names']) if key in ('position', 'velocity') and 'names' in arrays \
+                else [str(j) for j in range(a.shape[1])]
+            cols.extend((f'{key}.{lab}', a[:, j]) for j, lab in enumerate(labels))
+    with path.open('w', newline='') as fh:
+        w = csv.writer(fh)
+        w.writerow([c for c, _ in cols])
+        for i in range(len(cols[0][1]) if cols else 0):
+            w.writerow([repr(float(a[i])) if a.dtype.kind == 'f' else int(a[i]) if a.dtype.kind in 'biu'
+                        else a[i] for _, a in cols])
+    return path

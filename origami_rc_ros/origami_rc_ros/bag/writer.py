@@ -1,0 +1,114 @@
+"""Writing rosbag2 bags in MCAP storage from CDR bytes as received (through rosbags).
+
+Bags use rosbag2 metadata version 8, which ``ros2 bag`` loads on Humble and Jazzy (version 9
+changed the ``offered_qos_profiles`` format and does not load on Humble).  A bag killed before
+``close()`` has no metadata.yaml and no MCAP summary; to keep such a bag readable up to the
+last ``flush_period`` s, the open MCAP chunk is closed and flushed to disk at that period
+(``origami-rc bag recover`` rebuilds the complete bag from what is on disk).
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+from pathlib import Path
+from types import TracebackType
+from typing import Sequence
+
+from rosbags.interfaces import Connection, Qos
+from rosbags.rosbag2 import StoragePlugin, Writer
+
+from .errors import BagError, BagExistsError
+from .types import project_typestore
+
+__all__ = ['BagWriter', 'BAG_VERSION', 'header_stamp_ns']
+
+BAG_VERSION = 8
+
+# types whose CDR payload starts with a builtin_interfaces/Time (directly or as the stamp of a
+# std_msgs/Header): their sim-time stamp is the log time of the message
+_STAMP_FIRST = {
+    'rosgraph_msgs/msg/Clock', 'sensor_msgs/msg/JointState', 'std_msgs/msg/Header',
+    'origami_rc_interfaces/msg/ReadoutOutput', 'origami_rc_interfaces/msg/TaskScore',
+    'origami_rc_interfaces/msg/TeacherSignal', 'origami_rc_interfaces/msg/AnchorState',
+    'origami_rc_interfaces/msg/SimulatorStatus',
+}
+
+
+def header_stamp_ns(msgtype: str, data: bytes | memoryview) -> int | None:
+    """The leading stamp of a CDR message [ns], or None if the type has none."""
+    if msgtype not in _STAMP_FIRST or len(data) < 12:
+        return None
+    endian = '<' if data[1] == 1 else '>'       # CDR encapsulation: 0x0001 little endian
+    sec, nsec = struct.unpack_from(endian + 'iI', data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+class BagWriter:
+    """A rosbag2 bag (MCAP storage) written from raw CDR messages; use as a context manager.
+
+    ``add_topic`` registers a topic (type definitions from the project typestore, the offered
+    QoS profiles as given); ``write`` appends one message at a log time in nanoseconds."""
+
+    def __init__(self, path: str | Path, flush_period: float = 1.0) -> None:
+        self.path = Path(path)
+        if self.path.exists():
+            raise BagExistsError(f'bag path {self.path} exists: choose a new path (a recording '
+                                 'never overwrites one)')
+        if not flush_period > 0:
+            raise BagError(f'flush_period = {flush_period} is invalid: allowed > 0 s')
+        self.flush_period = float(flush_period)
+        self._writer = Writer(self.path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+        self._typestore = project_typestore()
+        self._connections: dict[str, Connection] = {}
+        self._next_flush = 0.0
+        self.counts: dict[str, int] = {}
+
+    def __enter__(self) -> BagWriter:
+        self.open()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def open(self) -> None:
+        self._writer.open()
+        self._next_flush = time.monotonic() + self.flush_period
+
+    def add_topic(self, topic: str, msgtype: str, qos: Sequence[Qos] = ()) -> Connection:
+        if topic in self._connections:
+            raise BagError(f'topic {topic} is already in the bag')
+        if msgtype not in self._typestore.fielddefs:
+            raise BagError(f'message type {msgtype} of {topic} is unknown to the bag typestore')
+        conn = self._writer.add_connection(topic, msgtype, typestore=self._typestore,
+                                           offered_qos_profiles=list(qos))
+        self._connections[topic] = conn
+        self.counts[topic] = 0
+        return conn
+
+    def has_topic(self, topic: str) -> bool:
+        return topic in self._connections
+
+    def write(self, topic: str, log_time_ns: int, data: bytes | memoryview) -> None:
+        self._writer.write(self._connections[topic], int(log_time_ns), data)
+        self.counts[topic] += 1
+        now = time.monotonic()
+        if now >= self._next_flush:
+            self.flush()
+            self._next_flush = now + self.flush_period
+
+    def flush(self) -> None:
+        """Closes the open MCAP chunk and pushes it to disk, so that a killed recorder loses
+        at most what came after (rosbags 0.11 MCAP storage: ``close_chunk`` and ``bio``)."""
+        storage = self._writer.storage
+        if storage is None:
+            return
+        chunk = getattr(storage, 'chunk', None)
+        if chunk is not None and chunk.bio.tell():
+            storage.close_chunk()
+        storage.bio.flush()
+
+    def close(self) -> None:
+        if self._writer.storage is not None:
+            self._writer.close()

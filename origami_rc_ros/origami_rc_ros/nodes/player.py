@@ -1,0 +1,174 @@
+"""``player`` node: publishes a bag's topics back on DDS, so nodes run against a recording as
+they run against the simulator (or a real sheet).
+
+By default it replays what the simulator publishes (sensor crease angles, /clock, status,
+markers).  ``lockstep: true`` takes the simulator's place in the lockstep loop: sample k is
+published only once the k-th command has arrived on crease_position_controller/commands (a
+missing command for ``command_timeout`` s stops the node with exit 3) and the player reports
+its own SimulatorStatus (WAITING at step 0, RUNNING, DONE) instead of the recorded one, which
+would tell the loop a state the replay is not in.  Otherwise messages go
+out at ``rate`` x their recorded sim-time spacing (0: as fast as possible).  /clock is
+replayed from the bag, or generated from the log times when the bag has none.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import time
+
+import rclpy
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray, Header
+
+from origami_rc_interfaces.msg import SimulatorStatus
+
+from ..bag import BagReader
+from ..bag.errors import BagError
+from ..physics.errors import OrigamiError, ParameterError
+from .common import QOS_CLOCK, QOS_LOCKSTEP, QOS_STATUS, TOPICS, declare, run_node
+from .simulator import stamp, wait_for_subscribers
+
+__all__ = ['PlayerNode', 'main', 'from_bag_qos']
+
+SIMULATOR_TOPICS = [TOPICS['joint_states'], '/clock', TOPICS['status'], TOPICS['markers']]
+
+
+def from_bag_qos(profiles) -> QoSProfile | None:
+    """The first offered QoS profile of a bag topic as an rclpy profile (None if unknown):
+    its reliability and durability; history keep-last with the recorded depth, or 1000 when
+    the bag has none (DDS discovery does not carry it, so recordings say UNKNOWN/0)."""
+    for q in profiles:
+        try:
+            reliability = ReliabilityPolicy(q.reliability.value)
+            durability = DurabilityPolicy(q.durability.value)
+        except ValueError:
+            continue
+        if reliability not in (ReliabilityPolicy.RELIABLE, ReliabilityPolicy.BEST_EFFORT) or \
+                durability not in (DurabilityPolicy.VOLATILE, DurabilityPolicy.TRANSIENT_LOCAL):
+            continue
+        depth = q.depth if q.history.value == HistoryPolicy.KEEP_LAST.value and q.depth > 0 else 1000
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
+                          durability=durability)
+    return None
+
+
+def message_class(msgtype: str):
+    pkg, kind, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+class PlayerNode(Node):
+    def __init__(self) -> None:
+        super().__init__('player')
+        path = declare(self, 'bag', '', 'bag to replay', read_only=True, check=bool,
+                       allowed='an existing bag')
+        self.rate = declare(self, 'rate', 1.0, 'sim seconds per wall second (0: unpaced)',
+                            read_only=True, float_range=(0.0, 1000.0))
+        self.lockstep = declare(self, 'lockstep', False,
+                                'publish sample k only after the k-th command', read_only=True)
+        self.timeout = declare(self, 'command_timeout', 10.0, 'lockstep: wall s to wait',
+                               read_only=True, float_range=(1e-3, 600.0))
+        self.min_subscribers = declare(
+            self, 'min_subscribers', 0, 'wait for this many joint_states subscribers first',
+            read_only=True, int_range=(0, 1000))
+        wanted = declare(self, 'topics', list(SIMULATOR_TOPICS), 'topics to replay',
+                         read_only=True, check=lambda v: len(v) > 0, allowed='a non-empty list')
+        try:
+            self.reader = BagReader(path).__enter__()
+        except BagError as exc:
+            raise ParameterError('bag', path, str(exc)) from None
+        infos = {t.topic: t for t in self.reader.topics()}
+        missing = [t for t in wanted if t not in infos and t != '/clock']
+        if missing:
+            raise ParameterError('topics', missing, f'topics of the bag: {sorted(infos)}')
+        self.topics = [t for t in wanted if t in infos
+                       and not (self.lockstep and t == TOPICS['status'])]
+        self.pubs = {}
+        for t in self.topics:
+            qos = from_bag_qos(infos[t].offered_qos) or QOS_LOCKSTEP
+            self.pubs[t] = self.create_publisher(message_class(infos[t].msgtype), t, qos)
+        self.make_clock = '/clock' not in self.topics
+        self.pub_clock = self.create_publisher(Clock, '/clock', QOS_CLOCK) if self.make_clock else None
+        self.commands = 0
+        self.samples = 0
+        self.published = 0
+        if self.lockstep:
+            self.create_subscription(Float64MultiArray, TOPICS['commands'], self.on_command,
+                                     QOS_LOCKSTEP)
+            self.pub_status = self.create_publisher(SimulatorStatus, TOPICS['status'], QOS_STATUS)
+        self.get_logger().info(f'replaying {len(self.topics)} topics of {path} '
+                               + ('in lockstep' if self.lockstep else f'at rate {self.rate:g}'))
+
+    def on_command(self, msg: Float64MultiArray) -> None:
+        self.commands += 1
+
+    def publish_status(self, state: int, step: int, t: float = 0.0) -> None:
+        self.pub_status.publish(SimulatorStatus(header=Header(stamp=stamp(t)), step=step,
+                                                sim_time=t, state=state))
+
+    def wait_for_command(self) -> None:
+        deadline = time.monotonic() + self.timeout
+        while self.commands <= self.samples:
+            if time.monotonic() > deadline:
+                raise OrigamiError(f'player: no command for sample {self.samples} within '
+                                   f'{self.timeout:g} s')
+            rclpy.spin_once(self, timeout_sec=0.01)
+
+    def play(self) -> None:
+        if TOPICS['joint_states'] in self.pubs:
+            wait_for_subscribers(self, self.pubs[TOPICS['joint_states']], self.min_subscribers)
+        if self.lockstep:
+            self.publish_status(SimulatorStatus.WAITING, 0)
+        t0_bag = None
+        t0_wall = time.monotonic()
+        last_clock = -1
+        last_t = 0
+        for conn, t_ns, data in self.reader.raw(self.topics):
+            if t0_bag is None:
+                t0_bag = t_ns
+            if self.lockstep and conn.topic == TOPICS['joint_states']:
+                self.wait_for_command()
+                if self.samples == 0:
+                    self.publish_status(SimulatorStatus.RUNNING, 0)
+                self.samples += 1
+            elif not self.lockstep and self.rate > 0:
+                due = t0_wall + (t_ns - t0_bag) * 1e-9 / self.rate
+                while (now := time.monotonic()) < due:
+                    rclpy.spin_once(self, timeout_sec=min(0.01, due - now))
+            self.pubs[conn.topic].publish(data)       # the recorded CDR bytes, unchanged
+            last_t = t_ns
+            self.published += 1
+            if self.make_clock and t_ns > last_clock:
+                self.pub_clock.publish(Clock(clock=stamp(t_ns * 1e-9)))
+                last_clock = t_ns
+            if not rclpy.ok():
+                return
+        if self.lockstep and self.samples:      # the loop's answer to the last sample
+            deadline = time.monotonic() + min(self.timeout, 5.0)
+            while self.commands <= self.samples and time.monotonic() < deadline:
+                rclpy.spin_once(self, timeout_sec=0.01)
+        if self.lockstep:
+            self.publish_status(SimulatorStatus.DONE, self.samples, last_t * 1e-9)
+            self.pubs[TOPICS['status']] = self.pub_status
+        for pub in self.pubs.values():          # reliable data reaches every reader first
+            pub.wait_for_all_acked(Duration(seconds=5))
+        print(json.dumps({'published': self.published, 'samples': self.samples,
+                          'commands': self.commands}), flush=True)
+
+    def destroy_node(self) -> None:
+        if getattr(self, 'reader', None) is not None:
+            self.reader.__exit__(None, None, None)
+            self.reader = None
+        super().destroy_node()
+
+
+def main(args=None) -> int:
+    return run_node(PlayerNode, lambda node: node.play(), args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

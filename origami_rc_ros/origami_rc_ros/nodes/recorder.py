@@ -1,0 +1,157 @@
+"""``recorder`` node: writes the project's topics (or a subset) into a rosbag2 bag (MCAP).
+
+Subscriptions are raw (``raw=True``): the CDR bytes are written as received, with the message
+definitions of the project typestore, each topic's offered QoS profiles (asked from its
+publishers when the first message arrives) and sim-time log stamps (the message's own header
+stamp, else the latest /clock).  SIGINT or SIGTERM close the bag completely; after SIGKILL
+everything but the last ``flush_period_s`` stays on disk (``origami-rc bag recover``).
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+import time
+from functools import partial
+
+import rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rclpy.qos import QoSProfile
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from visualization_msgs.msg import MarkerArray
+
+from origami_rc_interfaces.msg import ReadoutOutput, SimulatorStatus, TaskScore, TeacherSignal
+
+from ..bag import BagWriter, header_stamp_ns
+from ..bag.errors import BagError
+from ..physics.errors import OrigamiError, ParameterError
+from .common import QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS, declare
+
+__all__ = ['RecorderNode', 'RECORDABLE', 'main', 'to_bag_qos']
+
+RECORDER_QUEUE = 100_000
+
+# topic -> (bag type name, message class, QoS the project's publishers offer)
+RECORDABLE = {
+    TOPICS['joint_states']: ('sensor_msgs/msg/JointState', JointState, QOS_LOCKSTEP),
+    TOPICS['commands']: ('std_msgs/msg/Float64MultiArray', Float64MultiArray, QOS_LOCKSTEP),
+    '/clock': ('rosgraph_msgs/msg/Clock', Clock, QOS_CLOCK),
+    TOPICS['status']: ('origami_rc_interfaces/msg/SimulatorStatus', SimulatorStatus, QOS_STATUS),
+    TOPICS['markers']: ('visualization_msgs/msg/MarkerArray', MarkerArray, QOS_MARKERS),
+    TOPICS['teacher']: ('origami_rc_interfaces/msg/TeacherSignal', TeacherSignal, QOS_LOCKSTEP),
+    TOPICS['readout']: ('origami_rc_interfaces/msg/ReadoutOutput', ReadoutOutput, QOS_LOCKSTEP),
+    TOPICS['score']: ('origami_rc_interfaces/msg/TaskScore', TaskScore, QOS_STATUS),
+}
+
+
+def _time(d) -> QosTime:
+    return QosTime(int(d.nanoseconds // 1_000_000_000), int(d.nanoseconds % 1_000_000_000))
+
+
+def to_bag_qos(q: QoSProfile) -> Qos:
+    """An rclpy QoS profile as rosbag2 metadata records it (DDS discovery does not carry
+    history and depth: publishers' profiles come as UNKNOWN/0, as ros2 bag records them)."""
+    return Qos(history=QosHistory(int(q.history)), depth=int(q.depth),
+               reliability=QosReliability(int(q.reliability)),
+               durability=QosDurability(int(q.durability)), deadline=_time(q.deadline),
+               lifespan=_time(q.lifespan), liveliness=QosLiveliness(int(q.liveliness)),
+               liveliness_lease_duration=_time(q.liveliness_lease_duration),
+               avoid_ros_namespace_conventions=bool(q.avoid_ros_namespace_conventions))
+
+
+class RecorderNode(Node):
+    def __init__(self) -> None:
+        super().__init__('recorder')
+        path = declare(self, 'path', '', 'bag folder to create (must not exist)', read_only=True,
+                       check=bool, allowed='a path that does not exist yet')
+        topics = declare(self, 'topics', list(RECORDABLE), 'topics to record', read_only=True,
+                         check=lambda v: len(v) > 0 and all(t in RECORDABLE for t in v),
+                         allowed='a non-empty subset of ' + ', '.join(RECORDABLE))
+        flush = declare(self, 'flush_period_s', 1.0,
+                        'wall seconds between flushes to disk (the most a SIGKILL loses)',
+                        read_only=True, float_range=(0.01, 60.0))
+        try:
+            self.bag = BagWriter(path, flush_period=flush)
+            self.bag.open()
+        except BagError as exc:
+            raise ParameterError('path', path, str(exc)) from None
+        self.clock_ns = 0
+        self.received = 0
+        for topic in topics:
+            msgtype, cls, qos = RECORDABLE[topic]
+            # the publisher's reliability and durability, a deep reader queue: bursts wait
+            # in the queue instead of being overwritten
+            sub_qos = QoSProfile(history=qos.history, depth=RECORDER_QUEUE,
+                                 reliability=qos.reliability, durability=qos.durability)
+            self.create_subscription(cls, topic, partial(self.on_message, topic, msgtype),
+                                     sub_qos, raw=True)
+        self.get_logger().info(f'recording {len(topics)} topics to {path}')
+        print(f'recording {path}', flush=True)
+
+    # -- callbacks (thin)
+    def on_message(self, topic: str, msgtype: str, data: bytes) -> None:
+        if not self.bag.has_topic(topic):
+            self.bag.add_topic(topic, msgtype, self.offered_qos(topic))
+        stamp = header_stamp_ns(msgtype, data)
+        if stamp is None:
+            stamp = self.clock_ns
+        elif topic == '/clock':
+            self.clock_ns = stamp
+        self.bag.write(topic, stamp, data)
+        self.received += 1
+
+    def offered_qos(self, topic: str) -> list[Qos]:
+        infos = self.get_publishers_info_by_topic(topic)
+        return [to_bag_qos(i.qos_profile) for i in infos] or [to_bag_qos(RECORDABLE[topic][2])]
+
+    def destroy_node(self) -> None:
+        if getattr(self, 'bag', None) is not None:
+            self.bag.close()
+            counts = ', '.join(f'{t} {n}' for t, n in self.bag.counts.items())
+            print(f'closed {self.bag.path}: {counts}', flush=True)
+            self.bag = None
+        super().destroy_node()
+
+
+def main(args=None) -> int:
+    """Spins on the events executor (rclpy's fast one) until SIGINT or SIGTERM, then takes
+    what is still queued before closing the bag.  Exit codes as run_node: 0, 2 bad parameter."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    node = None
+    code = 0
+    try:
+        node = RecorderNode()
+        executor = EventsExecutor()
+        executor.add_node(node)
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+        quiet_since, last = time.monotonic(), node.received
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() - quiet_since < 0.3 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+            if node.received != last:
+                quiet_since, last = time.monotonic(), node.received
+    except ParameterError as exc:
+        print(f'invalid parameter: {exc}', file=sys.stderr, flush=True)
+        code = 2
+    except OrigamiError as exc:
+        print(str(exc), file=sys.stderr, flush=True)
+        code = 3
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

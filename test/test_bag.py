@@ -1,0 +1,172 @@
+"""Bags without ROS processes: writing raw CDR through rosbags, reading back with both rosbags
+AnyReader and the mcap reader (mcap-ros2-support decoder), errors, recovery after a kill."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+from origami_rc_ros.bag import (BAG_VERSION, BagExistsError, BagIncompleteError, BagNotFoundError,
+                                BagReader, BagWriter, ForeignFileError, bag_arrays, export_bag,
+                                header_stamp_ns, project_typestore, recover_bag)
+from origami_rc_ros.bag.types import interface_msg_dir
+
+STORE = project_typestore()
+T = QosTime(0, 0)
+RELIABLE = Qos(QosHistory.KEEP_LAST, 1000, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL,
+               T, T, QosLiveliness.AUTOMATIC, T, False)
+
+
+def _stamp(t: float):
+    Time = STORE.types['builtin_interfaces/msg/Time']
+    sec = int(np.floor(t))
+    return Time(sec=sec, nanosec=int(round((t - sec) * 1e9)))
+
+
+def joint_state(k: int, dt: float = 1e-3) -> bytes:
+    JS = STORE.types['sensor_msgs/msg/JointState']
+    Header = STORE.types['std_msgs/msg/Header']
+    msg = JS(header=Header(stamp=_stamp((k + 0.5) * dt), frame_id=''),
+             name=['crease_000', 'crease_001'],
+             position=np.array([1.0 + 1e-3 * k, 2.0], dtype=np.float64),
+             velocity=np.array([0.5, -0.5], dtype=np.float64), effort=np.array([], dtype=np.float64))
+    return bytes(STORE.serialize_cdr(msg, 'sensor_msgs/msg/JointState'))
+
+
+def output(k: int, z, closed=True, dt: float = 1e-3) -> bytes:
+    RO = STORE.types['origami_rc_interfaces/msg/ReadoutOutput']
+    Header = STORE.types['std_msgs/msg/Header']
+    msg = RO(header=Header(stamp=_stamp((k + 0.5) * dt), frame_id=''), step=k,
+             output=np.asarray(z, dtype=np.float64), reference=np.array([], dtype=np.float64),
+             phase=float('nan'), closed_loop=closed)
+    return bytes(STORE.serialize_cdr(msg, 'origami_rc_interfaces/msg/ReadoutOutput'))
+
+
+def write_run(path: Path, n: int = 200) -> Path:
+    with BagWriter(path) as bag:
+        bag.add_topic('joint_states', 'sensor_msgs/msg/JointState', [RELIABLE])
+        bag.add_topic('origami/readout_output', 'origami_rc_interfaces/msg/ReadoutOutput', [RELIABLE])
+        for k in range(n):
+            bag.write('joint_states', header_stamp_ns('sensor_msgs/msg/JointState', joint_state(k)),
+                      joint_state(k))
+            bag.write('origami/readout_output', int((k + 0.5) * 1e6), output(k, [0.1 * k, -0.2 * k]))
+    return path
+
+
+def test_round_trip_rosbags_and_mcap_readers(tmp_path):
+    bag = write_run(tmp_path / 'run', n=200)
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['version'] == BAG_VERSION == 8 and meta['storage_identifier'] == 'mcap'
+    assert meta['message_count'] == 400
+    topics = {t['topic_metadata']['name']: t for t in meta['topics_with_message_count']}
+    assert 'reliability: 1' in topics['joint_states']['topic_metadata']['offered_qos_profiles']
+    # rosbags AnyReader, registering types from the definitions stored in the bag
+    with AnyReader([bag]) as reader:
+        seen = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+                if c.topic == 'origami/readout_output']
+    assert [m.step for m in seen] == list(range(200))
+    assert np.array_equal(seen[7].output, [0.7000000000000001, -1.4000000000000001])
+    # the mcap reader with the ROS 2 decoder
+    (mcap_file,) = bag.glob('*.mcap')
+    with mcap_file.open('rb') as fh:
+        decoded = [(ch.topic, m.log_time, d) for _, ch, m, d in
+                   make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
+    js = [d for t, _, d in decoded if t == 'joint_states']
+    assert len(js) == 200 and js[5].position[0] == 1.005 and js[5].name == ['crease_000', 'crease_001']
+    assert [lt for t, lt, _ in decoded if t == 'joint_states'][:2] == [500_000, 1_500_000]
+    # our reader: arrays and export
+    with BagReader(bag) as reader:
+        arrays = bag_arrays(reader)
+    assert arrays['crease_angles']['position'].shape == (200, 2)
+    assert np.array_equal(arrays['outputs']['step'], np.arange(200))
+    files = export_bag(bag, tmp_path / 'export')
+    assert {f.name for f in files} >= {'crease_angles.npz', 'crease_angles.csv', 'outputs.csv'}
+    header = (tmp_path / 'export' / 'crease_angles.csv').read_text().splitlines()[0]
+    assert header.startswith('t,position.crease_000,position.crease_001')
+
+
+def test_bag_types_hash_like_rosidl():
+    """The definitions written into bags hash (RIHS01) as the rosidl build hashed them."""
+    share = interface_msg_dir()
+    for f in sorted(share.glob('*.json')):
+        want = json.loads(f.read_text())['type_hashes'][0]['hash_string']
+        assert STORE.hash_rihs01(f'origami_rc_interfaces/msg/{f.stem}') == want, f.stem
+
+
+def test_bad_paths_give_clear_errors(tmp_path, cli):
+    with pytest.raises(BagNotFoundError, match='does not exist'):
+        BagReader(tmp_path / 'nothing')
+    text = tmp_path / 'notes.txt'
+    text.write_text('hello')
+    with pytest.raises(ForeignFileError, match='not an MCAP file'):
+        BagReader(text)
+    (tmp_path / 'empty').mkdir()
+    with pytest.raises(ForeignFileError, match='not a rosbag2 bag'):
+        BagReader(tmp_path / 'empty')
+    bag = write_run(tmp_path / 'run', n=50)
+    with pytest.raises(BagExistsError, match='exists'):
+        BagWriter(bag)
+    (mcap_file,) = bag.glob('*.mcap')
+    cut = tmp_path / 'cut.mcap'
+    cut.write_bytes(mcap_file.read_bytes()[:-200])
+    with pytest.raises(BagIncompleteError, match='bag recover'):
+        BagReader(cut)
+    for target, words in ((tmp_path / 'nothing', 'does not exist'), (text, 'not an MCAP file'),
+                          (cut, 'was not closed')):
+        code, out, err = cli(['bag', 'info', target])
+        assert code == 2 and words in err and 'Traceback' not in err, err
+
+
+def test_killed_writer_recovers_all_flushed_data(tmp_path):
+    """A writer that never closes (the state SIGKILL leaves): no metadata.yaml, no summary.
+    Everything flushed is recovered into a complete bag that both readers read."""
+    path = tmp_path / 'killed'
+    bag = BagWriter(path, flush_period=1e-6)      # flush at every write
+    bag.open()
+    bag.add_topic('joint_states', 'sensor_msgs/msg/JointState', [RELIABLE])
+    for k in range(300):
+        bag.write('joint_states', int((k + 0.5) * 1e6), joint_state(k))
+    snapshot = tmp_path / 'snapshot'
+    shutil.copytree(path, snapshot)               # what is on disk at the kill
+    bag.close()
+    with pytest.raises(BagIncompleteError):
+        BagReader(snapshot)
+    rep = recover_bag(snapshot)
+    assert rep['messages'] >= 299 and rep['topics'] == ['joint_states']
+    with AnyReader([Path(rep['output'])]) as reader:
+        steps = [round(reader.deserialize(raw, c.msgtype).position[0] * 1000 - 1000)
+                 for c, _, raw in reader.messages()]
+    assert steps == list(range(rep['messages']))
+    (rec_file,) = Path(rep['output']).glob('*.mcap')
+    with rec_file.open('rb') as fh:
+        n = sum(1 for _ in make_reader(fh, decoder_factories=[DecoderFactory()])
+                .iter_decoded_messages())
+    assert n == rep['messages']
+    assert snapshot.exists() and not (snapshot / 'metadata.yaml').exists()   # source untouched
+
+
+def test_bag_commands(tmp_path, cli):
+    bag = write_run(tmp_path / 'run', n=100)
+    code, out, err = cli(['bag', 'info', bag, '--json', tmp_path / 'info.json'])
+    assert code == 0 and 'joint_states' in out and '100' in out, err
+    info = json.loads((tmp_path / 'info.json').read_text())
+    assert {t['topic']: t['count'] for t in info['topics']} == {'joint_states': 100,
+                                                               'origami/readout_output': 100}
+    assert abs(info['duration_s'] - 0.099) < 1e-9
+    code, out, err = cli(['bag', 'plot', bag, '--out', tmp_path / 'run.png'])
+    assert code == 0 and (tmp_path / 'run.png').stat().st_size > 10_000, err
+    code, out, err = cli(['bag', 'export', bag, '--out-dir', tmp_path / 'x', '--no-csv'])
+    assert code == 0 and not list((tmp_path / 'x').glob('*.csv'))
+    code, out, err = cli(['bag', 'recover', bag, '--out', tmp_path / 'copy'])
+    assert code == 0 and 'recovered 200 messages' in out, err
+    code, out, err = cli(['bag', 'recover', bag, '--out', tmp_path / 'copy'])
+    assert code == 2 and 'exists' in err

@@ -1,0 +1,145 @@
+"""Recording and replay over real DDS, in separate processes (isolated domain, localhost):
+a recorded run replayed into a fresh readout gives the same weights and outputs bit for bit;
+SIGTERM leaves a complete bag, SIGKILL everything but the last second; the player paces."""
+
+from __future__ import annotations
+
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+pytest.importorskip('origami_rc_interfaces.msg')
+
+from mcap.reader import make_reader  # noqa: E402
+from mcap_ros2.decoder import DecoderFactory  # noqa: E402
+from rosbags.highlevel import AnyReader  # noqa: E402
+
+from origami_rc_ros.bag import BagIncompleteError, BagReader, recover_bag  # noqa: E402
+from origami_rc_ros.nodes.bringup import bringup, ros_env, stop  # noqa: E402
+from test_nodes import _listen, next_domain, node  # noqa: E402
+
+SPANS = {'train': 12.0, 'washout': 2.0, 'fit': 8.0, 'closed_loop': 3.0}
+
+
+def _mcap_count(bag: Path, topic: str) -> int:
+    (f,) = bag.glob('*.mcap')
+    with f.open('rb') as fh:
+        return sum(1 for _ in make_reader(fh, decoder_factories=[DecoderFactory()])
+                   .iter_decoded_messages(topics=[topic]))
+
+
+def test_replayed_run_reproduces_weights_and_outputs(tmp_path):
+    """Van der Pol (5x5, short spans) recorded to MCAP; the bag replayed in lockstep in the
+    simulator's place into a fresh readout and task node: the solved weights and every
+    closed-loop output equal the recorded ones bit for bit."""
+    design = tmp_path / 'small.yaml'
+    design.write_text('geometry: {n: 5, m: 5}\n')
+    bag = tmp_path / 'run_bag'
+    first = bringup('van_der_pol', tmp_path / 'recorded', str(design), timeout=600,
+                    domain_id=next_domain(), overrides=SPANS, record=bag)
+    assert all(c == 0 for c in first['exit_codes'].values()), first['exit_codes']
+    steps = 15000
+    with AnyReader([bag]) as reader:      # rosbags, types from the definitions in the bag
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        outs = {}
+        for c, _, raw in reader.messages([c for c in reader.connections
+                                          if c.topic == 'origami/readout_output']):
+            m = reader.deserialize(raw, c.msgtype)
+            outs[int(m.step)] = (np.array(m.output), bool(m.closed_loop))
+    assert counts['joint_states'] == steps and counts['crease_position_controller/commands'] >= steps
+    assert counts['origami/task_score'] == 1 and counts['origami/teacher'] > steps
+    assert _mcap_count(bag, 'joint_states') == steps          # mcap + mcap-ros2-support
+    closed = [k for k in sorted(outs) if outs[k][1] and k >= 12000]     # the scored span
+    assert closed == list(range(12000, 15000))
+
+    second = bringup('van_der_pol', tmp_path / 'replayed', str(design), timeout=600,
+                     domain_id=next_domain(), overrides=SPANS, replay=bag)
+    assert all(c == 0 for c in second['exit_codes'].values()), second['exit_codes']
+    w1 = np.load(first['files']['readout'], allow_pickle=False)['weights']
+    w2 = np.load(second['files']['readout'], allow_pickle=False)['weights']
+    assert np.array_equal(w1, w2)                                   # bit for bit
+    with np.load(second['files']['closed_loop'], allow_pickle=False) as d:
+        replayed = d['output']
+    recorded = np.stack([outs[k][0] for k in closed])
+    assert np.array_equal(replayed, recorded)
+    assert second['score']['mse'] == first['score']['mse']
+
+
+def test_sigterm_complete_bag_sigkill_loses_at_most_the_last_second(tmp_path):
+    from rosgraph_msgs.msg import Clock
+    from origami_rc_ros.nodes.common import QOS_CLOCK
+    design = tmp_path / 'small.yaml'
+    design.write_text('geometry: {n: 4, m: 4}\n')
+    domain = next_domain()
+    env = ros_env(domain)
+    sim = node('simulator', None, env, '-p', f'design_file:={design}', '-p', 'mode:=free',
+               '-p', 'real_time_factor:=1.0')
+    term_bag, kill_bag = tmp_path / 'term', tmp_path / 'kill'
+    rec_term = node('recorder', None, env, '-p', f'path:={term_bag}')
+    rec_kill = node('recorder', None, env, '-p', f'path:={kill_bag}')
+    try:
+        t0 = time.monotonic()
+        clocks = _listen(domain, Clock, '/clock', QOS_CLOCK, lambda g: time.monotonic() - t0 > 4.0)
+        rec_kill.kill()                                  # SIGKILL: no goodbye
+        t_kill = clocks[-1].clock.sec + clocks[-1].clock.nanosec * 1e-9
+        rec_term.send_signal(signal.SIGTERM)
+        out, _ = rec_term.communicate(timeout=60)
+        rec_kill.wait(timeout=10)
+    finally:
+        stop({'simulator': sim, 'recorder_term': rec_term, 'recorder_kill': rec_kill})
+    assert rec_term.returncode == 0, out
+    assert 'closed' in out
+    with BagReader(term_bag) as reader:                  # complete, as is
+        stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+                  for _, _, m in reader.messages(['joint_states'])]
+    k = np.round(np.array(stamps) / 1e-3 - 0.5).astype(int)
+    assert len(k) > 1000 and np.all(np.diff(k) == 1)     # every sample, in order
+    with pytest.raises(BagIncompleteError):
+        BagReader(kill_bag)
+    rep = recover_bag(kill_bag)
+    assert rep['last_log_time_ns'] * 1e-9 > t_kill - 1.5, (rep, t_kill)
+    with AnyReader([Path(rep['output'])]) as reader:
+        n_js = sum(c.msgcount for c in reader.connections if c.topic == 'joint_states')
+    assert n_js > 500 and _mcap_count(Path(rep['output']), 'joint_states') == n_js
+
+
+def test_player_paces_at_the_rate_factor(tmp_path):
+    """A recorded free run replayed at 4x: every sample in order, no faster than 4x."""
+    from sensor_msgs.msg import JointState
+    from origami_rc_ros.nodes.common import QOS_LOCKSTEP
+    design = tmp_path / 'small.yaml'
+    design.write_text('geometry: {n: 4, m: 4}\n')
+    domain = next_domain()
+    env = ros_env(domain)
+    bag = tmp_path / 'free'
+    sim = node('simulator', None, env, '-p', f'design_file:={design}', '-p', 'mode:=free',
+               '-p', 'real_time_factor:=1.0', '-p', 'max_steps:=1500')
+    rec = node('recorder', None, env, '-p', f'path:={bag}', '-p', "topics:=['joint_states']")
+    sim.wait(timeout=120)
+    time.sleep(1.0)
+    stop({'recorder': rec})
+    with BagReader(bag) as reader:
+        n = reader.topics()[0].count
+        span = (reader.end_ns - reader.start_ns) * 1e-9
+    assert n == 1500
+    domain = next_domain()
+    env = ros_env(domain)
+    player = node('player', None, env, '-p', f'bag:={bag}', '-p', 'rate:=4.0',
+                  '-p', "topics:=['joint_states']", '-p', 'min_subscribers:=1')
+    t0 = [None]
+
+    def until(got):
+        if got and t0[0] is None:
+            t0[0] = time.monotonic()
+        return len(got) >= n
+    got = _listen(domain, JointState, 'joint_states', QOS_LOCKSTEP, until)
+    wall = time.monotonic() - t0[0]
+    player.wait(timeout=60)
+    assert player.returncode == 0
+    stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in got])
+    assert np.all(np.diff(stamps) > 0)
+    assert wall > 0.8 * span / 4.0, (wall, span)
