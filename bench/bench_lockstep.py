@@ -1,6 +1,6 @@
 """Lockstep closed loop over DDS (issue 4): simulator and readout nodes as processes.
 
-    python bench/bench_lockstep.py [--size 9] [--seconds 20] [--out docs/bench_lockstep.json]
+    python bench/bench_lockstep.py [--seconds 20] [--rounds 2] [--out docs/bench_lockstep.json]
 
 The readout runs the closed loop from weights trained in process (quick quadratic task); a
 probe node in this process only listens to joint_states and records the wall-clock arrival of
@@ -28,24 +28,53 @@ from origami_rc_ros.nodes.bringup import node_parameters, ros_env, stop, write_p
 from origami_rc_ros.reservoir.tasks import default_settings, pattern_generation  # noqa: E402
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument('--seconds', type=float, default=20.0, help='wall seconds measured')
-    ap.add_argument('--out', default=None)
-    args = ap.parse_args()
-    tmp = Path(tempfile.mkdtemp(prefix='bench_lockstep_'))
-    trained = pattern_generation('quadratic', settings=default_settings('quadratic', quick=True))
-    weights = trained.readout.save(tmp / 'w.npz')
-    params = node_parameters('quadratic', quick=True)
-    params['simulator']['ros__parameters'].update({'max_steps': 0, 'marker_period': 0.0})
-    params['readout']['ros__parameters'].update({'weights_file': str(weights), 'use_teacher': False})
-    pfile = write_parameters(tmp / 'p.yaml', params)
-    domain = 150 + os.getpid() % 80
+# a do-nothing raw subscriber of the same topics with the same QoS and priority as the
+# recorder: separates the cost of one more DDS reader from the cost of writing the bag
+LISTENER = """
+import os, rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.qos import QoSProfile
+from origami_rc_ros.nodes.recorder import RECORDABLE, RECORDER_QUEUE, lower_priority
+lower_priority()
+rclpy.init()
+n = rclpy.create_node('bench_listener')
+for topic, (_, cls, q) in RECORDABLE.items():
+    n.create_subscription(cls, topic, lambda data: None, QoSProfile(history=q.history,
+        depth=RECORDER_QUEUE, reliability=q.reliability, durability=q.durability), raw=True)
+ex = EventsExecutor(); ex.add_node(n)
+try:
+    while rclpy.ok():          # spun as the recorder spins
+        ex.spin_once(timeout_sec=0.1)
+except BaseException:
+    pass
+"""
+
+
+def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int) -> dict:
+    """One lockstep run of simulator and readout; ``mode`` 'recording' adds a recorder of every
+    project topic, 'listener' a subscriber of the same topics that does nothing; a probe
+    times the arrival of every sample."""
+    record = mode == 'recording'
+
+    domain = 150 + (os.getpid() + run) % 80
     env = ros_env(domain)
-    procs = {n: subprocess.Popen([sys.executable, '-m', f'origami_rc_ros.nodes.{n}', '--ros-args',
-                                  '--params-file', str(pfile)], env=env, cwd=ROOT,
-                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-             for n in ('simulator', 'readout')}
+    names = ['simulator', 'readout']
+    extra = {}
+    if record:
+        names.insert(0, 'recorder')
+        extra['recorder'] = ['-p', f'path:={tmp / f"bag{run}"}']
+    procs = {}
+    for n in names:
+        procs[n] = subprocess.Popen([sys.executable, '-m', f'origami_rc_ros.nodes.{n}', '--ros-args',
+                                     '--params-file', str(pfile)] + extra.get(n, []), env=env,
+                                    cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        if n == 'recorder':
+            while not (tmp / f'bag{run}').exists():
+                time.sleep(0.05)
+    if mode == 'listener':
+        procs['listener'] = subprocess.Popen([sys.executable, '-c', LISTENER], env=env, cwd=ROOT,
+                                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(2.0)
     os.environ.update({'ROS_DOMAIN_ID': str(domain), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
     import rclpy
     from sensor_msgs.msg import JointState
@@ -61,23 +90,67 @@ def main() -> None:
         while time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.05)
             if arrivals and t_end is None:
-                t_end = time.monotonic() + 2.0 + args.seconds     # 2 s warm-up
+                t_end = time.monotonic() + 2.0 + seconds     # 2 s warm-up
             if t_end is not None and time.monotonic() > t_end:
                 break
         node.destroy_node()
     finally:
         rclpy.try_shutdown()
-        stop(procs)
+        stop({k: p for k, p in procs.items() if k != 'recorder'})
+        if 'recorder' in procs:
+            stop({'recorder': procs['recorder']})
     a = np.array(arrivals)
     a = a[a > a[0] + 2.0]
     dt = np.diff(a)
-    out = {'command': 'python bench/bench_lockstep.py', 'sheet': '9x9', 'sensors': 112,
-           'commanded_creases': len(params['simulator']['ros__parameters']['command_joints']),
-           'steps_measured': int(len(dt)), 'steps_per_s': float(len(dt) / (a[-1] - a[0])),
+    res = {'mode': mode, 'steps_measured': int(len(dt)),
+           'steps_per_s': float(len(dt) / (a[-1] - a[0])),
            'round_trip_median_ms': float(np.median(dt) * 1e3),
            'round_trip_p99_ms': float(np.percentile(dt, 99) * 1e3),
            'round_trip_max_ms': float(dt.max() * 1e3)}
-    print(json.dumps(out, indent=2))
+    if record:
+        from origami_rc_ros.bag import BagReader
+        with BagReader(tmp / f'bag{run}') as reader:
+            res['recorded_messages'] = reader.message_count
+            res['recorded_joint_states'] = sum(t.count for t in reader.topics()
+                                               if t.topic == 'joint_states')
+    return res
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument('--seconds', type=float, default=20.0, help='wall seconds measured per run')
+    ap.add_argument('--rounds', type=int, default=2, help='pairs of runs without / with recording')
+    ap.add_argument('--out', default=None)
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix='bench_lockstep_'))
+    trained = pattern_generation('quadratic', settings=default_settings('quadratic', quick=True))
+    weights = trained.readout.save(tmp / 'w.npz')
+    params = node_parameters('quadratic', quick=True)
+    params['simulator']['ros__parameters'].update({'max_steps': 0, 'marker_period': 0.0})
+    params['readout']['ros__parameters'].update({'weights_file': str(weights), 'use_teacher': False})
+    pfile = write_parameters(tmp / 'p.yaml', params)
+    runs = []
+    for r in range(args.rounds):        # interleaved, so machine noise hits all alike
+        for mode in ('plain', 'listener', 'recording'):
+            runs.append(measure(tmp, pfile, args.seconds, mode, len(runs)))
+            print(json.dumps(runs[-1]), flush=True)
+
+    def med(mode: str, key: str) -> float:
+        return float(np.median([x[key] for x in runs if x['mode'] == mode]))
+    out = {'command': 'python bench/bench_lockstep.py', 'sheet': '9x9', 'sensors': 112,
+           'commanded_creases': len(params['simulator']['ros__parameters']['command_joints']),
+           'seconds_per_run': args.seconds, 'runs': runs,
+           'steps_per_s': med('plain', 'steps_per_s'),
+           'round_trip_median_ms': med('plain', 'round_trip_median_ms'),
+           'round_trip_p99_ms': med('plain', 'round_trip_p99_ms'),
+           'listener_steps_per_s': med('listener', 'steps_per_s'),
+           'recording_steps_per_s': med('recording', 'steps_per_s'),
+           'recording_round_trip_median_ms': med('recording', 'round_trip_median_ms'),
+           'recording_round_trip_p99_ms': med('recording', 'round_trip_p99_ms'),
+           'rate_ratio_listener_over_plain': med('listener', 'steps_per_s') / med('plain', 'steps_per_s'),
+           'rate_ratio_recording_over_plain': med('recording', 'steps_per_s') / med('plain', 'steps_per_s'),
+           'rate_ratio_recording_over_listener': med('recording', 'steps_per_s') / med('listener', 'steps_per_s')}
+    print(json.dumps({k: v for k, v in out.items() if k != 'runs'}, indent=2))
     if args.out:
         Path(args.out).write_text(json.dumps(out, indent=2) + '\n')
 

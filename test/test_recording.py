@@ -143,3 +143,19 @@ def test_player_paces_at_the_rate_factor(tmp_path):
     stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in got])
     assert np.all(np.diff(stamps) > 0)
     assert wall > 0.8 * span / 4.0, (wall, span)
+
+
+def test_bad_bag_parameters_stop_nodes_with_message(tmp_path):
+    env = ros_env(next_domain())
+    (tmp_path / 'exists').mkdir()
+    foreign = tmp_path / 'foreign.mcap'
+    foreign.write_text('not a bag')
+    for name, args, words in (('player', ['-p', f'bag:={tmp_path / "missing"}'], 'does not exist'),
+                              ('player', ['-p', f'bag:={foreign}'], 'not an MCAP file'),
+                              ('recorder', ['-p', f'path:={tmp_path / "exists"}'], 'exists'),
+                              ('recorder', ['-p', f'path:={tmp_path / "new"}', '-p',
+                                            "topics:=['chatter']"], 'topics')):
+        p = node(name, None, env, *args)
+        out, _ = p.communicate(timeout=60)
+        assert p.returncode == 2, out
+        assert 'invalid parameter' in out and words in out and 'Traceback' not in out, out

@@ -9,6 +9,7 @@ everything but the last ``flush_period_s`` stays on disk (``origami-rc bag recov
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
@@ -119,9 +120,20 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
+def lower_priority() -> None:
+    """The recorder runs only on CPU time the control loop leaves (SCHED_IDLE, else nice 19),
+    catching up from its queue.  Set before rclpy starts the DDS threads, which inherit it
+    (Linux applies both per thread)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):
+        os.nice(19)
+
+
 def main(args=None) -> int:
     """Spins on the events executor (rclpy's fast one) until SIGINT or SIGTERM, then takes
     what is still queued before closing the bag.  Exit codes as run_node: 0, 2 bad parameter."""
+    lower_priority()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

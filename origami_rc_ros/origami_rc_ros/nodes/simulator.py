@@ -26,6 +26,7 @@ from collections import deque
 
 import numpy as np
 import rclpy
+from rclpy.duration import Duration
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
 from rclpy.node import Node
@@ -253,6 +254,12 @@ class SimulatorNode(Node):
         self.status_state = SimulatorStatus.DONE
         if rclpy.ok():          # after SIGINT the context is already shut down
             self.publish_status()
+            # the last samples must reach every reader before the process (and its DDS
+            # writer) goes away
+            for pub in (self.pub_states, self.pub_status):
+                if not pub.wait_for_all_acked(Duration(seconds=10)):
+                    self.get_logger().warn(f'{pub.topic_name}: not every reader acknowledged '
+                                           'the last messages within 10 s')
 
     # -- messages
     def publish_status(self) -> None:

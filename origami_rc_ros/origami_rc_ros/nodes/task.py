@@ -112,10 +112,14 @@ class TaskNode(Node):
         self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
         self.solver = self.create_client(SolveReadout, TOPICS['solve'])
         self.sent0 = False
+        self.done_timer = None
         self.next_signal = 0
 
     # -- callbacks
     def on_status(self, msg: SimulatorStatus) -> None:
+        if msg.state == SimulatorStatus.DONE and self.done_timer is None:
+            # every sample has been sent: outputs still missing after 10 s will not come
+            self.done_timer = self.create_timer(10.0, self.on_outputs_missing)
         if not self.sent0 and msg.state == SimulatorStatus.WAITING and msg.step == 0 \
                 and self.task != 'stability':
             if getattr(self, 'start_timer', None) is None:
@@ -157,6 +161,10 @@ class TaskNode(Node):
             self.outputs[k] = np.array(msg.output, dtype=float)
             if len(self.outputs) == self.m:
                 self.finish()
+
+    def on_outputs_missing(self) -> None:
+        raise OrigamiError(f'task: the simulator is done but {self.m - len(self.outputs)} of '
+                           f'{self.m} scored readout outputs never arrived')
 
     # -- logic
     def phase(self, j: int) -> int:
