@@ -215,10 +215,12 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
             time.sleep(0.2)
         out = procs['task'].stdout.read()
     finally:
-        # the simulator (player) ends by itself after its last step; the readout is stopped by
-        # SIGINT; the recorder last, so that it has everything
+        # the simulator (player) ends by itself after its last step, the readout on the final
+        # score, each once its last messages are acknowledged (SIGINT, SIGTERM, SIGKILL only if
+        # they linger); the recorder last, so that it has everything
         codes = stop({first_node: procs[first_node]}, natural=10.0) if first_node in procs else {}
-        codes.update(stop({k: p for k, p in procs.items() if k not in (first_node, 'recorder')}))
+        codes.update(stop({k: p for k, p in procs.items() if k not in (first_node, 'recorder')},
+                          natural=15.0))
         if 'recorder' in procs:
             time.sleep(0.5)
             codes.update(stop({'recorder': procs['recorder']}))

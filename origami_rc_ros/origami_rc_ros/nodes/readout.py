@@ -18,11 +18,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from origami_rc_interfaces.msg import ReadoutOutput, SimulatorStatus, TeacherSignal
+from origami_rc_interfaces.msg import ReadoutOutput, SimulatorStatus, TaskScore, TeacherSignal
 from origami_rc_interfaces.srv import SolveReadout
 
 from ..config import load_config
@@ -32,7 +33,7 @@ from ..physics.model import build_model
 from ..reservoir.layout import draw_layout
 from ..reservoir.loop import Reservoir
 from ..reservoir.readout import Readout, fit_readout, mse
-from .common import QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_name, declare, run_node
+from .common import QOS_LOCKSTEP, QOS_STATUS, TOPICS, RunFinished, crease_name, declare, run_node
 from .simulator import stamp
 
 __all__ = ['ReadoutNode', 'main']
@@ -117,6 +118,7 @@ class ReadoutNode(Node):
         self.create_subscription(TeacherSignal, TOPICS['teacher'], self.on_teacher, QOS_LOCKSTEP)
         self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
         self.create_service(SolveReadout, TOPICS['solve'], self.on_solve)
+        self.create_subscription(TaskScore, TOPICS['score'], self.on_score, QOS_STATUS)
         self.get_logger().info(
             f'{len(self.layout.feedback_ids)} feedback, {len(self.layout.input_ids)} input, '
             f'{len(self.layout.sensor_ids)} sensor creases; '
@@ -135,6 +137,14 @@ class ReadoutNode(Node):
         self.started = True
         self.destroy_timer(self.start_timer)
         self.try_command()
+
+    def on_score(self, msg: TaskScore) -> None:
+        """The task's final score ends the run: the node exits once its commands and outputs
+        are acknowledged by every reader (a recorder among them)."""
+        if msg.final:
+            for pub in (self.pub_cmd, self.pub_out):
+                pub.wait_for_all_acked(Duration(seconds=10))
+            raise RunFinished()
 
     def on_teacher(self, msg: TeacherSignal) -> None:
         self.teacher[int(msg.step)] = msg

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -226,6 +227,8 @@ class TaskNode(Node):
                      target=self.target[span], output=z, mse=per)
         print(json.dumps({'task': self.task, 'mse': per.tolist(), 'mse_combined': msg.mse_combined,
                           'steps_scored': len(steps), **extra}), flush=True)
+        for pub in (self.pub_score, self.pub_teacher):   # delivered before the process ends
+            pub.wait_for_all_acked(Duration(seconds=10))
         raise RunFinished()
 
     def scenario_score(self, z: np.ndarray) -> dict:
