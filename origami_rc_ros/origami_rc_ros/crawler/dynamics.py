@@ -1,0 +1,152 @@
+"""Compiled crawler loop: the sheet's drift-kick-drift step plus ground contact and anchors,
+with the feedback creases driven by the teacher (training) or the readout (closed loop).
+
+The step mirrors physics.kernels.dkd_step (same force kernel, same midpoint sampling); it is a
+separate function so that the sheet kernels, which the bit-for-bit tests pin, stay untouched.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..physics import kernels
+from ..reservoir.loop import feedback_rest_angles, readout_output
+
+__all__ = ['crawl_loop', 'fold_measure']
+
+
+@njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
+def _ground_forces(x, vm, f, stick, k_g, c_g, mu, k_t, c_t):
+    """Penalty contact below z = 0, and elasto-plastic Coulomb friction: a node in contact is
+    tied to a stick point by a tangential spring k_t (damper c_t); where the spring force
+    would exceed mu F_n the stick point slides along, so the node slips at |F_t| = mu F_n.
+    Unlike velocity-regularised friction this holds a static load without creep."""
+    for a in range(x.shape[0]):
+        depth = -x[a, 2]
+        fn = k_g * depth - c_g * vm[a, 2] if depth > 0.0 else 0.0
+        if fn <= 0.0:
+            stick[a, 0] = x[a, 0]        # not in contact: the stick point follows the node
+            stick[a, 1] = x[a, 1]
+            continue
+        f[a, 2] += fn
+        dx = x[a, 0] - stick[a, 0]
+        dy = x[a, 1] - stick[a, 1]
+        limit = mu * fn / k_t
+        d = math.sqrt(dx * dx + dy * dy)
+        if d > limit:                     # slip: drag the stick point behind the node
+            scale = limit / d
+            dx *= scale
+            dy *= scale
+            stick[a, 0] = x[a, 0] - dx
+            stick[a, 1] = x[a, 1] - dy
+        f[a, 0] -= k_t * dx + c_t * vm[a, 0]
+        f[a, 1] -= k_t * dy + c_t * vm[a, 1]
+
+
+@njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
+def fold_measure(phi, rest, creases):
+    """Mean over the row's creases (ids, -1 padded) of |phi - pi| - |rest - pi|."""
+    s = 0.0
+    n = 0
+    for c in creases:
+        if c < 0:
+            continue
+        s += abs(phi[c] - math.pi) - abs(rest[c] - math.pi)
+        n += 1
+    return s / n if n else 0.0
+
+
+@njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
+def crawl_loop(x, v, acc, n_steps, dt, mass, gravity, bar_nodes, bar_l0, bar_ea, bar_mass, zeta,
+               hinge_nodes, hinge_k, rest_angles, energy_consistent, phi0,
+               fb_ids, fb_base, fb_w, fb_group, fb_gain, z_drive, closed, weights, sensor_ids,
+               z_prev, anchor_nodes, anchor_creases, anchor_ref, band, anchored, use_anchors,
+               stick, k_g, c_g, mu, k_t, c_t, rec_phi, rec_z, rec_anchor, rec_centroid, rec_x, x_every,
+               strain_limit, wrap_margin):
+    """n_steps of the crawler.  Feedback crease k gets phi0 + fb_gain[s, k] W_fb tanh(z) with
+    z = z_drive[s] (teacher forcing: the teacher of step s, already delayed) or, when
+    ``closed``, the readout output of the previous step (z_prev, updated in place).  Records
+    the sensor angles and readout outputs sampled mid-step, the anchor states and the body
+    centroid after each step; ``anchored`` (n_anchors,) is the anchor state, updated in place
+    from the mid-step fold measures against ``anchor_ref`` (the fold angles of the robot settled
+    on the ground); it takes effect at the next step.  ``stick`` (n, 2): friction stick points."""
+    n = x.shape[0]
+    n_out = z_drive.shape[1]
+    f = np.empty((n, 3))
+    vm = np.empty((n, 3))
+    phi = np.empty(hinge_nodes.shape[0])
+    rate = np.empty(0)
+    fb_rest = np.empty(fb_ids.shape[0])
+    gains = np.empty(fb_ids.shape[0])
+    inv = np.empty(n)
+    z = np.empty(n_out)
+    for s in range(n_steps):
+        zc = z_prev if closed else z_drive[s]
+        feedback_rest_angles(fb_base, fb_w, fb_group, zc, fb_rest)
+        for k in range(fb_ids.shape[0]):
+            gains[k] = fb_gain[s, k]
+            rest_angles[fb_ids[k]] = fb_base[k] + gains[k] * (fb_rest[k] - fb_base[k])
+        for a in range(n):
+            inv[a] = 1.0 / mass[a]
+        for g in range(anchor_nodes.shape[0]):
+            if anchored[g]:
+                for a in anchor_nodes[g]:
+                    inv[a] = 0.0
+        # drift-kick-drift as kernels.dkd_step, with the ground force added
+        h = 0.5 * dt
+        for a in range(n):
+            if inv[a] == 0.0:
+                for c in range(3):
+                    v[a, c] = 0.0
+            for c in range(3):
+                x[a, c] += h * v[a, c]
+                vm[a, c] = v[a, c] + h * acc[a, c]
+                f[a, c] = mass[a] * gravity[c]
+        stats = kernels.add_element_forces(x, vm, True, bar_nodes, bar_l0, bar_ea, bar_mass, zeta,
+                                           hinge_nodes, hinge_k, rest_angles, energy_consistent,
+                                           f, phi, rate, False)
+        _ground_forces(x, vm, f, stick, k_g, c_g, mu, k_t, c_t)
+        tot = stats[0] + stats[1]
+        cx = 0.0
+        cy = 0.0
+        cz = 0.0
+        for a in range(n):
+            for c in range(3):
+                acc[a, c] = f[a, c] * inv[a]
+                v[a, c] += dt * acc[a, c]
+                x[a, c] += h * v[a, c]
+                tot += v[a, c]
+            cx += x[a, 0]
+            cy += x[a, 1]
+            cz += x[a, 2]
+        if not math.isfinite(tot):
+            return kernels.STATUS_NONFINITE, s
+        if stats[0] > strain_limit:
+            return kernels.STATUS_STRAIN, s
+        if stats[1] < wrap_margin:
+            return kernels.STATUS_WRAP, s
+        for i in range(sensor_ids.shape[0]):
+            rec_phi[s, i] = phi[sensor_ids[i]]
+        if closed:
+            readout_output(weights, rec_phi[s], z)
+            for j in range(n_out):
+                z_prev[j] = z[j]
+                rec_z[s, j] = z[j]
+        if use_anchors:
+            for g in range(anchor_nodes.shape[0]):
+                e = fold_measure(phi, anchor_ref, anchor_creases[g])
+                if anchored[g] and e < -band:
+                    anchored[g] = False
+                elif not anchored[g] and e > band:
+                    anchored[g] = True
+        for g in range(anchor_nodes.shape[0]):
+            rec_anchor[s, g] = anchored[g]
+        rec_centroid[s, 0] = cx / n
+        rec_centroid[s, 1] = cy / n
+        rec_centroid[s, 2] = cz / n
+        if x_every > 0 and (s + 1) % x_every == 0:
+            rec_x[(s + 1) // x_every - 1] = x
+    return kernels.STATUS_OK, n_steps
