@@ -53,6 +53,7 @@ def test_replayed_run_reproduces_weights_and_outputs(tmp_path):
     assert counts['joint_states'] == steps and counts['crease_position_controller/commands'] >= steps
     assert counts['origami/task_score'] == 1 and counts['origami/teacher'] > steps
     assert _mcap_count(bag, 'joint_states') == steps          # mcap + mcap-ros2-support
+    assert sorted(outs) == list(range(10000, 15000))    # every output after the fit span
     closed = [k for k in sorted(outs) if outs[k][1] and k >= 12000]     # the scored span
     assert closed == list(range(12000, 15000))
 

@@ -38,6 +38,8 @@ from .simulator import stamp
 
 __all__ = ['ReadoutNode', 'main']
 
+OUTPUT_BURST = 500
+
 
 class ReadoutNode(Node):
     def __init__(self) -> None:
@@ -184,9 +186,14 @@ class ReadoutNode(Node):
         response.success = True
         response.message = 'readout solved; closed loop from the next command on'
         self.z_last = self.res.output(self.weights, self.samples[self.last_k])
-        for k in sorted(kk for kk in self.samples if kk >= w1):   # open loop: samples that
+        # open loop: the samples that came before the solve, in bursts no longer than the
+        # topic's history (QoS depth 1000), each acknowledged before the next, so that a slow
+        # reader (a recorder) loses none of them
+        for i, k in enumerate(sorted(kk for kk in self.samples if kk >= w1)):
+            if i and i % OUTPUT_BURST == 0:
+                self.pub_out.wait_for_all_acked(Duration(seconds=5))
             self.publish_output(k, self.res.output(self.weights, self.samples[k]) * self.scale,
-                                False)                               # came before the solve
+                                False)
         self.samples.clear()      # training data is not needed (nor kept) after the solve
         self.targets.clear()
         if self.weights_out:
