@@ -50,11 +50,13 @@ except BaseException:
 """
 
 
-def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int) -> dict:
+def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int,
+            bag_dir: Path | None = None) -> dict:
     """One lockstep run of simulator and readout; ``mode`` 'recording' adds a recorder of every
     project topic, 'listener' a subscriber of the same topics that does nothing; a probe
     times the arrival of every sample."""
     record = mode == 'recording'
+    bag = (bag_dir or tmp) / f'bag{run}'
 
     domain = 150 + (os.getpid() + run) % 80
     env = ros_env(domain)
@@ -62,14 +64,14 @@ def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int) -> dict
     extra = {}
     if record:
         names.insert(0, 'recorder')
-        extra['recorder'] = ['-p', f'path:={tmp / f"bag{run}"}']
+        extra['recorder'] = ['-p', f'path:={bag}']
     procs = {}
     for n in names:
         procs[n] = subprocess.Popen([sys.executable, '-m', f'origami_rc_ros.nodes.{n}', '--ros-args',
                                      '--params-file', str(pfile)] + extra.get(n, []), env=env,
                                     cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         if n == 'recorder':
-            while not (tmp / f'bag{run}').exists():
+            while not bag.exists():
                 time.sleep(0.05)
     if mode == 'listener':
         procs['listener'] = subprocess.Popen([sys.executable, '-c', LISTENER], env=env, cwd=ROOT,
@@ -109,7 +111,7 @@ def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int) -> dict
            'round_trip_max_ms': float(dt.max() * 1e3)}
     if record:
         from origami_rc_ros.bag import BagReader
-        with BagReader(tmp / f'bag{run}') as reader:
+        with BagReader(bag) as reader:
             res['recorded_messages'] = reader.message_count
             res['recorded_joint_states'] = sum(t.count for t in reader.topics()
                                                if t.topic == 'joint_states')
@@ -120,9 +122,11 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument('--seconds', type=float, default=20.0, help='wall seconds measured per run')
     ap.add_argument('--rounds', type=int, default=2, help='pairs of runs without / with recording')
+    ap.add_argument('--bag-dir', default=None, help='where the recorder writes (default: a temp dir)')
     ap.add_argument('--out', default=None)
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix='bench_lockstep_'))
+    bag_dir = Path(tempfile.mkdtemp(prefix='bench_bags_', dir=args.bag_dir)) if args.bag_dir else None
     trained = pattern_generation('quadratic', settings=default_settings('quadratic', quick=True))
     weights = trained.readout.save(tmp / 'w.npz')
     params = node_parameters('quadratic', quick=True)
@@ -132,14 +136,15 @@ def main() -> None:
     runs = []
     for r in range(args.rounds):        # interleaved, so machine noise hits all alike
         for mode in ('plain', 'listener', 'recording'):
-            runs.append(measure(tmp, pfile, args.seconds, mode, len(runs)))
+            runs.append(measure(tmp, pfile, args.seconds, mode, len(runs), bag_dir))
             print(json.dumps(runs[-1]), flush=True)
 
     def med(mode: str, key: str) -> float:
         return float(np.median([x[key] for x in runs if x['mode'] == mode]))
     out = {'command': 'python bench/bench_lockstep.py', 'sheet': '9x9', 'sensors': 112,
            'commanded_creases': len(params['simulator']['ros__parameters']['command_joints']),
-           'seconds_per_run': args.seconds, 'runs': runs,
+           'seconds_per_run': args.seconds, 'bag_dir': args.bag_dir or 'temp dir on disk',
+           'runs': runs,
            'steps_per_s': med('plain', 'steps_per_s'),
            'round_trip_median_ms': med('plain', 'round_trip_median_ms'),
            'round_trip_p99_ms': med('plain', 'round_trip_p99_ms'),
