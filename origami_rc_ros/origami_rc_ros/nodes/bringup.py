@@ -188,7 +188,7 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
             params_dict['task']['ros__parameters']['min_subscribers'] = 2   # readout, rec.
     params = write_parameters(out_dir / f'{task}.yaml', params_dict)
     env = ros_env(domain_id)
-    names = ([('recorder')] if record is not None else []) + [first_node, 'readout', 'task']
+    names = (['recorder'] if record is not None else []) + [first_node, 'readout', 'task']
     logs = {n: open(out_dir / f'{n}.log', 'w') for n in names}
     procs: dict[str, subprocess.Popen] = {}
     out = None

@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import sys
+import time
 from typing import Any, Callable
 
+import numpy as np
+
 import rclpy
+from builtin_interfaces.msg import Time
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -14,7 +18,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from ..physics.errors import OrigamiError, ParameterError
 
 __all__ = ['TOPICS', 'QOS_LOCKSTEP', 'QOS_STATUS', 'QOS_CLOCK', 'QOS_MARKERS', 'declare',
-           'crease_name', 'crease_id', 'run_node', 'RunFinished', 'ParameterError']
+           'crease_name', 'crease_id', 'run_node', 'RunFinished', 'ParameterError', 'stamp',
+           'wait_for_subscribers', 'start_when_matched']
 
 
 class RunFinished(Exception):
@@ -50,6 +55,36 @@ QOS_CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 # Visualisation at a low rate: best effort, newest only.
 QOS_MARKERS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def stamp(t: float) -> Time:
+    """Sim time t [s] as a message stamp."""
+    sec = int(np.floor(t))
+    return Time(sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
+
+
+def wait_for_subscribers(node: Node, pub, n: int, timeout: float = 60.0) -> None:
+    """Spins until ``pub`` has ``n`` matched subscriptions (discovery can take seconds): for
+    nodes that run their own loop."""
+    deadline = time.monotonic() + timeout
+    while pub.get_subscription_count() < n and rclpy.ok():
+        if time.monotonic() > deadline:
+            raise OrigamiError(f'{node.get_name()}: {pub.get_subscription_count()} of {n} '
+                               f'subscribers of {pub.topic_name} after {timeout:g} s')
+        rclpy.spin_once(node, timeout_sec=0.05)
+
+
+def start_when_matched(node: Node, pub, n: int, start: Callable[[], None]) -> None:
+    """Calls ``start`` once ``pub`` has ``n`` matched subscriptions, checked now and every
+    20 ms: the callback-driven counterpart of wait_for_subscribers."""
+    timer = None
+
+    def check() -> None:
+        if timer is not None and pub.get_subscription_count() >= n:
+            node.destroy_timer(timer)
+            start()
+    timer = node.create_timer(0.02, check)
+    check()
 
 
 def crease_name(k: int) -> str:

@@ -29,8 +29,8 @@ from origami_rc_interfaces.msg import SimulatorStatus
 from ..bag import BagReader
 from ..bag.errors import BagError
 from ..physics.errors import OrigamiError, ParameterError
-from .common import QOS_CLOCK, QOS_LOCKSTEP, QOS_STATUS, TOPICS, declare, run_node
-from .simulator import stamp, wait_for_subscribers
+from .common import (QOS_CLOCK, QOS_LOCKSTEP, QOS_STATUS, TOPICS, declare, run_node, stamp,
+                     wait_for_subscribers)
 
 __all__ = ['PlayerNode', 'main', 'from_bag_qos']
 

@@ -33,8 +33,8 @@ from ..physics.model import build_model
 from ..reservoir.layout import draw_layout
 from ..reservoir.loop import Reservoir
 from ..reservoir.readout import Readout, fit_readout, mse
-from .common import QOS_LOCKSTEP, QOS_STATUS, TOPICS, RunFinished, crease_name, declare, run_node
-from .simulator import stamp
+from .common import (QOS_LOCKSTEP, QOS_STATUS, TOPICS, RunFinished, crease_name, declare, run_node,
+                     stamp, start_when_matched)
 
 __all__ = ['ReadoutNode', 'main']
 
@@ -113,6 +113,7 @@ class ReadoutNode(Node):
         self.z_last = np.zeros(n_out)
         self.next_command = 0
         self.started = False
+        self.start_armed = False
 
         self.pub_cmd = self.create_publisher(Float64MultiArray, TOPICS['commands'], QOS_LOCKSTEP)
         self.pub_out = self.create_publisher(ReadoutOutput, TOPICS['readout'], QOS_LOCKSTEP)
@@ -128,16 +129,12 @@ class ReadoutNode(Node):
 
     # -- callbacks (thin)
     def on_status(self, msg: SimulatorStatus) -> None:
-        if not self.started and msg.state == SimulatorStatus.WAITING and msg.step == 0:
-            if getattr(self, 'start_timer', None) is None:
-                self.start_timer = self.create_timer(0.02, self.try_start)
-            self.try_start()
+        if not self.start_armed and msg.state == SimulatorStatus.WAITING and msg.step == 0:
+            self.start_armed = True
+            start_when_matched(self, self.pub_cmd, self.min_subscribers, self.start)
 
-    def try_start(self) -> None:
-        if self.started or self.pub_cmd.get_subscription_count() < self.min_subscribers:
-            return
+    def start(self) -> None:
         self.started = True
-        self.destroy_timer(self.start_timer)
         self.try_command()
 
     def on_score(self, msg: TaskScore) -> None:

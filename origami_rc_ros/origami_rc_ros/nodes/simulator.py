@@ -27,7 +27,6 @@ from collections import deque
 import numpy as np
 import rclpy
 from rclpy.duration import Duration
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -39,19 +38,14 @@ from origami_rc_interfaces.msg import SimulatorStatus
 
 from ..config import load_config
 from ..physics.analysis import static_equilibrium
-from ..physics.errors import OrigamiError, ParameterError, SimulationDiverged
+from ..physics.errors import ParameterError, SimulationDiverged
 from ..physics.geometry import build_sheet
 from ..physics.integrate import FixedStepIntegrator, rest_state
 from ..physics.model import build_model
 from .common import (QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS, RunFinished,
-                     crease_id, crease_name, declare, run_node)
+                     crease_id, crease_name, declare, run_node, stamp, wait_for_subscribers)
 
-__all__ = ['SimulatorNode', 'main', 'check_command', 'fault_window', 'wait_for_subscribers']
-
-
-def stamp(t: float) -> Time:
-    sec = int(np.floor(t))
-    return Time(sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
+__all__ = ['SimulatorNode', 'main', 'check_command', 'fault_window']
 
 
 def check_command(data, n_expected: int) -> str | None:
@@ -70,16 +64,6 @@ def fault_window(start_s: float, duration_s: float, dt: float) -> tuple[int, int
     """Steps [first, end) of an injected failure (empty when duration_s is 0)."""
     first = int(round(start_s / dt))
     return (first, first + int(round(duration_s / dt))) if duration_s > 0 else (0, 0)
-
-
-def wait_for_subscribers(node: Node, pub, n: int, timeout: float = 60.0) -> None:
-    """Spins until ``pub`` has ``n`` matched subscriptions (discovery can take seconds)."""
-    deadline = time.monotonic() + timeout
-    while pub.get_subscription_count() < n and rclpy.ok():
-        if time.monotonic() > deadline:
-            raise OrigamiError(f'{node.get_name()}: {pub.get_subscription_count()} of {n} '
-                               f'subscribers of {pub.topic_name} after {timeout:g} s')
-        rclpy.spin_once(node, timeout_sec=0.05)
 
 
 class SimulatorNode(Node):

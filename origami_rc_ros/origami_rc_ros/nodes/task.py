@@ -22,9 +22,9 @@ from ..physics.errors import OrigamiError, ParameterError
 from ..reservoir.readout import combined_mse, mse
 from ..reservoir.targets import PATTERNS, emulation_targets, quadratic_limit_cycle
 from ..reservoir.tasks import ModulationInput, recovery_time, stability_windows
-from .common import QOS_LOCKSTEP, QOS_STATUS, TOPICS, RunFinished, declare, run_node
+from .common import (QOS_LOCKSTEP, QOS_STATUS, TOPICS, RunFinished, declare, run_node, stamp,
+                     start_when_matched)
 from .readout import msg_step
-from .simulator import stamp
 
 __all__ = ['TaskNode', 'main']
 
@@ -123,16 +123,9 @@ class TaskNode(Node):
             self.done_timer = self.create_timer(10.0, self.on_outputs_missing)
         if not self.sent0 and msg.state == SimulatorStatus.WAITING and msg.step == 0 \
                 and self.task != 'stability':
-            if getattr(self, 'start_timer', None) is None:
-                self.start_timer = self.create_timer(0.02, self.try_start)
-            self.try_start()
-
-    def try_start(self) -> None:
-        if self.sent0 or self.pub_teacher.get_subscription_count() < self.min_subscribers:
-            return
-        self.sent0 = True
-        self.destroy_timer(self.start_timer)
-        self.publish_ahead(-1)
+            self.sent0 = True
+            start_when_matched(self, self.pub_teacher, self.min_subscribers,
+                               lambda: self.publish_ahead(-1))
 
     def on_state(self, msg: JointState) -> None:
         k = msg_step(msg, self.dt)
