@@ -61,7 +61,7 @@ def fold_measure(phi, rest, creases):
 
 @njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
 def crawl_loop(x, v, acc, n_steps, dt, mass, gravity, bar_nodes, bar_l0, bar_ea, bar_mass, zeta,
-               hinge_nodes, hinge_k, rest_angles, energy_consistent, phi0,
+               hinge_nodes, hinge_k, rest_angles, energy_consistent,
                fb_ids, fb_base, fb_w, fb_group, fb_gain, z_drive, closed, weights, sensor_ids,
                z_prev, anchor_nodes, anchor_creases, anchor_ref, band, anchored, use_anchors,
                stick, k_g, c_g, mu, k_t, c_t, rec_phi, rec_z, rec_anchor, rec_centroid, rec_x, x_every,

@@ -10,21 +10,26 @@ wave runs from head to tail while the anchors follow the folding of the bottom r
 
 from __future__ import annotations
 
-import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ..physics import kernels
 from ..physics.errors import ParameterError, SimulationDiverged
+from ..physics.integrate import State, divergence_cause
 from ..physics.model import Materials
+from ..reservoir.loop import Reservoir
 from ..reservoir.readout import combined_mse, fit_readout, mse
 from .dynamics import crawl_loop
 from .robot import Crawler, CrawlerDesign, build_crawler
 
-__all__ = ['GaitSettings', 'CrawlerReservoir', 'CrawlResult', 'train_gait', 'run_gait',
+__all__ = ['GaitSettings', 'CrawlerReservoir', 'train_gait', 'run_gait',
            'gait_targets', 'locomotion_metrics', 'heading']
+
+
+STRAIN_LIMIT = 0.2      # bar strain at which the crawler run stops as diverged
+WRAP_MARGIN = 0.05      # rad: fold angle this close to 0 or 2 pi stops it
 
 
 @dataclass(frozen=True)
@@ -147,17 +152,15 @@ class CrawlerReservoir:
         status, done = crawl_loop(
             self.x, self.v, self.acc, n_steps, s.dt, m.mass, m.gravity, m.bar_nodes, m.bar_l0,
             m.bar_ea, m.bar_mass, sim.zeta, m.hinge_nodes, m.hinge_k, m.rest_angles,
-            m.energy_consistent, m.sheet.rest_angles, self.feedback_ids, base, self.w_fb,
+            m.energy_consistent, self.feedback_ids, base, self.w_fb,
             self.feedback_group, gains, z_drive, closed, w, self.sensor_ids, zp,
             self.crawler.anchor_nodes, self.crawler.anchor_creases, self.anchor_ref, d.anchor_band,
             self.anchored, anchors, self.stick, d.ground_stiffness, d.ground_damping, d.friction,
             d.friction_stiffness, d.friction_damping,
             rec['phi'], rec['z'], rec['anchored'], rec['centroid'], rec['x'], x_every,
-            0.2, 0.05)
+            STRAIN_LIMIT, WRAP_MARGIN)
         if status != kernels.STATUS_OK:
-            cause = {kernels.STATUS_NONFINITE: 'non-finite position or velocity',
-                     kernels.STATUS_STRAIN: 'bar strain beyond 0.2',
-                     kernels.STATUS_WRAP: 'a fold angle within 0.05 rad of 0 or 2 pi'}[status]
+            cause = divergence_cause(m, State(self.x, self.v), status, STRAIN_LIMIT, WRAP_MARGIN)
             raise SimulationDiverged(done, self.t + done * s.dt, f'crawler: {cause}')
         self.t += n_steps * s.dt
         rec['z_prev'] = zp
@@ -171,15 +174,6 @@ class CrawlerReservoir:
             rec = self.run(n, anchors=False)
             self.anchor_ref = self.crawler.model.sheet.rest_angles.copy()
             self.anchor_ref[:len(self.sensor_ids)] = rec['phi'][-1]
-
-
-@dataclass
-class CrawlResult:
-    metrics: dict[str, Any]
-    settings: dict[str, Any]
-    weights: np.ndarray
-    arrays: dict[str, np.ndarray] = field(default_factory=dict)
-    wall_s: float = 0.0
 
 
 def train_gait(res: CrawlerReservoir, anchors: bool = True) -> tuple[np.ndarray, dict[str, Any], dict[str, np.ndarray]]:
@@ -197,7 +191,6 @@ def train_gait(res: CrawlerReservoir, anchors: bool = True) -> tuple[np.ndarray,
     rec = res.run(n, z_drive=z_drive, anchors=anchors)
     w0 = int(round(s.washout / s.dt))
     weights = fit_readout(rec['phi'][w0:], target[w0:n], noise=s.state_noise, rng=rng)
-    from ..reservoir.loop import Reservoir
     z_last = Reservoir.output(weights, rec['phi'][-1])
     cl = res.run(m, weights=weights, z_prev=z_last, anchors=anchors)
     per = mse(target[n:], cl['z'])
