@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from origami_rc_ros.crawler.gait import CrawlerReservoir, GaitSettings, gait_targets, run_gait
+from origami_rc_ros.crawler.dynamics import update_anchors
+from origami_rc_ros.crawler.gait import (CrawlerReservoir, GaitSettings, anchor_slip, gait_targets,
+                                        run_gait, train_gait, turn_grip)
 from origami_rc_ros.crawler.robot import CrawlerDesign, build_crawler
 from origami_rc_ros.physics.errors import ParameterError
 from origami_rc_ros.physics.geometry import MiuraDesign, dihedral_angles
@@ -49,30 +51,30 @@ def test_feedback_groups_front_back_equal_and_opposite():
     side = res.crawler.crease_side()[fb]
     assert np.array_equal(w[side == 0], w[side == 1])       # both strips alike
     t = np.array([0.0, 1.0])
-    z = gait_targets(t, QUICK)
+    z = gait_targets(t)
     assert np.allclose(z[0], [0.0, 1.0])                    # pi/2 apart
 
 
 def test_robot_rests_on_the_ground_and_zero_feedback_goes_nowhere():
-    """Settled under gravity on the ground, unactuated: static friction holds it exactly."""
+    """Settled under gravity on the ground, unactuated: it stays where it is."""
     res = CrawlerReservoir(QUICK)
     w = np.zeros((1 + len(res.sensor_ids), 2))
     out = run_gait(res, w, 4.0)
     m = out['metrics']
-    assert m['distance_m'] == 0.0 and abs(m['heading_change_deg']) < 1e-6
+    assert abs(m['distance_m']) < 1e-9 and abs(m['heading_change_deg']) < 0.02   # measured 0.006
     assert not out['record']['anchored'].any()
     z = res.x[:, 2]
     assert z.min() > -1e-4 and z.min() < 0.0              # bottom nodes pressed ~0.03 mm in
 
 
-def test_anchored_nodes_do_not_drift_while_the_sheet_is_driven():
-    """Teacher-forced folding engages and releases the anchors; while an anchor grips, its
-    nodes stay exactly where they were."""
-    res = CrawlerReservoir(QUICK)
+def test_ideal_anchored_nodes_do_not_move_while_the_sheet_is_driven():
+    """Kinematic anchors (anchor_damping 0): teacher-forced folding engages and releases the
+    anchors; while an anchor grips, its nodes stay exactly where they were."""
+    res = CrawlerReservoir(QUICK, CrawlerDesign(anchor_damping=0.0))
     res.settle()
     n = 8000
     t = (np.arange(n) + 0.5) * QUICK.dt
-    z = np.vstack([np.zeros((1, 2)), 2.0 * gait_targets(t, QUICK)[:-1]])
+    z = np.vstack([np.zeros((1, 2)), 2.0 * gait_targets(t)[:-1]])
     rec = res.run(n, z_drive=z, x_every=1)
     on = rec['anchored']
     assert on.any() and not on.all()                        # grips and lets go
@@ -84,3 +86,76 @@ def test_anchored_nodes_do_not_drift_while_the_sheet_is_driven():
         if len(held):
             moved = np.abs(rec['x'][held + 1][:, ids] - rec['x'][held][:, ids]).max()
             assert moved == 0.0
+
+
+def test_the_anchoring_rule_has_hysteresis():
+    ref = np.full(3, 2.0)
+    creases = np.array([[0, 1, -1], [2, -1, -1]])
+    anchored = np.zeros(2, dtype=np.bool_)
+    phi = np.array([2.0 + 0.02, 2.0 + 0.02, 2.0])          # row 0 unfolds towards flat (pi)
+    update_anchors(phi, ref, creases, 0.01, anchored)
+    assert not anchored.any()
+    phi[:2] = 2.0 - 0.02                                    # folds more: grips
+    update_anchors(phi, ref, creases, 0.01, anchored)
+    assert anchored.tolist() == [True, False]
+    phi[:2] = 2.0 + 0.005                                   # inside the band: keeps gripping
+    update_anchors(phi, ref, creases, 0.01, anchored)
+    assert anchored.tolist() == [True, False]
+    phi[:2] = 2.0 + 0.015                                   # unfolded past -band: lets go
+    update_anchors(phi, ref, creases, 0.01, anchored)
+    assert anchored.tolist() == [False, False]
+
+
+def test_gripping_anchors_hold_their_nodes():
+    """The default (viscous, implicit) grip: while engaged, an anchor's nodes move far less
+    than the same nodes do while released."""
+    res = CrawlerReservoir(QUICK)
+    res.settle()
+    n = 8000
+    t = (np.arange(n) + 0.5) * QUICK.dt
+    z = np.vstack([np.zeros((1, 2)), gait_targets(t)[:-1]])
+    rec = res.run(n, z_drive=z, x_every=1)
+    ids = res.crawler.anchor_nodes
+    speed = np.linalg.norm(np.diff(rec['x'][:, :, :2], axis=0), axis=2) / QUICK.dt   # (n-1, nodes)
+    held, free = [], []
+    for g in range(res.crawler.n_anchors):
+        on = rec['grip'][1:, g] >= 0.9
+        held.append(speed[on][:, ids[g]].ravel())
+        free.append(speed[rec['grip'][1:, g] <= 0.1][:, ids[g]].ravel())
+    held, free = np.concatenate(held), np.concatenate(free)
+    assert len(held) and len(free)
+    assert held.mean() < 0.5 * free.mean()          # measured 0.37
+    assert anchor_slip(rec['x'], rec['grip'], ids) < 5e-3
+
+
+@pytest.fixture(scope='module')
+def trained():
+    res = CrawlerReservoir()
+    weights, metrics, _ = train_gait(res)
+    return weights, metrics
+
+
+def test_trained_closed_loop_generates_the_gait(trained):
+    _, metrics = trained
+    assert metrics['mse_combined'] < 3.9e-4                 # the paper's figure
+
+
+def test_gait_from_rest_moves_forward_and_zero_feedback_does_not(trained):
+    weights, _ = trained
+    g = run_gait(CrawlerReservoir(), weights, 24.0)['metrics']
+    assert g['distance_m'] > 0.01                            # > 10 mm in 4 cycles
+    assert g['last_window_aligned_nmse'] < 0.05
+    none = run_gait(CrawlerReservoir(), np.zeros_like(weights), 24.0)['metrics']
+    assert abs(none['distance_m']) < 1e-9
+
+
+def test_the_sign_of_the_turning_input_sets_the_sign_of_the_heading_change(trained):
+    weights, _ = trained
+    left = run_gait(CrawlerReservoir(), weights, 24.0, turn=0.5)['metrics']
+    right = run_gait(CrawlerReservoir(), weights, 24.0, turn=-0.5)['metrics']
+    straight = run_gait(CrawlerReservoir(), weights, 24.0)['metrics']
+    assert left['heading_change_deg'] > straight['heading_change_deg'] + 1.0
+    assert right['heading_change_deg'] < straight['heading_change_deg'] - 0.2
+    assert left['heading_change_deg'] > 0 > right['heading_change_deg']
+    with pytest.raises(ParameterError, match='turn'):
+        turn_grip(np.array([0, 1]), 1.5)

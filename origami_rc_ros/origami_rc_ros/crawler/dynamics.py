@@ -15,7 +15,7 @@ from numba import njit
 from ..physics import kernels
 from ..reservoir.loop import feedback_rest_angles, readout_output
 
-__all__ = ['crawl_loop', 'fold_measure']
+__all__ = ['crawl_loop', 'crawl_step', 'fold_measure', 'update_anchors']
 
 
 @njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
@@ -46,7 +46,8 @@ def _ground_forces(x, vm, f, stick, k_g, c_g, mu, k_t, c_t):
         f[a, 1] -= k_t * dy + c_t * vm[a, 1]
 
 
-@njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
+# no fastmath: the gait node evaluates the same rule outside the loop and must get the same bits
+@njit(cache=True, error_model='numpy')
 def fold_measure(phi, rest, creases):
     """Mean over the row's creases (ids, -1 padded) of |phi - pi| - |rest - pi|."""
     s = 0.0
@@ -59,75 +60,121 @@ def fold_measure(phi, rest, creases):
     return s / n if n else 0.0
 
 
+@njit(cache=True, error_model='numpy')
+def update_anchors(phi, ref, anchor_creases, band, anchored):
+    """The anchoring rule with hysteresis, in place: an anchor engages once its row's fold
+    measure against ``ref`` exceeds +band and lets go below -band.  ``phi``: all crease
+    angles (indexed by crease id)."""
+    for g in range(anchor_creases.shape[0]):
+        e = fold_measure(phi, ref, anchor_creases[g])
+        if anchored[g] and e < -band:
+            anchored[g] = False
+        elif not anchored[g] and e > band:
+            anchored[g] = True
+
+
+@njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
+def crawl_step(x, v, acc, dt, mass, gravity, bar_nodes, bar_l0, bar_ea, bar_mass, zeta,
+               hinge_nodes, hinge_k, rest_angles, energy_consistent, anchor_nodes, anchored, grip,
+               anchor_c, grip_scale, anchor_tau, stick, k_g, c_g, mu, k_t, c_t, phi, centroid,
+               strain_limit, wrap_margin):
+    """One drift-kick-drift step (as kernels.dkd_step, plus the ground and the anchors) with
+    the rest angles as they are.  The anchor grips first follow ``anchored`` (first-order,
+    time constant anchor_tau); with anchor_c > 0 a grip is a tangential drag anchor_c * grip
+    on its row's nodes, integrated implicitly (stable however strong), with anchor_c = 0 an
+    engaged anchor holds its nodes fixed (ideal kinematic anchor).  Writes the mid-step fold
+    angles into phi and the centroid after the step; returns the kernel status."""
+    n = x.shape[0]
+    f = np.empty((n, 3))
+    vm = np.empty((n, 3))
+    rate = np.empty(0)
+    inv = np.empty(n)
+    drag = np.zeros(n)
+    for a in range(n):
+        inv[a] = 1.0 / mass[a]
+    for g in range(anchor_nodes.shape[0]):
+        grip[g] += ((1.0 if anchored[g] else 0.0) - grip[g]) * min(1.0, dt / anchor_tau)
+        for a in anchor_nodes[g]:
+            if anchor_c > 0.0:
+                drag[a] = anchor_c * grip_scale[g] * grip[g]
+            elif anchored[g]:
+                inv[a] = 0.0
+    h = 0.5 * dt
+    for a in range(n):
+        if inv[a] == 0.0:
+            for c in range(3):
+                v[a, c] = 0.0
+        for c in range(3):
+            x[a, c] += h * v[a, c]
+            vm[a, c] = v[a, c] + h * acc[a, c]
+            f[a, c] = mass[a] * gravity[c]
+    stats = kernels.add_element_forces(x, vm, True, bar_nodes, bar_l0, bar_ea, bar_mass, zeta,
+                                       hinge_nodes, hinge_k, rest_angles, energy_consistent,
+                                       f, phi, rate, False)
+    _ground_forces(x, vm, f, stick, k_g, c_g, mu, k_t, c_t)
+    tot = stats[0] + stats[1]
+    cx = 0.0
+    cy = 0.0
+    cz = 0.0
+    for a in range(n):
+        for c in range(3):
+            if c < 2 and drag[a] > 0.0:
+                vn = (v[a, c] + dt * f[a, c] * inv[a]) / (1.0 + dt * drag[a] * inv[a])
+                acc[a, c] = (vn - v[a, c]) / dt
+                v[a, c] = vn
+            else:
+                acc[a, c] = f[a, c] * inv[a]
+                v[a, c] += dt * acc[a, c]
+            x[a, c] += h * v[a, c]
+            tot += v[a, c]
+        cx += x[a, 0]
+        cy += x[a, 1]
+        cz += x[a, 2]
+    centroid[0] = cx / n
+    centroid[1] = cy / n
+    centroid[2] = cz / n
+    if not math.isfinite(tot):
+        return kernels.STATUS_NONFINITE
+    if stats[0] > strain_limit:
+        return kernels.STATUS_STRAIN
+    if stats[1] < wrap_margin:
+        return kernels.STATUS_WRAP
+    return kernels.STATUS_OK
+
+
 @njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
 def crawl_loop(x, v, acc, n_steps, dt, mass, gravity, bar_nodes, bar_l0, bar_ea, bar_mass, zeta,
                hinge_nodes, hinge_k, rest_angles, energy_consistent,
-               fb_ids, fb_base, fb_w, fb_group, fb_gain, z_drive, closed, weights, sensor_ids,
+               fb_ids, fb_base, fb_w, fb_group, z_drive, closed, weights, sensor_ids,
                z_prev, anchor_nodes, anchor_creases, anchor_ref, band, anchored, use_anchors,
-               stick, k_g, c_g, mu, k_t, c_t, rec_phi, rec_z, rec_anchor, rec_centroid, rec_x, x_every,
+               capture_ref, grip, anchor_c, grip_scale, anchor_tau, stick, k_g, c_g, mu, k_t, c_t,
+               rec_phi, rec_z, rec_anchor, rec_grip, rec_centroid, rec_x, x_every,
                strain_limit, wrap_margin):
-    """n_steps of the crawler.  Feedback crease k gets phi0 + fb_gain[s, k] W_fb tanh(z) with
+    """n_steps of the crawler.  Feedback crease k gets phi0 + W_fb tanh(z) with
     z = z_drive[s] (teacher forcing: the teacher of step s, already delayed) or, when
-    ``closed``, the readout output of the previous step (z_prev, updated in place).  Records
-    the sensor angles and readout outputs sampled mid-step, the anchor states and the body
-    centroid after each step; ``anchored`` (n_anchors,) is the anchor state, updated in place
-    from the mid-step fold measures against ``anchor_ref`` (the fold angles of the robot settled
-    on the ground); it takes effect at the next step.  ``stick`` (n, 2): friction stick points."""
-    n = x.shape[0]
+    ``closed``, the readout output of the previous step (z_prev, updated in place).  After
+    each step the anchoring rule (update_anchors, against ``anchor_ref``; with
+    ``capture_ref`` the first step's fold angles become the reference) sets ``anchored`` for
+    the next step, as the gait node does over DDS.  Records the mid-step sensor angles, the
+    outputs, the anchor states and grips, the centroid, and every x_every steps x.
+    Returns (status, steps done)."""
     n_out = z_drive.shape[1]
-    f = np.empty((n, 3))
-    vm = np.empty((n, 3))
     phi = np.empty(hinge_nodes.shape[0])
-    rate = np.empty(0)
     fb_rest = np.empty(fb_ids.shape[0])
-    gains = np.empty(fb_ids.shape[0])
-    inv = np.empty(n)
     z = np.empty(n_out)
+    centroid = np.empty(3)
     for s in range(n_steps):
         zc = z_prev if closed else z_drive[s]
         feedback_rest_angles(fb_base, fb_w, fb_group, zc, fb_rest)
         for k in range(fb_ids.shape[0]):
-            gains[k] = fb_gain[s, k]
-            rest_angles[fb_ids[k]] = fb_base[k] + gains[k] * (fb_rest[k] - fb_base[k])
-        for a in range(n):
-            inv[a] = 1.0 / mass[a]
-        for g in range(anchor_nodes.shape[0]):
-            if anchored[g]:
-                for a in anchor_nodes[g]:
-                    inv[a] = 0.0
-        # drift-kick-drift as kernels.dkd_step, with the ground force added
-        h = 0.5 * dt
-        for a in range(n):
-            if inv[a] == 0.0:
-                for c in range(3):
-                    v[a, c] = 0.0
-            for c in range(3):
-                x[a, c] += h * v[a, c]
-                vm[a, c] = v[a, c] + h * acc[a, c]
-                f[a, c] = mass[a] * gravity[c]
-        stats = kernels.add_element_forces(x, vm, True, bar_nodes, bar_l0, bar_ea, bar_mass, zeta,
-                                           hinge_nodes, hinge_k, rest_angles, energy_consistent,
-                                           f, phi, rate, False)
-        _ground_forces(x, vm, f, stick, k_g, c_g, mu, k_t, c_t)
-        tot = stats[0] + stats[1]
-        cx = 0.0
-        cy = 0.0
-        cz = 0.0
-        for a in range(n):
-            for c in range(3):
-                acc[a, c] = f[a, c] * inv[a]
-                v[a, c] += dt * acc[a, c]
-                x[a, c] += h * v[a, c]
-                tot += v[a, c]
-            cx += x[a, 0]
-            cy += x[a, 1]
-            cz += x[a, 2]
-        if not math.isfinite(tot):
-            return kernels.STATUS_NONFINITE, s
-        if stats[0] > strain_limit:
-            return kernels.STATUS_STRAIN, s
-        if stats[1] < wrap_margin:
-            return kernels.STATUS_WRAP, s
+            rest_angles[fb_ids[k]] = fb_rest[k]
+        status = crawl_step(x, v, acc, dt, mass, gravity, bar_nodes, bar_l0, bar_ea, bar_mass,
+                            zeta, hinge_nodes, hinge_k, rest_angles, energy_consistent,
+                            anchor_nodes, anchored, grip, anchor_c, grip_scale, anchor_tau, stick,
+                            k_g, c_g,
+                            mu, k_t, c_t, phi, centroid, strain_limit, wrap_margin)
+        if status != kernels.STATUS_OK:
+            return status, s
         for i in range(sensor_ids.shape[0]):
             rec_phi[s, i] = phi[sensor_ids[i]]
         if closed:
@@ -136,17 +183,15 @@ def crawl_loop(x, v, acc, n_steps, dt, mass, gravity, bar_nodes, bar_l0, bar_ea,
                 z_prev[j] = z[j]
                 rec_z[s, j] = z[j]
         if use_anchors:
-            for g in range(anchor_nodes.shape[0]):
-                e = fold_measure(phi, anchor_ref, anchor_creases[g])
-                if anchored[g] and e < -band:
-                    anchored[g] = False
-                elif not anchored[g] and e > band:
-                    anchored[g] = True
+            if capture_ref and s == 0:
+                for c in range(anchor_ref.shape[0]):
+                    anchor_ref[c] = phi[c]
+            update_anchors(phi, anchor_ref, anchor_creases, band, anchored)
         for g in range(anchor_nodes.shape[0]):
             rec_anchor[s, g] = anchored[g]
-        rec_centroid[s, 0] = cx / n
-        rec_centroid[s, 1] = cy / n
-        rec_centroid[s, 2] = cz / n
+            rec_grip[s, g] = grip[g]
+        for c in range(3):
+            rec_centroid[s, c] = centroid[c]
         if x_every > 0 and (s + 1) % x_every == 0:
             rec_x[(s + 1) // x_every - 1] = x
     return kernels.STATUS_OK, n_steps

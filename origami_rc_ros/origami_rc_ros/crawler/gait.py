@@ -4,8 +4,9 @@ The two strips are the reservoir: every crease is a sensor; four groups of feedb
 (front and back half of each strip).  Output z1 drives the front groups, z2 the back groups;
 the back half's weights are the front half's with the opposite sign, crease by mirrored
 crease (the paper: "equal but opposite"), and both strips get the same weights.  The targets
-are harmonics with a pi/2 phase offset, z1 = A sin(w t), z2 = A sin(w t - pi/2), so the fold
-wave runs from head to tail while the anchors follow the folding of the bottom rows.
+are the ``peristaltic`` pattern (reservoir.targets): harmonics a quarter period apart, z1 =
+sin(w t), z2 = sin(w t + pi/2); with the opposite back weights the fold wave runs from head to
+tail while the anchors follow the folding of the bottom rows.
 """
 
 from __future__ import annotations
@@ -21,11 +22,14 @@ from ..physics.integrate import State, divergence_cause
 from ..physics.model import Materials
 from ..reservoir.loop import Reservoir
 from ..reservoir.readout import combined_mse, fit_readout, mse
+from ..reservoir.targets import PATTERNS, limit_cycle_period
+from ..reservoir.tasks import stability_windows
 from .dynamics import crawl_loop
 from .robot import Crawler, CrawlerDesign, build_crawler
 
-__all__ = ['GaitSettings', 'CrawlerReservoir', 'train_gait', 'run_gait',
-           'gait_targets', 'locomotion_metrics', 'heading']
+__all__ = ['GaitSettings', 'CrawlerReservoir', 'train_gait', 'run_gait', 'turn_grip',
+           'gait_targets', 'locomotion_metrics', 'heading', 'anchor_slip', 'GAIT_PATTERN',
+           'GAIT_PERIOD']
 
 
 STRAIN_LIMIT = 0.2      # bar strain at which the crawler run stops as diverged
@@ -34,8 +38,6 @@ WRAP_MARGIN = 0.05      # rad: fold angle this close to 0 or 2 pi stops it
 
 @dataclass(frozen=True)
 class GaitSettings:
-    period: float = 4.0            # s, of the harmonics
-    amplitude: float = 1.0         # of the targets (dimensionless)
     train: float = 100.0           # s of teacher forcing (paper)
     washout: float = 15.0          # s discarded (paper)
     closed_loop: float = 10.0      # s of closed loop scored by the MSE after training
@@ -49,7 +51,7 @@ class GaitSettings:
     dt: float = 1e-3
 
     def validate(self) -> None:
-        for name in ('period', 'amplitude', 'train', 'closed_loop', 'dt', 'w_fb'):
+        for name in ('train', 'closed_loop', 'dt', 'w_fb'):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ParameterError(f'gait.{name}', v, '> 0')
@@ -63,9 +65,12 @@ class GaitSettings:
             raise ParameterError('gait.feedback_fraction', self.feedback_fraction, '(0, 1]')
 
 
-def gait_targets(t: np.ndarray, s: GaitSettings) -> np.ndarray:
-    w = 2 * np.pi / s.period
-    return s.amplitude * np.column_stack([np.sin(w * t), np.sin(w * t + np.pi / 2)])
+GAIT_PATTERN = 'peristaltic'
+GAIT_PERIOD = limit_cycle_period(GAIT_PATTERN)
+
+
+def gait_targets(t: np.ndarray) -> np.ndarray:
+    return PATTERNS[GAIT_PATTERN](t)
 
 
 def heading(x: np.ndarray, crawler: Crawler) -> float:
@@ -98,7 +103,10 @@ class CrawlerReservoir:
         self.acc = np.zeros_like(self.x)
         self.anchored = np.zeros(self.crawler.n_anchors, dtype=np.bool_)
         self.stick = self.x[:, :2].copy()
+        self.grip = np.zeros(self.crawler.n_anchors)
+        self.grip_scale = np.ones(self.crawler.n_anchors)     # per anchor: turning
         self.anchor_ref = m.sheet.rest_angles.copy()
+        self.capture_ref = True        # the next anchored run takes its first sample as reference
         self.t = 0.0
 
     @staticmethod
@@ -130,21 +138,19 @@ class CrawlerReservoir:
 
     # -- running
     def run(self, n_steps: int, z_drive: np.ndarray | None = None, weights: np.ndarray | None = None,
-            z_prev: np.ndarray | None = None, gains: np.ndarray | None = None,
+            z_prev: np.ndarray | None = None,
             anchors: bool = True, x_every: int = 0) -> dict[str, np.ndarray]:
         """n_steps from the current state: teacher forcing with z_drive (n_steps, 2), or the
-        closed loop with weights (from z_prev).  gains (n_steps, n_fb) scale each feedback
-        crease's actuation (turning); default 1."""
+        closed loop with weights (from z_prev); anchors: apply the anchoring rule."""
         m, s = self.crawler.model, self.settings
         d = self.crawler.design
         closed = weights is not None
-        n_fb = len(self.feedback_ids)
         z_drive = np.zeros((n_steps, 2)) if z_drive is None else np.ascontiguousarray(z_drive, dtype=float)
-        gains = np.ones((n_steps, n_fb)) if gains is None else np.ascontiguousarray(gains, dtype=float)
         w = np.zeros((1 + len(self.sensor_ids), 2)) if weights is None else np.ascontiguousarray(weights, dtype=float)
         zp = np.zeros(2) if z_prev is None else np.array(z_prev, dtype=float)
         rec = {'phi': np.empty((n_steps, len(self.sensor_ids))), 'z': np.zeros((n_steps, 2)),
                'anchored': np.empty((n_steps, self.crawler.n_anchors), dtype=np.bool_),
+               'grip': np.empty((n_steps, self.crawler.n_anchors)),
                'centroid': np.empty((n_steps, 3)),
                'x': np.empty((n_steps // x_every if x_every else 0, m.n_nodes, 3))}
         base = m.sheet.rest_angles[self.feedback_ids].copy()
@@ -153,27 +159,30 @@ class CrawlerReservoir:
             self.x, self.v, self.acc, n_steps, s.dt, m.mass, m.gravity, m.bar_nodes, m.bar_l0,
             m.bar_ea, m.bar_mass, sim.zeta, m.hinge_nodes, m.hinge_k, m.rest_angles,
             m.energy_consistent, self.feedback_ids, base, self.w_fb,
-            self.feedback_group, gains, z_drive, closed, w, self.sensor_ids, zp,
+            self.feedback_group, z_drive, closed, w, self.sensor_ids, zp,
             self.crawler.anchor_nodes, self.crawler.anchor_creases, self.anchor_ref, d.anchor_band,
-            self.anchored, anchors, self.stick, d.ground_stiffness, d.ground_damping, d.friction,
+            self.anchored, anchors, anchors and self.capture_ref, self.grip, d.anchor_damping,
+            self.grip_scale, d.anchor_engage_time, self.stick, d.ground_stiffness, d.ground_damping, d.friction,
             d.friction_stiffness, d.friction_damping,
-            rec['phi'], rec['z'], rec['anchored'], rec['centroid'], rec['x'], x_every,
+            rec['phi'], rec['z'], rec['anchored'], rec['grip'], rec['centroid'], rec['x'], x_every,
             STRAIN_LIMIT, WRAP_MARGIN)
         if status != kernels.STATUS_OK:
             cause = divergence_cause(m, State(self.x, self.v), status, STRAIN_LIMIT, WRAP_MARGIN)
             raise SimulationDiverged(done, self.t + done * s.dt, f'crawler: {cause}')
+        if anchors:
+            self.capture_ref = False
         self.t += n_steps * s.dt
         rec['z_prev'] = zp
         return rec
 
     def settle(self) -> None:
-        """Rest on the ground under gravity, unactuated; the settled fold angles become the
-        anchors' reference."""
+        """Rest on the ground under gravity, unactuated, anchors released.  The fold angles of
+        the first step of the next run with anchors (still unactuated: its command is z = 0)
+        become the anchors' reference, as the gait node takes its first sample over DDS."""
         n = int(round(self.settings.settle / self.settings.dt))
         if n:
-            rec = self.run(n, anchors=False)
-            self.anchor_ref = self.crawler.model.sheet.rest_angles.copy()
-            self.anchor_ref[:len(self.sensor_ids)] = rec['phi'][-1]
+            self.run(n, anchors=False)
+        self.capture_ref = True
 
 
 def train_gait(res: CrawlerReservoir, anchors: bool = True) -> tuple[np.ndarray, dict[str, Any], dict[str, np.ndarray]]:
@@ -184,7 +193,7 @@ def train_gait(res: CrawlerReservoir, anchors: bool = True) -> tuple[np.ndarray,
     n = int(round(s.train / s.dt))
     m = int(round(s.closed_loop / s.dt))
     t = (np.arange(n + m) + 0.5) * s.dt
-    target = gait_targets(t, s)
+    target = gait_targets(t)
     rng = np.random.default_rng(s.noise_seed)
     teacher = target[:n] + (s.teacher_noise * rng.standard_normal((n, 2)) if s.teacher_noise else 0)
     z_drive = np.vstack([np.zeros((1, 2)), teacher[:-1]])          # one step delay
@@ -193,6 +202,7 @@ def train_gait(res: CrawlerReservoir, anchors: bool = True) -> tuple[np.ndarray,
     weights = fit_readout(rec['phi'][w0:], target[w0:n], noise=s.state_noise, rng=rng)
     z_last = Reservoir.output(weights, rec['phi'][-1])
     cl = res.run(m, weights=weights, z_prev=z_last, anchors=anchors)
+    rec['phi_closed'] = cl['phi']
     per = mse(target[n:], cl['z'])
     fitted = weights[0] + rec['phi'][w0:] @ weights[1:]
     metrics = {'mse': per.tolist(), 'mse_combined': combined_mse(per),
@@ -215,37 +225,51 @@ def locomotion_metrics(centroid: np.ndarray, anchored: np.ndarray, dt: float, pe
             'cycles': cycles, 'anchor_duty': anchored[k0:].mean(axis=0).tolist()}
 
 
-def run_gait(res: CrawlerReservoir, weights: np.ndarray, duration: float, turn: float = 0.0,
-             turn_gain: float = 0.5, x_every: int = 0) -> dict[str, Any]:
-    """Closed-loop gait from total rest (settled on the ground, z = 0) for ``duration`` s.
-    ``turn`` in [-1, 1] scales the feedback of the left strip by 1 - turn_gain turn and of
-    the right one by 1 + turn_gain turn (the bridge lets the halves move differently)."""
-    if not -1.0 <= turn <= 1.0:
+def anchor_slip(x: np.ndarray, grip: np.ndarray, anchor_nodes: np.ndarray,
+                engaged: float = 0.9) -> float:
+    """Largest tangential (x, y) distance [m] an anchor's node moves while the anchor's grip
+    stays above ``engaged`` (x (n_steps, n, 3) every step; ideal anchors: 0)."""
+    slip = 0.0
+    for g in range(grip.shape[1]):
+        on = grip[:, g] >= engaged
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(np.int8), [0]])))
+        for a, b in zip(edges[::2], edges[1::2]):
+            d = x[b - 1, anchor_nodes[g], :2] - x[a, anchor_nodes[g], :2]
+            slip = max(slip, float(np.sqrt((d ** 2).sum(axis=1)).max()))
+    return slip
+
+
+def turn_grip(anchor_side: np.ndarray, turn: float) -> np.ndarray:
+    """Grip strength of each anchor for a turning input ``turn`` in [-1, 1]: 1 - turn on the
+    left strip, 1 + turn on the right one.  The weaker side slips more, so turn > 0 turns the
+    robot to the left (counter-clockwise).  (Scaling the two strips' feedback instead, by
+    even 5 %, knocked the closed loop off its cycle: docs/CRAWLER.md.)"""
+    if not (isinstance(turn, (int, float)) and np.isfinite(turn) and -1.0 <= turn <= 1.0):
         raise ParameterError('turn', turn, '[-1, 1]')
+    return np.where(np.asarray(anchor_side) == 0, 1.0 - turn, 1.0 + turn)
+
+
+def run_gait(res: CrawlerReservoir, weights: np.ndarray, duration: float, turn: float = 0.0,
+             x_every: int = 0) -> dict[str, Any]:
+    """Closed-loop gait from total rest (settled on the ground, z = 0) for ``duration`` s,
+    with the anchors' grip set by turn_grip(turn).  Metrics: locomotion after two cycles, the
+    heading change, the phase-aligned recovery of the target cycle (as the stability task) and,
+    with x_every = 1, the slip of engaged anchors."""
     s = res.settings
+    res.grip_scale[:] = turn_grip(res.crawler.anchor_side, turn)
     res.settle()
     x_start = res.x.copy()
     n = int(round(duration / s.dt))
-    side = res.crawler.crease_side()[res.feedback_ids]
-    gain = np.where(side == 0, 1.0 - turn_gain * turn, 1.0 + turn_gain * turn)
-    rec = res.run(n, weights=weights, z_prev=np.zeros(2), gains=np.repeat(gain[None, :], n, axis=0),
-                  x_every=x_every)
-    # slip of anchored nodes: how far a node moves while its anchor grips (ideal anchors: 0)
-    slip = 0.0
-    if x_every == 1:
-        for g in range(res.crawler.n_anchors):
-            on = rec['anchored'][:, g]
-            ids = res.crawler.anchor_nodes[g]
-            starts = np.flatnonzero(on & ~np.concatenate([[False], on[:-1]]))
-            for a in starts:
-                b = a
-                while b + 1 < n and on[b + 1]:
-                    b += 1
-                slip = max(slip, float(np.abs(rec['x'][b, ids] - rec['x'][a, ids]).max()))
-    metrics = locomotion_metrics(rec['centroid'], rec['anchored'], s.dt, s.period,
-                                 skip=min(2 * s.period, duration / 2))
+    rec = res.run(n, weights=weights, z_prev=np.zeros(2), x_every=x_every)
+    metrics = locomotion_metrics(rec['centroid'], rec['anchored'], s.dt, GAIT_PERIOD,
+                                 skip=min(2 * GAIT_PERIOD, duration / 2))
     metrics['heading_change_deg'] = float(np.degrees(heading(res.x, res.crawler)
                                                      - heading(x_start, res.crawler)))
-    metrics['anchor_slip_m'] = slip
+    metrics['anchor_slip_m'] = anchor_slip(rec['x'], rec['grip'], res.crawler.anchor_nodes) \
+        if x_every == 1 else None
+    if duration >= 3 * GAIT_PERIOD:
+        rows, recovered, _ = stability_windows(rec['z'], GAIT_PATTERN, s.dt, every=GAIT_PERIOD)
+        metrics['recovered_after_s'] = recovered
+        metrics['last_window_aligned_nmse'] = rows[-1]['aligned_nmse']
     metrics['turn'] = turn
-    return {'metrics': metrics, 'record': rec}
+    return {'metrics': metrics, 'record': rec, 'x_start': x_start}

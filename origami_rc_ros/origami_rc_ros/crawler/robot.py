@@ -46,10 +46,12 @@ class CrawlerDesign:
     bridge_shear_stiffness: float = 1.0   # zig-zag diagonal EA / (k_s l0)
     ground_stiffness: float = 2000.0      # N/m per node in contact
     ground_damping: float = 2.0           # N s/m per node in contact
-    friction: float = 0.6                 # Coulomb coefficient
+    friction: float = 0.0                 # Coulomb coefficient (0: the anchors are the grip)
     friction_stiffness: float = 1000.0    # N/m, tangential spring to the stick point
     friction_damping: float = 1.0         # N s/m, tangential damper of a node in contact
     anchor_band: float = 0.01             # rad: grip above +band, release below -band
+    anchor_damping: float = 20.0          # N s/m tangential grip per node; 0: kinematic
+    anchor_engage_time: float = 0.1       # s, time constant of the grip
 
     def __post_init__(self) -> None:
         if self.strip.m % 2 == 0 or self.strip.m < 3 or self.strip.n < 2:
@@ -67,6 +69,9 @@ class CrawlerDesign:
         if not (np.isfinite(self.friction_damping) and self.friction_damping >= 0):
             raise ParameterError('crawler.friction_damping', self.friction_damping, '>= 0 N s/m')
         _check('anchor_band', self.anchor_band, 0.0, 1.0, 'rad')
+        if not (np.isfinite(self.anchor_damping) and self.anchor_damping >= 0):
+            raise ParameterError('crawler.anchor_damping', self.anchor_damping, '>= 0 N s/m')
+        _check('anchor_engage_time', self.anchor_engage_time, 0.0, unit='s')
 
 
 @dataclass

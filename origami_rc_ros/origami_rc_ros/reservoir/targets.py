@@ -13,7 +13,8 @@ from scipy.integrate import solve_ivp
 from ..signals import emulation_input
 
 __all__ = [
-    'quadratic_limit_cycle', 'van_der_pol', 'lissajous', 'emulation_targets',
+    'quadratic_limit_cycle', 'van_der_pol', 'lissajous', 'peristaltic', 'PERISTALTIC_PERIOD',
+    'emulation_targets',
     'LISSAJOUS_OMEGA', 'limit_cycle_period', 'PATTERNS',
 ]
 
@@ -63,13 +64,27 @@ def lissajous(t: np.ndarray) -> np.ndarray:
     return np.column_stack([np.sin(w1 * t + LISSAJOUS_PHASE), np.sin(w2 * t)])
 
 
-PATTERNS = {'quadratic': quadratic_limit_cycle, 'van_der_pol': van_der_pol, 'lissajous': lissajous}
+# the crawler's gait (paper section 5): harmonics a quarter period apart, z1 = sin(w t),
+# z2 = sin(w t + pi/2); 4 s period
+PERISTALTIC_PERIOD = 4.0
+
+
+def peristaltic(t: np.ndarray) -> np.ndarray:
+    w = 2 * np.pi / PERISTALTIC_PERIOD
+    t = np.asarray(t, dtype=float)
+    return np.column_stack([np.sin(w * t), np.sin(w * t + np.pi / 2)])
+
+
+PATTERNS = {'quadratic': quadratic_limit_cycle, 'van_der_pol': van_der_pol, 'lissajous': lissajous,
+            'peristaltic': peristaltic}
 
 
 def limit_cycle_period(name: str) -> float:
     """Period [s] of a pattern, measured from its own target (zero up-crossings of x2)."""
     if name == 'lissajous':
         return 2 * np.pi / min(LISSAJOUS_OMEGA)
+    if name == 'peristaltic':
+        return PERISTALTIC_PERIOD
     t = np.arange(0.0, 100.0, 1e-3)
     x2 = PATTERNS[name](t)[:, 1]
     up = np.flatnonzero((x2[:-1] < 0) & (x2[1:] >= 0))
