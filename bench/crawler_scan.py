@@ -1,10 +1,11 @@
-"""Crawler (issue 6, in progress): the measurements of docs/CRAWLER.md's status tables.
+"""Crawler: the measurements of docs/CRAWLER.md's tables.
 
     python bench/crawler_scan.py [--out docs/crawler_scan.json]
 
-For each ground damping: the drift of the settled, unactuated robot over 24 s; the closed-loop
-MSE after the paper's training (100 s, 15 s washout, 10 s scored) with the anchors off and on;
-the teacher-forced forward displacement over the 100 s training; the gait from total rest.
+Each row: the paper's training (100 s teacher forcing, 15 s washout) and the closed-loop MSE
+over the next 10 s, then the gait from total rest for 40 s: forward displacement per cycle
+after two cycles, heading change, slip of engaged anchors, and the phase-aligned NMSE of the
+last window (< 0.05: on the target cycle).  Then the turning input.
 """
 
 from __future__ import annotations
@@ -18,32 +19,22 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'origami_rc_ros'))
 
-import numpy as np  # noqa: E402
-
 from origami_rc_ros.crawler.gait import CrawlerReservoir, GaitSettings, run_gait, train_gait  # noqa: E402
 from origami_rc_ros.crawler.robot import CrawlerDesign  # noqa: E402
 
 
-def row(ground_damping: float, friction: float = 0.6) -> dict:
-    d = CrawlerDesign(ground_damping=ground_damping, friction=friction)
-    s = GaitSettings()
-    rest = CrawlerReservoir(GaitSettings(settle=0.5), d)
-    rest.settle()
-    c = rest.run(24000)['centroid']
-    out = {'ground_damping': ground_damping, 'friction': friction,
-           'unactuated_drift_mm': float(1e3 * np.abs(c[-1] - c[0]).max())}
-    for anchors in (False, True):
-        res = CrawlerReservoir(s, d)
-        w, m, arr = train_gait(res, anchors=anchors)
-        key = 'anchors' if anchors else 'no_anchors'
-        out[f'closed_loop_mse_{key}'] = m['mse_combined']
-        out[f'train_mse_{key}'] = m['train_mse']
-        if anchors:
-            ct = arr['centroid_train']
-            out['teacher_forced_dy_mm'] = float(1e3 * (ct[-1, 1] - ct[0, 1]))
-            g = run_gait(CrawlerReservoir(s, d), w, 40.0)['metrics']
-            out['gait_from_rest_mm_per_cycle'] = g['displacement_per_cycle_mm']
-            out['gait_anchor_duty'] = g['anchor_duty']
+def row(label: str, design: dict | None = None, settings: dict | None = None,
+        turns=(0.0,)) -> dict:
+    d = CrawlerDesign(**(design or {}))
+    s = GaitSettings(**(settings or {}))
+    w, m, _ = train_gait(CrawlerReservoir(s, d))
+    out = {'row': label, 'design': design or {}, 'settings': settings or {},
+           'closed_loop_mse': m['mse_combined'], 'train_mse': m['train_mse']}
+    for turn in turns:
+        g = run_gait(CrawlerReservoir(s, d), w, 40.0, turn=turn, x_every=1)['metrics']
+        out[f'turn_{turn:g}'] = {k: g[k] for k in ('displacement_per_cycle_mm', 'speed_mm_s',
+                                                    'heading_change_deg', 'anchor_slip_m',
+                                                    'last_window_aligned_nmse')}
     return out
 
 
@@ -52,7 +43,13 @@ def main() -> None:
     ap.add_argument('--out', default=None)
     args = ap.parse_args()
     t0 = time.perf_counter()
-    rows = [row(2.0), row(2.0, friction=0.0), row(3.0), row(4.0), row(6.0)]
+    rows = [row('default', turns=(0.0, 0.5, -0.5, 0.9, -0.9))]
+    rows += [row(f'layout seed {k}', settings={'seed': k}) for k in (1, 2, 3)]
+    rows += [row('noise seed 2', settings={'noise_seed': 2})]
+    rows += [row(f'anchor_damping {c:g}', design={'anchor_damping': c}) for c in (10.0, 50.0)]
+    rows += [row('kinematic anchors', design={'anchor_damping': 0.0})]
+    rows += [row('anchor_engage_time 0.02', design={'anchor_engage_time': 0.02})]
+    rows += [row('friction 0.2', design={'friction': 0.2}), row('friction 0.6', design={'friction': 0.6})]
     for r in rows:
         print(json.dumps(r), flush=True)
     result = {'command': 'python bench/crawler_scan.py', 'rows': rows,

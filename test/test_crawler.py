@@ -159,3 +159,16 @@ def test_the_sign_of_the_turning_input_sets_the_sign_of_the_heading_change(train
     assert left['heading_change_deg'] > 0 > right['heading_change_deg']
     with pytest.raises(ParameterError, match='turn'):
         turn_grip(np.array([0, 1]), 1.5)
+
+
+def test_crawl_command_writes_figures_and_refuses_short_runs(cli, tmp_path):
+    code, out, err = cli(['crawl', '--duration', '12', '--out-dir', tmp_path,
+                          '--json', tmp_path / 'r.json'])
+    assert code == 0, err
+    assert 'closed-loop MSE after training' in out and 'mm forward' in out
+    for f in ('crawl.png', 'crawl.npz', 'crawl.json'):
+        assert (tmp_path / f).stat().st_size > 0
+    code, _, err = cli(['crawl', '--duration', '2', '--out-dir', tmp_path])
+    assert code == 2 and '--duration' in err and 'Traceback' not in err
+    code, _, err = cli(['crawl', '--turn', '3', '--out-dir', tmp_path])
+    assert code == 2 and 'turn' in err

@@ -1,0 +1,74 @@
+"""``origami-rc crawl``: train the crawler's reservoir and run the gait from rest, in process."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ['add_crawl_parser', 'cmd_crawl']
+
+
+def add_crawl_parser(sub, json_option) -> None:
+    p = sub.add_parser('crawl', help='the earthworm-like crawler: train (100 s teacher forcing) '
+                                     'and crawl from total rest, in process')
+    p.add_argument('--duration', type=float, default=40.0, help='gait from rest [s] (default 40)')
+    p.add_argument('--turn', type=float, default=0.0,
+                   help='turning input in [-1, 1] (> 0: left), sets the two sides\' grip')
+    p.add_argument('--layout-seed', type=int, default=0, help='feedback crease draw (default 0)')
+    p.add_argument('--out-dir', default='out/crawl')
+    json_option(p)
+    p.set_defaults(func=cmd_crawl)
+
+
+def cmd_crawl(args: argparse.Namespace) -> dict[str, Any]:
+    from ..crawler.gait import (GAIT_PERIOD, CrawlerReservoir, GaitSettings, gait_targets,
+                                run_gait, train_gait, turn_grip)
+    from ..crawler.plots import plot_crawl
+    from ..physics.errors import ParameterError
+    if not (np.isfinite(args.duration) and args.duration >= 3 * GAIT_PERIOD):
+        raise ParameterError('--duration', args.duration, f'>= {3 * GAIT_PERIOD} s (three cycles)')
+    turn_grip(np.array([0, 1]), args.turn)          # checked before the training
+    t0 = time.perf_counter()
+    s = GaitSettings(seed=args.layout_seed)
+    res = CrawlerReservoir(s)
+    weights, train, _ = train_gait(res)
+    res = CrawlerReservoir(s)
+    g = run_gait(res, weights, args.duration, turn=args.turn, x_every=1)
+    m, rec = g['metrics'], g['record']
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t = (np.arange(len(rec['z'])) + 0.5) * s.dt
+    # the gait from rest has its own phase: targets shown shifted to the run's phase
+    last = int(round(GAIT_PERIOD / s.dt))
+    shift = _phase(rec['z'][-last:], t[-last:], GAIT_PERIOD)
+    target = gait_targets(t + shift)
+    np.savez_compressed(out / 'crawl.npz', t=t, z=rec['z'], centroid=rec['centroid'],
+                        anchored=rec['anchored'], grip=rec['grip'], phi=rec['phi'],
+                        anchor_ref=res.anchor_ref, weights=weights)
+    plot = plot_crawl(out / 'crawl.png', t, rec['z'], target, rec['centroid'], rec['anchored'],
+                      rec['phi'], res.anchor_ref, res.crawler.crease_y(), GAIT_PERIOD,
+                      title=f"crawl from rest: {1e3 * m['distance_m']:.1f} mm in "
+                            f"{args.duration:g} s, turn {args.turn:g}")
+    result = {'training': train, 'gait': m, 'wall_s': time.perf_counter() - t0,
+              'files': {'plot': str(plot), 'arrays': str(out / 'crawl.npz')}}
+    (out / 'crawl.json').write_text(json.dumps(result, indent=2) + '\n')
+    print(f"crawl: closed-loop MSE after training {train['mse_combined']:.3e} (paper 3.9e-4); "
+          f"from rest {1e3 * m['distance_m']:.1f} mm forward in {args.duration:g} s "
+          f"({m['displacement_per_cycle_mm']:.2f} mm per cycle, {m['speed_mm_s']:.2f} mm/s after "
+          f"two cycles), heading change {m['heading_change_deg']:+.2f} deg, engaged-anchor slip "
+          f"{1e3 * m['anchor_slip_m']:.2f} mm; {result['wall_s']:.1f} s wall")
+    for f in result['files'].values():
+        print(f'wrote {f}')
+    return result
+
+
+def _phase(z: np.ndarray, t: np.ndarray, period: float) -> float:
+    """Time shift s such that the targets at t + s best match z (least squares on z1)."""
+    w = 2 * np.pi / period
+    a, b = np.linalg.lstsq(np.column_stack([np.sin(w * t), np.cos(w * t)]), z[:, 0], rcond=None)[0]
+    return float(np.arctan2(b, a) / w)
