@@ -16,6 +16,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/TeacherSignal.msg"
   "msg/AnchorState.msg"
   "msg/SimulatorStatus.msg"
+  "msg/CrawlerState.msg"
   "srv/SolveReadout.srv"
   DEPENDENCIES builtin_interfaces std_msgs
 )

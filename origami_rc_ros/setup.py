@@ -30,6 +30,7 @@ setup(
             'task = origami_rc_ros.nodes.task:main',
             'recorder = origami_rc_ros.nodes.recorder:main',
             'player = origami_rc_ros.nodes.player:main',
+            'gait = origami_rc_ros.nodes.gait:main',
         ],
     },
 )

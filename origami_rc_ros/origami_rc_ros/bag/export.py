@@ -16,6 +16,9 @@ JOINT_STATES = 'joint_states'
 READOUT = 'origami/readout_output'
 TEACHER = 'origami/teacher'
 SCORE = 'origami/task_score'
+BODY_POSE = 'crawler/body_pose'
+ANCHORS = 'gait/anchor_commands'
+CRAWLER_STATE = 'gait/crawler_state'
 
 
 def _t(stamp) -> float:
@@ -35,12 +38,18 @@ def bag_summary(reader: BagReader) -> dict[str, Any]:
 
 def bag_arrays(reader: BagReader) -> dict[str, dict[str, np.ndarray]]:
     """{'crease_angles': t, names, position, velocity; 'outputs': step, t, output, closed_loop;
-    'targets': step, t, teacher, reference, input, phase; 'score': ...} for what the bag holds."""
+    'targets': step, t, teacher, reference, input, phase; 'score': ...; the crawler's
+    'body_pose': t, position, heading; 'anchors': t, anchored, grip_strength; 'crawler_state':
+    t, x, y, heading, forward_velocity, distance, gait_phase, cycles} for what the bag holds."""
     js_t, js_pos, js_vel, names = [], [], [], None
     out_step, out_t, out_z, out_closed = [], [], [], []
     tg_step, tg_t, tg_teacher, tg_ref, tg_in, tg_phase = [], [], [], [], [], []
     score = None
-    for topic, _, msg in reader.messages([JOINT_STATES, READOUT, TEACHER, SCORE]):
+    pose_t, pose_p, pose_h = [], [], []
+    an_t, an_on, an_g = [], [], []
+    cs_rows: list[list[float]] = []
+    for topic, _, msg in reader.messages([JOINT_STATES, READOUT, TEACHER, SCORE, BODY_POSE,
+                                          ANCHORS, CRAWLER_STATE]):
         if topic == JOINT_STATES:
             names = list(msg.name) if names is None else names
             js_t.append(_t(msg.header.stamp))
@@ -58,6 +67,18 @@ def bag_arrays(reader: BagReader) -> dict[str, dict[str, np.ndarray]]:
             tg_ref.append(np.asarray(getattr(msg, 'reference', []), dtype=float))
             tg_in.append(np.asarray(msg.input, dtype=float))
             tg_phase.append(int(msg.phase))
+        elif topic == BODY_POSE:
+            pose_t.append(_t(msg.header.stamp))
+            p = msg.pose.position
+            pose_p.append((p.x, p.y, p.z))
+            pose_h.append(2 * np.arctan2(msg.pose.orientation.z, msg.pose.orientation.w))
+        elif topic == ANCHORS:
+            an_t.append(_t(msg.header.stamp))
+            an_on.append(np.asarray(msg.anchored, dtype=bool))
+            an_g.append(np.asarray(msg.grip_strength, dtype=float))
+        elif topic == CRAWLER_STATE:
+            cs_rows.append([_t(msg.header.stamp), msg.x, msg.y, msg.heading, msg.forward_velocity,
+                            msg.distance, msg.gait_phase, msg.cycles])
         elif topic == SCORE and msg.final:
             score = {'task': np.array(msg.task), 'mse': np.asarray(msg.mse, dtype=float),
                      'mse_combined': np.array(msg.mse_combined),
@@ -73,6 +94,16 @@ def bag_arrays(reader: BagReader) -> dict[str, dict[str, np.ndarray]]:
         res['targets'] = {'step': np.array(tg_step), 't': np.array(tg_t),
                           'teacher': _stack(tg_teacher), 'reference': _stack(tg_ref),
                           'input': _stack(tg_in), 'phase': np.array(tg_phase)}
+    if pose_t:
+        res['body_pose'] = {'t': np.array(pose_t), 'position': np.array(pose_p),
+                            'heading': np.array(pose_h)}
+    if an_t:
+        res['anchors'] = {'t': np.array(an_t), 'anchored': np.stack(an_on),
+                          'grip_strength': _stack(an_g)}
+    if cs_rows:
+        cs = np.array(cs_rows)
+        res['crawler_state'] = {k: cs[:, i] for i, k in enumerate(
+            ('t', 'x', 'y', 'heading', 'forward_velocity', 'distance', 'gait_phase', 'cycles'))}
     if score is not None:
         res['score'] = score
     return res

@@ -407,17 +407,22 @@ def build_parser() -> argparse.ArgumentParser:
     from .bag_cmd import add_bag_parsers
     add_bag_parsers(sub, lambda q: q.add_argument('--json', metavar='PATH'))
 
-    p = sub.add_parser('bringup', help='run a task over DDS: simulator, readout and task nodes')
+    p = sub.add_parser('bringup', help='run a task over DDS: simulator, readout and task nodes '
+                                       '(crawl: and the gait node)')
     p.add_argument('name', choices=('quadratic', 'van_der_pol', 'lissajous', 'modulation',
-                                    'emulation', 'failure_recovery', 'stability'))
+                                    'emulation', 'failure_recovery', 'stability', 'crawl',
+                                    'crawl_training'))
     p.add_argument('--config', metavar='YAML', default='', help='design file')
     p.add_argument('--quick', action='store_true', help='shorter training (a smoke run)')
     p.add_argument('--pattern', default='van_der_pol', choices=('quadratic', 'van_der_pol', 'lissajous'),
                    help='failure_recovery, stability: the target cycle (default van_der_pol)')
     p.add_argument('--weights', metavar='NPZ', default='',
-                   help='stability: trained readout (default: train over DDS first)')
+                   help='stability, crawl: trained readout (default: train over DDS first)')
     p.add_argument('--duration', type=float, default=None,
-                   help='stability: closed loop from total rest [s] (default 1000, --quick 200)')
+                   help='stability: closed loop from total rest [s] (default 1000, --quick 200); '
+                        'crawl: gait from rest (default 40, --quick 12)')
+    p.add_argument('--turn', type=float, default=0.0,
+                   help='crawl: turning input in [-1, 1] (> 0: left)')
     p.add_argument('--sensor-set', choices=('all', 'feedback'), default='all',
                    help='failure_recovery: N_s = N or only the feedback creases')
     p.add_argument('--failure', type=float, nargs=3, metavar=('BEFORE', 'OUTAGE', 'AFTER'),
@@ -451,13 +456,25 @@ def cmd_bringup(args: argparse.Namespace) -> dict[str, Any]:
         return {'parameters': str(path)}
     out = Path(args.out_dir or f'out/bringup/{args.name}')
     result = bringup(args.name, out, args.config, args.quick, args.timeout, None, overrides,
-                     record=args.record, replay=args.replay, **extra)
+                     record=args.record, replay=args.replay, turn=args.turn, **extra)
     sc = result['score']
     if 'training_run' in result:
         tr = result['training_run']
         print(f"bringup {tr['task']} over DDS (training the readout): closed-loop MSE "
-              f"{tr['score']['mse_combined']:.3e}, {tr['wall_s']:.1f} s wall")
-    if args.name in ('stability', 'failure_recovery'):
+              f"{tr['score']['mse_combined']:.3e}"
+              + (' (paper 3.9e-4)' if tr['task'] == 'crawl_training' else '')
+              + f", {tr['wall_s']:.1f} s wall")
+    if args.name == 'crawl':
+        cr = result.get('crawler') or {}
+        rt = sc.get('recovery_time_s')
+        print(f"bringup crawl over DDS (domain {result['domain_id']}): from total rest "
+              f"{1e3 * cr.get('distance_m', float('nan')):.1f} mm forward in "
+              f"{sc['steps_scored'] / 1000:g} s, heading change "
+              f"{cr.get('heading_change_deg', float('nan')):+.2f} deg, on the gait cycle "
+              + (f'from {rt:.0f} s on' if rt is not None else 'never')
+              + f" (phase-aligned NMSE windows); {result['wall_s']:.1f} s wall; "
+              f"exit codes {result['exit_codes']}")
+    elif args.name in ('stability', 'failure_recovery'):
         rt = sc.get('recovery_time_s')
         what = (f"recovered {'by' if args.name == 'stability' else 'after'} {rt:.1f} s"
                 if sc.get('recovered') else 'not recovered')

@@ -24,7 +24,8 @@ from ..reservoir.loop import Reservoir
 from ..reservoir.readout import combined_mse, fit_readout, mse
 from ..reservoir.targets import PATTERNS, limit_cycle_period
 from ..reservoir.tasks import stability_windows
-from .dynamics import crawl_loop
+from ..reservoir.layout import ReservoirLayout
+from .dynamics import crawl_loop, crawl_step
 from .robot import Crawler, CrawlerDesign, build_crawler
 
 __all__ = ['GaitSettings', 'CrawlerReservoir', 'train_gait', 'run_gait', 'turn_grip',
@@ -107,6 +108,7 @@ class CrawlerReservoir:
         self.grip_scale = np.ones(self.crawler.n_anchors)     # per anchor: turning
         self.anchor_ref = m.sheet.rest_angles.copy()
         self.capture_ref = True        # the next anchored run takes its first sample as reference
+        self.centroid = self.x.mean(axis=0)
         self.t = 0.0
 
     @staticmethod
@@ -135,6 +137,43 @@ class CrawlerReservoir:
                 groups += [0, 1]
                 weights += [float(wk), -float(wk)]
         return np.array(ids, dtype=np.int64), np.array(groups, dtype=np.int64), np.array(weights)
+
+    def layout(self) -> ReservoirLayout:
+        """The feedback layout as the readout node takes it (no input creases, every crease
+        a sensor, two outputs)."""
+        return ReservoirLayout(n_creases=self.crawler.model.n_creases, input_ids=(),
+                               feedback_ids=tuple(map(int, self.feedback_ids)),
+                               feedback_group=tuple(map(int, self.feedback_group)),
+                               sensor_ids=tuple(map(int, self.sensor_ids)), w_in=(),
+                               w_fb=tuple(map(float, self.w_fb)), n_outputs=2,
+                               seed=self.settings.seed)
+
+    def step(self, rest_angles: np.ndarray | None = None,
+             command_ids: np.ndarray | None = None) -> tuple[int, np.ndarray]:
+        """One step with the given rest angles of ``command_ids`` (None: the model's rest
+        angles as they are) and the anchor states as
+        they are in ``anchored`` / ``grip_scale`` (the simulator node's step: the gait node
+        decides those).  Returns (kernel status, mid-step fold angles of every hinge); the
+        centroid is in ``self.centroid``."""
+        m, s, d = self.crawler.model, self.settings, self.crawler.design
+        if rest_angles is not None:
+            m.rest_angles[command_ids] = rest_angles
+        phi = np.empty(len(m.hinge_nodes))
+        status = crawl_step(self.x, self.v, self.acc, s.dt, m.mass, m.gravity, m.bar_nodes,
+                            m.bar_l0, m.bar_ea, m.bar_mass, m.materials.zeta, m.hinge_nodes,
+                            m.hinge_k, m.rest_angles, m.energy_consistent,
+                            self.crawler.anchor_nodes, self.anchored, self.grip, d.anchor_damping,
+                            self.grip_scale, d.anchor_engage_time, self.stick, d.ground_stiffness,
+                            d.ground_damping, d.friction, d.friction_stiffness,
+                            d.friction_damping, phi, self.centroid, STRAIN_LIMIT, WRAP_MARGIN)
+        if status == kernels.STATUS_OK:
+            self.t += s.dt
+        return status, phi
+
+    def diverged(self, status: int, step: int) -> SimulationDiverged:
+        cause = divergence_cause(self.crawler.model, State(self.x, self.v), status,
+                                 STRAIN_LIMIT, WRAP_MARGIN)
+        return SimulationDiverged(step, self.t + self.settings.dt, f'crawler: {cause}')
 
     # -- running
     def run(self, n_steps: int, z_drive: np.ndarray | None = None, weights: np.ndarray | None = None,
@@ -199,14 +238,17 @@ def train_gait(res: CrawlerReservoir, anchors: bool = True) -> tuple[np.ndarray,
     z_drive = np.vstack([np.zeros((1, 2)), teacher[:-1]])          # one step delay
     rec = res.run(n, z_drive=z_drive, anchors=anchors)
     w0 = int(round(s.washout / s.dt))
-    weights = fit_readout(rec['phi'][w0:], target[w0:n], noise=s.state_noise, rng=rng)
+    # the fit ends one step before the training does: the last sample's target would come with
+    # the first closed-loop step's teacher signal, which the node pipeline does not send
+    w1 = n - 1
+    weights = fit_readout(rec['phi'][w0:w1], target[w0:w1], noise=s.state_noise, rng=rng)
     z_last = Reservoir.output(weights, rec['phi'][-1])
     cl = res.run(m, weights=weights, z_prev=z_last, anchors=anchors)
     rec['phi_closed'] = cl['phi']
     per = mse(target[n:], cl['z'])
-    fitted = weights[0] + rec['phi'][w0:] @ weights[1:]
+    fitted = weights[0] + rec['phi'][w0:w1] @ weights[1:]
     metrics = {'mse': per.tolist(), 'mse_combined': combined_mse(per),
-               'train_mse': mse(target[w0:n], fitted).tolist(), 'steps_scored': m}
+               'train_mse': mse(target[w0:w1], fitted).tolist(), 'steps_scored': m}
     return weights, metrics, {'t_closed': t[n:], 'target_closed': target[n:], 'z_closed': cl['z'],
                               'centroid_train': rec['centroid']}
 

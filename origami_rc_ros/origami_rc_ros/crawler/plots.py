@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ['plot_crawl', 'wave_profile']
+__all__ = ['plot_crawl', 'plot_crawl_bag', 'wave_profile']
 
 
 def wave_profile(phi: np.ndarray, ref: np.ndarray, crease_y: np.ndarray,
@@ -73,3 +73,45 @@ def plot_crawl(path: str | Path, t: np.ndarray, z: np.ndarray, target: np.ndarra
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_crawl_bag(arrays: dict, path: str | Path, title: str = '') -> Path:
+    """The same figure from a recorded crawler run (``bag.export.bag_arrays``): the closed-loop
+    span of the bag (every stream is lined up by step, the samples' stamps (k + 1/2) dt)."""
+    from ..reservoir.targets import PATTERNS, limit_cycle_period
+    from .gait import GAIT_PATTERN
+    from .robot import build_crawler
+    for key in ('crease_angles', 'outputs', 'body_pose', 'anchors'):
+        if key not in arrays:
+            raise ValueError(f'the bag has no {key} (not a recorded crawler run)')
+    ca, out, pose, an = (arrays[k] for k in ('crease_angles', 'outputs', 'body_pose', 'anchors'))
+    closed = out['closed_loop']
+    steps = out['step'][closed]
+    dt = float(np.median(np.diff(ca['t']))) if len(ca['t']) > 1 else 1e-3
+    k_of = np.round(ca['t'] / dt - 0.5).astype(np.int64)
+    row = {int(k): i for i, k in enumerate(k_of)}
+    keep = np.array([int(k) in row for k in steps])
+    steps = steps[keep]
+    idx = np.array([row[int(k)] for k in steps])
+    names = [str(n) for n in ca['names']]
+    crawler = build_crawler()
+    phi = np.full((len(idx), crawler.model.n_creases), np.pi)
+    cols = [int(n[7:]) for n in names]
+    phi[:, cols] = ca['position'][idx]
+    t = (steps + 0.5) * dt
+    z = out['output'][closed][keep]
+    # the anchors' decision for step k + 1 is made from sample k
+    a_k = np.round(an['t'] / dt).astype(np.int64) - 1
+    a_row = {int(k): i for i, k in enumerate(a_k)}
+    anchored = np.array([an['anchored'][a_row[int(k)]] if int(k) in a_row
+                         else np.zeros(an['anchored'].shape[1], dtype=bool) for k in steps])
+    p_row = {int(k): i for i, k in enumerate(np.round(pose['t'] / dt - 0.5).astype(np.int64))}
+    centroid = np.array([pose['position'][p_row[int(k)]] for k in steps])
+    period = limit_cycle_period(GAIT_PATTERN)
+    w = 2 * np.pi / period
+    last = min(len(t), int(round(period / dt)))
+    a, b = np.linalg.lstsq(np.column_stack([np.sin(w * t[-last:]), np.cos(w * t[-last:])]),
+                           z[-last:, 0], rcond=None)[0]
+    target = PATTERNS[GAIT_PATTERN](t + np.arctan2(b, a) / w)
+    return plot_crawl(path, t, z, target, centroid, anchored, phi, phi[0], crawler.crease_y(),
+                      period, title=title)

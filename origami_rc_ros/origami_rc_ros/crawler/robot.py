@@ -53,6 +53,12 @@ class CrawlerDesign:
     anchor_damping: float = 20.0          # N s/m tangential grip per node; 0: kinematic
     anchor_engage_time: float = 0.1       # s, time constant of the grip
 
+    def to_dict(self) -> dict:
+        """JSON-ready (as stored with readout weights), marked as the crawler's."""
+        import json
+        from dataclasses import asdict
+        return {'robot': 'crawler', **json.loads(json.dumps(asdict(self)))}
+
     def __post_init__(self) -> None:
         if self.strip.m % 2 == 0 or self.strip.m < 3 or self.strip.n < 2:
             raise ParameterError('crawler.strip', (self.strip.n, self.strip.m),

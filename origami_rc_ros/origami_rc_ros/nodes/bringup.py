@@ -19,6 +19,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from ..config import DesignConfig
@@ -28,10 +29,60 @@ from ..reservoir.tasks import (FAILURE_SPANS, TaskSettings, default_settings, ma
                                stability_duration)
 
 __all__ = ['node_parameters', 'task_settings', 'write_parameters', 'bringup', 'ros_env', 'stop',
-           'BRINGUP_TASKS']
+           'BRINGUP_TASKS', 'crawl_parameters', 'crawl_settings', 'CRAWL_QUICK']
 
 BRINGUP_TASKS = ('quadratic', 'van_der_pol', 'lissajous', 'modulation', 'emulation',
-                 'failure_recovery', 'stability')
+                 'failure_recovery', 'stability', 'crawl_training', 'crawl')
+# --quick crawler: shorter training and gait (the smoke run of the tests)
+CRAWL_QUICK = {'train': 20.0, 'washout': 5.0, 'closed_loop': 2.0}
+CRAWL_DURATION = 40.0     # s of gait from rest (--quick: 12)
+
+
+def crawl_settings(quick: bool = False, overrides: dict[str, Any] | None = None):
+    """The crawler's GaitSettings a bringup runs with (as ``origami-rc crawl`` in process)."""
+    from ..crawler.gait import GaitSettings
+    s = replace(GaitSettings(**(CRAWL_QUICK if quick else {})), **(overrides or {}))
+    s.validate()
+    return s
+
+
+def crawl_parameters(task: str, quick: bool = False, *, weights_file: str = '',
+                     duration: float | None = None, turn: float = 0.0,
+                     overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """ros__parameters of simulator, readout, task and gait node for the crawler:
+    ``crawl_training`` is ``train_gait`` over DDS (teacher forcing of the ``peristaltic``
+    pattern, solve, closed loop), ``crawl`` the gait from total rest with trained weights
+    (scored as the stability task), as ``run_gait(turn=turn)``."""
+    from ..crawler.gait import GAIT_PATTERN, CrawlerReservoir, turn_grip
+    s = crawl_settings(quick, overrides)
+    turn_grip(np.array([0, 1]), turn)
+    joints = [f'crease_{k:03d}' for k in CrawlerReservoir(s).feedback_ids]
+    training = task == 'crawl_training'
+    if not training and not weights_file:
+        raise ParameterError('weights_file', weights_file, 'trained crawler readout weights (.npz)')
+    n_train = int(round(s.train / s.dt)) if training else 0
+    closed_s = s.closed_loop if training else float(duration if duration is not None
+                                                     else (12.0 if quick else CRAWL_DURATION))
+    n_closed = int(round(closed_s / s.dt))
+    return {
+        'simulator': {'ros__parameters': {
+            'robot': 'crawler', 'dt': s.dt, 'mode': 'lockstep', 'command_timeout': 10.0,
+            'missing_command_policy': 'hold', 'max_steps': n_train + n_closed,
+            'command_joints': list(joints), 'marker_period': 0.1, 'min_subscribers': 3}},
+        'readout': {'ros__parameters': {
+            'robot': 'crawler', 'n_outputs': 2, 'layout_seed': s.seed,
+            'feedback_fraction': s.feedback_fraction, 'input_fraction': 0.0, 'sensors': 'all',
+            'w_fb': s.w_fb, 'feedback_scale': 1.0, 'state_noise': s.state_noise,
+            'teacher_noise': s.teacher_noise, 'noise_seed': s.noise_seed,
+            'train_steps': max(n_train, 1), 'command_joints': list(joints),
+            'weights_file': '' if training else weights_file, 'use_teacher': training}},
+        'task': {'ros__parameters': {
+            'task': GAIT_PATTERN if training else 'stability', 'pattern': GAIT_PATTERN,
+            'dt': s.dt, 'train_s': s.train, 'washout_s': s.washout,
+            'fit_s': s.train - s.washout - s.dt, 'closed_loop_s': closed_s, 'ridge': 0.0,
+            'state_noise': s.state_noise, 'every_s': 4.0}},
+        'gait': {'ros__parameters': {'dt': s.dt, 'turn': float(turn), 'state_period': 0.01}},
+    }
 NODES = ('simulator', 'readout', 'task')
 
 
@@ -50,6 +101,11 @@ def node_parameters(task: str, design_file: str = '', quick: bool = False,
     readout=Readout.load(weights_file))`` (``spans`` duration [s])."""
     if task not in BRINGUP_TASKS:
         raise ParameterError('task', task, f'one of {BRINGUP_TASKS}')
+    if task in ('crawl', 'crawl_training'):
+        if design_file:
+            raise ParameterError('design_file', design_file, "'' for the crawler")
+        return crawl_parameters(task, quick, weights_file=weights_file,
+                                duration=(spans or {}).get('duration'), overrides=overrides)
     from ..config import load_config
     design = load_config(design_file or None)
     spans = dict(spans or {})
@@ -150,7 +206,8 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
             timeout: float = 1800.0, domain_id: int | None = None,
             overrides: dict[str, Any] | None = None, *, pattern: str = 'van_der_pol',
             weights_file: str = '', spans: dict[str, float] | None = None,
-            record: str | Path | None = None, replay: str | Path | None = None) -> dict[str, Any]:
+            record: str | Path | None = None, replay: str | Path | None = None,
+            turn: float = 0.0) -> dict[str, Any]:
     """Runs the task end to end over DDS; returns the score and the children's exit codes.
     ``record``: a recorder node writes every project topic into this bag (MCAP).
     ``replay``: a player node replays the simulator's topics of this bag in lockstep in the
@@ -161,16 +218,32 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     first = None
-    if task == 'stability' and not weights_file:
-        first = bringup(pattern, out_dir / pattern, design_file, quick, timeout, domain_id,
-                        overrides, record=Path(str(record) + '.training') if record else None)
+    crawler = task in ('crawl', 'crawl_training')
+    if task in ('stability', 'crawl') and not weights_file:
+        first_task = 'crawl_training' if crawler else pattern
+        # the crawler's bag holds the gait from rest only (the training span would make it
+        # five times larger)
+        first = bringup(first_task, out_dir / first_task, design_file, quick, timeout, domain_id,
+                        overrides, record=Path(str(record) + '.training')
+                        if record and not crawler else None)
         weights_file = first['files']['readout']
-    params_dict = node_parameters(task, design_file, quick, overrides, pattern=pattern,
-                                  weights_file=weights_file, spans=spans)
+    if crawler:
+        if design_file:
+            raise ParameterError('design_file', design_file, "'' for the crawler")
+        params_dict = crawl_parameters(task, quick, weights_file=weights_file,
+                                       duration=(spans or {}).get('duration'), turn=turn,
+                                       overrides=overrides)
+    else:
+        params_dict = node_parameters(task, design_file, quick, overrides, pattern=pattern,
+                                      weights_file=weights_file, spans=spans)
+    scored = 'stability' if task == 'crawl' else task     # no solve, no training
     result_file = (out_dir / f'{task}_closed_loop.npz').resolve()
     readout_file = (out_dir / f'{task}_readout.npz').resolve()
     params_dict['task']['ros__parameters']['result_file'] = str(result_file)
-    if task != 'stability':
+    crawl_file = (out_dir / f'{task}_crawler.json').resolve()
+    if crawler:
+        params_dict['gait']['ros__parameters']['result_file'] = str(crawl_file)
+    if scored != 'stability':
         params_dict['readout']['ros__parameters']['weights_out'] = str(readout_file)
     first_node = 'simulator'
     if replay is not None:
@@ -182,13 +255,17 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
         # the loop starts once the recorder hears every lockstep stream from its first message
         # (discovery between two processes can take seconds; the lockstep topics keep only
         # the last 1000 messages for late joiners)
-        params_dict[first_node]['ros__parameters']['min_subscribers'] = 3   # readout, task, rec.
+        params_dict[first_node]['ros__parameters']['min_subscribers'] = \
+            4 if crawler else 3                                      # readout, task, (gait,) rec.
         params_dict['readout']['ros__parameters']['min_subscribers'] = 2    # simulator, rec.
-        if task != 'stability':
+        if scored != 'stability':
             params_dict['task']['ros__parameters']['min_subscribers'] = 2   # readout, rec.
+        if crawler:
+            params_dict['gait']['ros__parameters']['min_subscribers'] = 2   # simulator, rec.
     params = write_parameters(out_dir / f'{task}.yaml', params_dict)
     env = ros_env(domain_id)
-    names = (['recorder'] if record is not None else []) + [first_node, 'readout', 'task']
+    names = (['recorder'] if record is not None else []) + [first_node, 'readout', 'task'] \
+        + (['gait'] if crawler else [])
     logs = {n: open(out_dir / f'{n}.log', 'w') for n in names}
     procs: dict[str, subprocess.Popen] = {}
     out = None
@@ -232,13 +309,26 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
         raise OrigamiError(f'bringup {task}: task node exited {procs["task"].returncode} without a '
                            f'score; exit codes {codes}; logs in {out_dir}')
     score = json.loads(score_lines[-1])
-    plot = _plot(task, result_file, out_dir / f'{task}_closed_loop.png', score)
+    plot = _plot(scored, result_file, out_dir / f'{task}_closed_loop.png', score)
     files = {'closed_loop': str(result_file), 'plot': str(plot)}
-    files['readout'] = str(readout_file) if task != 'stability' else str(weights_file)
+    files['readout'] = str(readout_file) if scored != 'stability' else str(weights_file)
     result = {'task': task, 'score': score, 'exit_codes': codes, 'wall_s': time.monotonic() - t0,
               'domain_id': int(env['ROS_DOMAIN_ID']), 'parameters': str(params), 'files': files}
+    if crawler:
+        result['crawler'] = json.loads(crawl_file.read_text()) if crawl_file.is_file() else None
+        files['crawler'] = str(crawl_file)
     if record is not None:
         files['bag'] = str(Path(record).resolve())
+        if task == 'crawl':
+            from ..bag import BagReader
+            from ..bag.export import bag_arrays
+            from ..crawler.plots import plot_crawl_bag
+            with BagReader(record) as reader:
+                arrays = bag_arrays(reader)
+            dist = result['crawler']['distance_m'] if result['crawler'] else float('nan')
+            files['crawl_plot'] = str(plot_crawl_bag(
+                arrays, out_dir / 'crawl.png',
+                title=f'crawl over DDS (from the bag): {1e3 * dist:.1f} mm'))
     if first is not None:
         result['training_run'] = first
     return result

@@ -36,6 +36,9 @@ TOPICS = {
     'teacher': 'origami/teacher',
     'score': 'origami/task_score',
     'solve': 'origami/solve_readout',
+    'anchor_commands': 'gait/anchor_commands',
+    'crawler_state': 'gait/crawler_state',
+    'body_pose': 'crawler/body_pose',
 }
 
 # Lockstep data: every sample, command and teacher signal matters, so reliable with a deep

@@ -47,6 +47,11 @@ class ReadoutNode(Node):
         design_file = declare(self, 'design_file', '', 'design YAML (empty: base design)',
                               read_only=True)
         self.cfg = load_config(design_file or None)
+        robot = declare(self, 'robot', 'sheet', "sheet (the design file's) or crawler "
+                        '(docs/CRAWLER.md: its own feedback layout from layout_seed, '
+                        'feedback_fraction and w_fb)', read_only=True, choices=('sheet', 'crawler'))
+        if robot == 'crawler' and design_file:
+            raise ParameterError('design_file', design_file, "'' with robot = crawler")
         n_out = declare(self, 'n_outputs', 2, 'readout outputs', read_only=True, int_range=(1, 16))
         seed = declare(self, 'layout_seed', 0, 'crease layout seed', read_only=True,
                        int_range=(0, 2**31 - 1))
@@ -82,12 +87,23 @@ class ReadoutNode(Node):
                          'sensors': sensors, 'w_fb': w_fb, 'w_in': w_in,
                          'feedback_scale': self.scale, 'state_noise': self.state_noise,
                          'teacher_noise': self.teacher_noise, 'noise_seed': self.noise_seed}
-        sheet = build_sheet(self.cfg.geometry, self.cfg.imperfection)
-        self.layout = draw_layout(sheet.rest_angles[:sheet.n_creases], n_outputs=n_out,
-                                  feedback_fraction=fb_frac, input_fraction=in_frac,
-                                  sensors=sensors, w_in=w_in, w_fb=w_fb, seed=seed)
-        self.res = Reservoir(build_model(sheet, self.cfg.materials, self.cfg.boundary,
-                                         actuated=self.layout.actuated_ids), self.layout)
+        if robot == 'crawler':
+            from ..crawler.gait import CrawlerReservoir, GaitSettings
+            if n_out != 2 or in_frac > 0 or sensors != 'all':
+                raise ParameterError('n_outputs/input_fraction/sensors', (n_out, in_frac, sensors),
+                                     "2, 0 and 'all' with robot = crawler")
+            crawler = CrawlerReservoir(GaitSettings(seed=seed, feedback_fraction=fb_frac, w_fb=w_fb))
+            self.layout = crawler.layout()
+            self.res = Reservoir(crawler.crawler.model, self.layout)
+            self.design = crawler.crawler.design.to_dict()
+        else:
+            sheet = build_sheet(self.cfg.geometry, self.cfg.imperfection)
+            self.layout = draw_layout(sheet.rest_angles[:sheet.n_creases], n_outputs=n_out,
+                                      feedback_fraction=fb_frac, input_fraction=in_frac,
+                                      sensors=sensors, w_in=w_in, w_fb=w_fb, seed=seed)
+            self.res = Reservoir(build_model(sheet, self.cfg.materials, self.cfg.boundary,
+                                             actuated=self.layout.actuated_ids), self.layout)
+            self.design = self.cfg.to_dict()
         names = declare(self, 'command_joints', [crease_name(k) for k in self.layout.actuated_ids],
                         'command order (must be the simulator\'s command_joints)', read_only=True)
         if list(names) != [crease_name(k) for k in self.layout.actuated_ids]:
@@ -98,7 +114,7 @@ class ReadoutNode(Node):
         self.sensor_index: np.ndarray | None = None
         self.weights: np.ndarray | None = None
         if weights_file:
-            ro = Readout.load(weights_file, design=self.cfg.to_dict(), layout=self.layout.to_dict())
+            ro = Readout.load(weights_file, design=self.design, layout=self.layout.to_dict())
             self.weights = ro.weights
             self.scale = float(ro.meta.get('settings', {}).get('feedback_scale', self.scale))
         # the same random stream as the in-process training: teacher noise first, then the fit
@@ -194,7 +210,7 @@ class ReadoutNode(Node):
         self.samples.clear()      # training data is not needed (nor kept) after the solve
         self.targets.clear()
         if self.weights_out:
-            Readout(weights=self.weights, layout=self.layout.to_dict(), design=self.cfg.to_dict(),
+            Readout(weights=self.weights, layout=self.layout.to_dict(), design=self.design,
                     task='readout_node', meta={'settings': {**self.settings, 'dt': self.res.dt}}
                     ).save(self.weights_out)
         self.get_logger().info(f'solved readout on {len(ks)} samples, train MSE {response.train_mse}')

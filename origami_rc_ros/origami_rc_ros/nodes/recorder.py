@@ -22,12 +22,14 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import QoSProfile
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
-from origami_rc_interfaces.msg import ReadoutOutput, SimulatorStatus, TaskScore, TeacherSignal
+from origami_rc_interfaces.msg import (AnchorState, CrawlerState, ReadoutOutput, SimulatorStatus,
+                                      TaskScore, TeacherSignal)
 
 from ..bag import BagWriter, header_stamp_ns
 from ..bag.errors import BagError
@@ -48,6 +50,9 @@ RECORDABLE = {
     TOPICS['teacher']: ('origami_rc_interfaces/msg/TeacherSignal', TeacherSignal, QOS_LOCKSTEP),
     TOPICS['readout']: ('origami_rc_interfaces/msg/ReadoutOutput', ReadoutOutput, QOS_LOCKSTEP),
     TOPICS['score']: ('origami_rc_interfaces/msg/TaskScore', TaskScore, QOS_STATUS),
+    TOPICS['anchor_commands']: ('origami_rc_interfaces/msg/AnchorState', AnchorState, QOS_LOCKSTEP),
+    TOPICS['crawler_state']: ('origami_rc_interfaces/msg/CrawlerState', CrawlerState, QOS_LOCKSTEP),
+    TOPICS['body_pose']: ('geometry_msgs/msg/PoseStamped', PoseStamped, QOS_LOCKSTEP),
 }
 
 

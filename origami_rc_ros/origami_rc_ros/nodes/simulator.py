@@ -17,6 +17,14 @@ Fault injection (the paper's failure test): for ``fault_duration_s`` s of sim ti
 ``fault_start_s`` on, commands are dropped (rest angles phi0: no actuation) and every sensor
 crease reads 0, as a failed sheet would; lockstep still waits for each command, so the step
 count of the run is unchanged.  SimulatorStatus.fault_active reports it.
+
+``robot: crawler``: the earthworm-like crawler of docs/CRAWLER.md (two 3x9 strips on the
+ground) instead of the sheet; it settles on the ground for 1 s before step 0.  Step k then
+also waits for the k-th AnchorState on gait/anchor_commands (the gait node's decision: which
+anchors are engaged, and their grip strength), applied as the feedback commands are; a
+missing one is held (``hold``) or releases every anchor (``zero``).  The body pose (centroid
+and heading after step k, stamped with sample k's time) goes out on crawler/body_pose.  The
+crawler publishes no crease rates (JointState.velocity empty).
 """
 
 from __future__ import annotations
@@ -27,25 +35,25 @@ from collections import deque
 import numpy as np
 import rclpy
 from rclpy.duration import Duration
-from geometry_msgs.msg import Point
+from geometry_msgs.msg import Point, PoseStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
-from origami_rc_interfaces.msg import SimulatorStatus
+from origami_rc_interfaces.msg import AnchorState, SimulatorStatus
 
 from ..config import load_config
 from ..physics.analysis import static_equilibrium
 from ..physics.errors import ParameterError, SimulationDiverged
 from ..physics.geometry import build_sheet
-from ..physics.integrate import FixedStepIntegrator, rest_state
+from ..physics.integrate import FixedStepIntegrator, State, rest_state
 from ..physics.model import build_model
 from .common import (QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS, RunFinished,
                      crease_id, crease_name, declare, run_node, stamp, wait_for_subscribers)
 
-__all__ = ['SimulatorNode', 'main', 'check_command', 'fault_window']
+__all__ = ['SimulatorNode', 'main', 'check_command', 'check_anchor_command', 'fault_window']
 
 
 def check_command(data, n_expected: int) -> str | None:
@@ -57,6 +65,20 @@ def check_command(data, n_expected: int) -> str | None:
         return 'command contains NaN or Inf'
     if np.any(arr <= 0.0) or np.any(arr >= 2 * np.pi):
         return 'command rest angle outside (0, 2 pi) rad'
+    return None
+
+
+def check_anchor_command(msg: AnchorState, names: tuple[str, ...]) -> str | None:
+    """Why an anchor command is rejected, or None (pure: tested without ROS)."""
+    if list(msg.segment) != list(names):
+        return f'anchor command segments {list(msg.segment)[:3]}..., expected {list(names)}'
+    if len(msg.anchored) != len(names):
+        return f'anchor command has {len(msg.anchored)} anchored values, expected {len(names)}'
+    g = np.asarray(msg.grip_strength, dtype=float)
+    if g.size not in (0, len(names)):
+        return f'anchor command has {g.size} grip strengths, expected 0 or {len(names)}'
+    if g.size and not (np.all(np.isfinite(g)) and np.all((g >= 0) & (g <= 2))):
+        return 'anchor grip strength outside [0, 2]'
     return None
 
 
@@ -72,6 +94,10 @@ class SimulatorNode(Node):
         design_file = declare(self, 'design_file', '', 'design YAML (empty: the paper base design)',
                               read_only=True)
         cfg = load_config(design_file or None)
+        self.robot = declare(self, 'robot', 'sheet', 'sheet (the design file\'s) or crawler '
+                             '(docs/CRAWLER.md)', read_only=True, choices=('sheet', 'crawler'))
+        if self.robot == 'crawler' and design_file:
+            raise ParameterError('design_file', design_file, "'' with robot = crawler")
         self.dt = declare(self, 'dt', cfg.simulation.dt, 'physics step and control period [s]',
                           read_only=True, float_range=(1e-5, 0.01))
         self.mode = declare(self, 'mode', 'lockstep', 'lockstep | free', read_only=True,
@@ -98,7 +124,13 @@ class SimulatorNode(Node):
                                  'length of the failure [s] (0: no failure)', read_only=True,
                                  float_range=(0.0, 1e9))
         self.fault_steps = fault_window(fault_start, fault_duration, self.dt)
-        sheet = build_sheet(cfg.geometry, cfg.imperfection)
+        self.crawler = None
+        if self.robot == 'crawler':
+            from ..crawler.gait import CrawlerReservoir, GaitSettings
+            self.crawler = CrawlerReservoir(GaitSettings(dt=self.dt))
+            sheet = self.crawler.crawler.model.sheet
+        else:
+            sheet = build_sheet(cfg.geometry, cfg.imperfection)
         n = sheet.n_creases
         sensors = declare(self, 'sensor_creases', [crease_name(k) for k in range(n)],
                           'published crease names (crease_NNN)', read_only=True,
@@ -114,15 +146,22 @@ class SimulatorNode(Node):
                 raise ParameterError(name, [crease_name(k) for k in ids],
                                      f'distinct creases crease_000 .. {crease_name(n - 1)}')
         self.sensor_names = [crease_name(k) for k in self.sensor_ids]
-        self.model = build_model(sheet, cfg.materials, cfg.boundary, actuated=self.command_ids)
-        self.integrator = FixedStepIntegrator(self.model, self.dt,
-                                              strain_limit=cfg.simulation.strain_limit,
-                                              wrap_margin=cfg.simulation.wrap_margin)
-        self.state = rest_state(self.model)
-        if cfg.materials.gravity > 0 and len(self.model.fixed_nodes):
-            self.state.x = static_equilibrium(self.model).x.copy()
+        if self.crawler is not None:
+            self.model = self.crawler.crawler.model
+            self.crawler.settle()               # at rest on the ground before step 0
+            self.state = State(x=self.crawler.x, v=self.crawler.v)
+            self.anchor_names = self.crawler.crawler.anchor_names
+        else:
+            self.model = build_model(sheet, cfg.materials, cfg.boundary, actuated=self.command_ids)
+            self.integrator = FixedStepIntegrator(self.model, self.dt,
+                                                  strain_limit=cfg.simulation.strain_limit,
+                                                  wrap_margin=cfg.simulation.wrap_margin)
+            self.state = rest_state(self.model)
+            if cfg.materials.gravity > 0 and len(self.model.fixed_nodes):
+                self.state.x = static_equilibrium(self.model).x.copy()
         self.phi0 = sheet.rest_angles[self.command_ids].copy()
         self.pending: deque = deque()
+        self.pending_anchors: deque = deque()
         self.missed = 0
         self.rejected = 0
         self.last_warning: dict[str, float] = {}
@@ -135,11 +174,17 @@ class SimulatorNode(Node):
         self.pub_status = self.create_publisher(SimulatorStatus, TOPICS['status'], QOS_STATUS)
         self.pub_markers = self.create_publisher(MarkerArray, TOPICS['markers'], QOS_MARKERS)
         self.create_subscription(Float64MultiArray, TOPICS['commands'], self.on_command, QOS_LOCKSTEP)
+        if self.crawler is not None:
+            self.pub_pose = self.create_publisher(PoseStamped, TOPICS['body_pose'], QOS_LOCKSTEP)
+            self.create_subscription(AnchorState, TOPICS['anchor_commands'], self.on_anchor_command,
+                                     QOS_LOCKSTEP)
         self.publish_status()
         if self.mode == 'free':
             self.create_timer(self.dt / self.rtf, self.free_step)
+        what = 'two-strip crawler (settled on the ground)' if self.crawler is not None \
+            else f'{cfg.geometry.n}x{cfg.geometry.m} sheet'
         self.get_logger().info(
-            f'{cfg.geometry.n}x{cfg.geometry.m} sheet, {len(self.sensor_ids)} sensor creases, '
+            f'{what}, {len(self.sensor_ids)} sensor creases, '
             f'{len(self.command_ids)} commanded creases, dt = {self.dt} s, {self.mode} mode, '
             f'missing commands: {self.policy}')
 
@@ -155,6 +200,32 @@ class SimulatorNode(Node):
                 self.get_logger().warn(f'rejected command ({self.rejected} so far): {why}')
             return
         self.pending.append(np.array(msg.data, dtype=float))
+
+    def on_anchor_command(self, msg: AnchorState) -> None:
+        why = check_anchor_command(msg, self.anchor_names)
+        if why is not None:
+            self.rejected += 1
+            self.get_logger().warn(f'rejected anchor command ({self.rejected} so far): {why}',
+                                   throttle_duration_sec=1.0)
+            return
+        g = np.asarray(msg.grip_strength, dtype=float)
+        self.pending_anchors.append((np.array(msg.anchored, dtype=np.bool_),
+                                     g if g.size else np.ones(len(self.anchor_names))))
+
+    def ready(self) -> bool:
+        """Everything step k waits for has arrived (lockstep)."""
+        return bool(self.pending) and (self.crawler is None or bool(self.pending_anchors))
+
+    def apply_anchor_command(self) -> None:
+        if self.pending_anchors:
+            anchored, grip = self.pending_anchors.popleft()
+            self.crawler.anchored[:] = anchored
+            self.crawler.grip_scale[:] = grip
+            return
+        if self.policy == 'zero':
+            self.crawler.anchored[:] = False
+        self.get_logger().warn(f'no anchor command for step {self.state.step}: {self.policy}',
+                               throttle_duration_sec=1.0)
 
     # -- stepping
     def update_fault(self) -> bool:
@@ -184,9 +255,21 @@ class SimulatorNode(Node):
                                f'({self.missed} missed)', throttle_duration_sec=1.0)
         self.publish_status()
 
+    def advance(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """One physics step; the mid-step fold angles and rates (None: not computed)."""
+        if self.crawler is None:
+            self.integrator.step(self.state)
+            return self.integrator.phi, self.integrator.phi_rate
+        status, phi = self.crawler.step()
+        if status:
+            raise self.crawler.diverged(status, self.state.step)
+        self.state.step += 1
+        self.state.t = self.state.step * self.dt
+        return phi, None
+
     def step_and_publish(self) -> None:
         try:
-            self.integrator.step(self.state)
+            phi, rate = self.advance()
         except SimulationDiverged as exc:
             self.status_state = SimulatorStatus.DIVERGED
             self.status_message = str(exc)
@@ -201,9 +284,11 @@ class SimulatorNode(Node):
             msg.position = [0.0] * len(self.sensor_ids)
             msg.velocity = [0.0] * len(self.sensor_ids)
         else:
-            msg.position = self.integrator.phi[self.sensor_ids].tolist()
-            msg.velocity = self.integrator.phi_rate[self.sensor_ids].tolist()
+            msg.position = phi[self.sensor_ids].tolist()
+            msg.velocity = rate[self.sensor_ids].tolist() if rate is not None else []
         self.pub_states.publish(msg)
+        if self.crawler is not None:
+            self.pub_pose.publish(self.body_pose(t_sample))
         self.pub_clock.publish(Clock(clock=stamp(self.state.t)))
         if self.marker_period > 0 and k % max(1, int(round(self.marker_period / self.dt))) == 0:
             self.pub_markers.publish(self.markers())
@@ -214,9 +299,11 @@ class SimulatorNode(Node):
         self.publish_status()
         while rclpy.ok() and (self.max_steps == 0 or self.state.step < self.max_steps):
             deadline = time.monotonic() + self.timeout
-            while not self.pending and time.monotonic() < deadline and rclpy.ok():
+            while not self.ready() and time.monotonic() < deadline and rclpy.ok():
                 rclpy.spin_once(self, timeout_sec=max(0.0, min(0.05, deadline - time.monotonic())))
             self.apply_next_command(bool(self.pending))
+            if self.crawler is not None:
+                self.apply_anchor_command()
             if self.status_state != SimulatorStatus.RUNNING:
                 self.status_state = SimulatorStatus.RUNNING
                 self.publish_status()
@@ -231,6 +318,10 @@ class SimulatorNode(Node):
             self.pending.popleft()
         if not self.update_fault() and self.pending:
             self.model.rest_angles[self.command_ids] = self.pending.popleft()
+        if self.crawler is not None and self.pending_anchors:
+            while len(self.pending_anchors) > 1:
+                self.pending_anchors.popleft()
+            self.apply_anchor_command()
         self.status_state = SimulatorStatus.RUNNING
         self.step_and_publish()
 
@@ -240,7 +331,10 @@ class SimulatorNode(Node):
             self.publish_status()
             # the last samples must reach every reader before the process (and its DDS
             # writer) goes away
-            for pub in (self.pub_states, self.pub_status):
+            pubs = [self.pub_states, self.pub_status]
+            if self.crawler is not None:
+                pubs.append(self.pub_pose)
+            for pub in pubs:
                 if not pub.wait_for_all_acked(Duration(seconds=10)):
                     self.get_logger().warn(f'{pub.topic_name}: not every reader acknowledged '
                                            'the last messages within 10 s')
@@ -257,6 +351,18 @@ class SimulatorNode(Node):
         msg.fault_active = bool(self.fault_active)
         msg.message = self.status_message
         self.pub_status.publish(msg)
+
+    def body_pose(self, t_sample: float) -> PoseStamped:
+        from ..crawler.gait import heading
+        msg = PoseStamped()
+        msg.header.stamp = stamp(t_sample)
+        msg.header.frame_id = 'odom'
+        c = self.crawler.centroid
+        msg.pose.position = Point(x=float(c[0]), y=float(c[1]), z=float(c[2]))
+        h = heading(self.crawler.x, self.crawler.crawler)
+        msg.pose.orientation.z = float(np.sin(h / 2))
+        msg.pose.orientation.w = float(np.cos(h / 2))
+        return msg
 
     def markers(self) -> MarkerArray:
         sheet, x = self.model.sheet, self.state.x

@@ -1,0 +1,192 @@
+"""``gait`` node: the crawler's anchoring and its state (docs/CRAWLER.md, docs/NODES.md).
+
+Subscribes to the crease angles (sensor_msgs/JointState, by name), the readout output and the
+body pose (geometry_msgs/PoseStamped, odometry).  For every sample k it applies the anchoring
+rule with hysteresis (crawler.dynamics.update_anchors: an anchor engages once its bottom row
+folds more than ``anchor_band`` beyond the reference, the first sample, and releases once it
+unfolds as far below it) and publishes AnchorState k + 1 on gait/anchor_commands, which the
+simulator (or the robot's anchor driver) applies to step k + 1, in lockstep as the readout's
+commands.  The turning input ``turn`` in [-1, 1] (may be changed while running) sets the grip
+strength of the left anchors to 1 - turn and of the right ones to 1 + turn (> 0 turns left).
+Every ``state_period`` s it publishes CrawlerState on gait/crawler_state: body position,
+heading, forward velocity over the last gait period, distance, gait phase atan2(z1, z2).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from rclpy.duration import Duration
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from origami_rc_interfaces.msg import (AnchorState, CrawlerState, ReadoutOutput, SimulatorStatus,
+                                      TaskScore)
+
+from ..crawler.dynamics import update_anchors
+from ..crawler.gait import GAIT_PERIOD, turn_grip
+from ..crawler.robot import CrawlerDesign, build_crawler
+from ..crawler.state import BodyTracker, CrawlerStateSample
+from ..physics.errors import ParameterError
+from .common import (QOS_LOCKSTEP, QOS_STATUS, TOPICS, RunFinished, crease_name, declare, run_node,
+                     stamp, start_when_matched)
+from .readout import msg_step
+
+__all__ = ['GaitNode', 'main']
+
+
+class GaitNode(Node):
+    def __init__(self) -> None:
+        super().__init__('gait')
+        self.dt = declare(self, 'dt', 1e-3, 'control period [s]', read_only=True,
+                          float_range=(1e-5, 0.01))
+        band = declare(self, 'anchor_band', CrawlerDesign().anchor_band,
+                       'anchoring hysteresis: engage above +band, release below -band [rad]',
+                       read_only=True, float_range=(1e-6, 1.0))
+        declare(self, 'turn', 0.0, 'turning input (> 0: left): grip 1 - turn left, 1 + turn right',
+                float_range=(-1.0, 1.0))
+        period = declare(self, 'state_period', 0.01, 'sim seconds between CrawlerState messages',
+                         read_only=True, float_range=(1e-3, 10.0))
+        self.result_file = declare(self, 'result_file', '',
+                                   'write the last crawler state here (.json) at the end',
+                                   read_only=True)
+        self.min_subscribers = declare(
+            self, 'min_subscribers', 0, 'wait for this many anchor-command subscribers before '
+            'the first command (e.g. simulator and a recorder)', read_only=True,
+            int_range=(0, 1000))
+        self.crawler = build_crawler(CrawlerDesign(anchor_band=band))
+        self.band = band
+        self.names = list(self.crawler.anchor_names)
+        self.n_creases = self.crawler.model.n_creases
+        used = sorted({int(c) for c in self.crawler.anchor_creases.ravel() if c >= 0})
+        self.needed = [crease_name(c) for c in used]
+        self.index: tuple[np.ndarray, np.ndarray] | None = None
+        self.anchored = np.zeros(len(self.names), dtype=np.bool_)
+        self.ref: np.ndarray | None = None
+        self.row_angles = np.full(len(self.names), math.nan)
+        self.z = (math.nan, math.nan)
+        self.tracker = BodyTracker(GAIT_PERIOD)
+        self.first: CrawlerStateSample | None = None
+        self.last: CrawlerStateSample | None = None
+        self.state_steps = max(1, int(round(period / self.dt)))
+        self.next_command = 0
+        self.last_k = -1
+        self.started = False
+        self.armed = False
+
+        self.pub_anchor = self.create_publisher(AnchorState, TOPICS['anchor_commands'], QOS_LOCKSTEP)
+        self.pub_state = self.create_publisher(CrawlerState, TOPICS['crawler_state'], QOS_LOCKSTEP)
+        self.create_subscription(JointState, TOPICS['joint_states'], self.on_state, QOS_LOCKSTEP)
+        self.create_subscription(ReadoutOutput, TOPICS['readout'], self.on_output, QOS_LOCKSTEP)
+        self.create_subscription(PoseStamped, TOPICS['body_pose'], self.on_pose, QOS_LOCKSTEP)
+        self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
+        self.create_subscription(TaskScore, TOPICS['score'], self.on_score, QOS_STATUS)
+        self.get_logger().info(f'{len(self.names)} anchors, band {band} rad, turn '
+                               f'{self.turn():+g}')
+
+    def turn(self) -> float:
+        return float(self.get_parameter('turn').value)
+
+    # -- callbacks (thin)
+    def on_status(self, msg: SimulatorStatus) -> None:
+        if not self.armed and msg.state == SimulatorStatus.WAITING and msg.step == 0:
+            self.armed = True
+            start_when_matched(self, self.pub_anchor, self.min_subscribers, self.start)
+
+    def start(self) -> None:
+        self.started = True
+        self.try_command()
+
+    def on_score(self, msg: TaskScore) -> None:
+        if msg.final:
+            if self.result_file and self.last is not None:
+                write_result(self.result_file, self.first, self.last, int(self.last_k) + 1)
+            for pub in (self.pub_anchor, self.pub_state):
+                pub.wait_for_all_acked(Duration(seconds=10))
+            raise RunFinished()
+
+    def on_state(self, msg: JointState) -> None:
+        if self.index is None:
+            self.index = self.match_names(list(msg.name))
+        phi = np.zeros(self.n_creases)
+        phi[self.index[1]] = np.asarray(msg.position, dtype=float)[self.index[0]]
+        if self.ref is None:                 # the robot at rest: the anchors' reference
+            self.ref = phi.copy()
+        update_anchors(phi, self.ref, self.crawler.anchor_creases, self.band, self.anchored)
+        c = self.crawler.anchor_creases
+        self.row_angles = np.where(c >= 0, phi[np.maximum(c, 0)], 0.0).sum(axis=1) / (c >= 0).sum(axis=1)
+        self.last_k = msg_step(msg, self.dt)
+        self.try_command()
+
+    def on_output(self, msg: ReadoutOutput) -> None:
+        if len(msg.output) >= 2:
+            self.z = (float(msg.output[0]), float(msg.output[1]))
+
+    def on_pose(self, msg: PoseStamped) -> None:
+        k = msg_step(msg, self.dt)
+        q = msg.pose.orientation
+        sample = self.tracker.update((k + 0.5) * self.dt, msg.pose.position.x,
+                                     msg.pose.position.y, 2 * math.atan2(q.z, q.w), *self.z)
+        self.first = self.first or sample
+        self.last = sample
+        if k % self.state_steps == 0:
+            out = CrawlerState()
+            out.header.stamp = msg.header.stamp
+            out.header.frame_id = msg.header.frame_id
+            out.step = int(k)
+            out.x, out.y, out.heading = sample.x, sample.y, sample.heading
+            out.forward_velocity = sample.forward_velocity
+            out.distance = sample.distance
+            out.gait_phase = sample.gait_phase
+            out.cycles = sample.cycles
+            out.anchored = self.anchored.tolist()
+            self.pub_state.publish(out)
+
+    # -- logic
+    def match_names(self, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
+        pos = {n: i for i, n in enumerate(names)}
+        missing = [n for n in self.needed if n not in pos]
+        if missing:
+            raise ParameterError('joint_states.name', missing[:5], 'every crease next to an anchor')
+        crease = [(i, int(n[7:])) for n, i in pos.items()
+                  if n.startswith('crease_') and n[7:].isdigit() and int(n[7:]) < self.n_creases]
+        return (np.array([c[0] for c in crease], dtype=np.int64),
+                np.array([c[1] for c in crease], dtype=np.int64))
+
+    def try_command(self) -> None:
+        """Anchor command k + 1 once sample k is in (command 0 at the start)."""
+        while self.started and (self.next_command == 0 or self.last_k >= self.next_command - 1):
+            msg = AnchorState()
+            msg.header.stamp = stamp(self.next_command * self.dt)   # the step it drives
+            msg.segment = self.names
+            msg.anchored = self.anchored.tolist()
+            msg.grip_strength = turn_grip(self.crawler.anchor_side, self.turn()).tolist()
+            msg.crease_angle = self.row_angles.tolist()
+            self.pub_anchor.publish(msg)
+            self.next_command += 1
+
+
+def write_result(path: str, first: CrawlerStateSample, last: CrawlerStateSample,
+                 steps: int) -> None:
+    """The run's crawler figures as JSON (written whole, then renamed: never half a file)."""
+    import json
+    from dataclasses import asdict
+    from pathlib import Path
+    out = {'steps': steps, 'first': asdict(first), 'last': asdict(last),
+           'distance_m': last.distance,
+           'heading_change_deg': math.degrees(last.heading - first.heading)}
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(p.name + '.tmp')
+    tmp.write_text(json.dumps(out, indent=2) + '\n')
+    tmp.replace(p)
+
+
+def main(args=None) -> int:
+    return run_node(GaitNode, None, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
