@@ -46,12 +46,12 @@ class ReadoutNode(Node):
         super().__init__('readout')
         design_file = declare(self, 'design_file', '', 'design YAML (empty: base design)',
                               read_only=True)
-        self.cfg = load_config(design_file or None)
         robot = declare(self, 'robot', 'sheet', "sheet (the design file's) or crawler "
                         '(docs/CRAWLER.md: its own feedback layout from layout_seed, '
                         'feedback_fraction and w_fb)', read_only=True, choices=('sheet', 'crawler'))
         if robot == 'crawler' and design_file:
             raise ParameterError('design_file', design_file, "'' with robot = crawler")
+        self.cfg = load_config(design_file or None)
         n_out = declare(self, 'n_outputs', 2, 'readout outputs', read_only=True, int_range=(1, 16))
         seed = declare(self, 'layout_seed', 0, 'crease layout seed', read_only=True,
                        int_range=(0, 2**31 - 1))

@@ -93,11 +93,11 @@ class SimulatorNode(Node):
         super().__init__('simulator')
         design_file = declare(self, 'design_file', '', 'design YAML (empty: the paper base design)',
                               read_only=True)
-        cfg = load_config(design_file or None)
         self.robot = declare(self, 'robot', 'sheet', 'sheet (the design file\'s) or crawler '
                              '(docs/CRAWLER.md)', read_only=True, choices=('sheet', 'crawler'))
         if self.robot == 'crawler' and design_file:
             raise ParameterError('design_file', design_file, "'' with robot = crawler")
+        cfg = load_config(design_file or None)
         self.dt = declare(self, 'dt', cfg.simulation.dt, 'physics step and control period [s]',
                           read_only=True, float_range=(1e-5, 0.01))
         self.mode = declare(self, 'mode', 'lockstep', 'lockstep | free', read_only=True,

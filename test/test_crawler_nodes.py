@@ -1,0 +1,101 @@
+"""The crawler over real DDS: simulator (robot = crawler), readout, task and gait node in
+separate processes, against the in-process crawler; and the gait node's pure parts."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+pytest.importorskip('origami_rc_interfaces.msg')
+
+from origami_rc_interfaces.msg import AnchorState  # noqa: E402
+
+from origami_rc_ros.bag import BagReader  # noqa: E402
+from origami_rc_ros.bag.export import bag_arrays  # noqa: E402
+from origami_rc_ros.crawler.gait import CrawlerReservoir, run_gait, train_gait  # noqa: E402
+from origami_rc_ros.crawler.robot import build_crawler  # noqa: E402
+from origami_rc_ros.crawler.state import BodyTracker, gait_phase  # noqa: E402
+from origami_rc_ros.nodes.bringup import bringup, crawl_settings, ros_env  # noqa: E402
+from origami_rc_ros.nodes.simulator import check_anchor_command  # noqa: E402
+from origami_rc_ros.reservoir.readout import Readout  # noqa: E402
+
+from test_nodes import next_domain, node  # noqa: E402
+
+
+def test_check_anchor_command_rules():
+    names = build_crawler().anchor_names
+    msg = AnchorState(segment=list(names), anchored=[False] * len(names))
+    assert check_anchor_command(msg, names) is None
+    msg.grip_strength = [1.0] * len(names)
+    assert check_anchor_command(msg, names) is None
+    msg.grip_strength = [1.0, 2.5] + [1.0] * (len(names) - 2)
+    assert 'outside [0, 2]' in check_anchor_command(msg, names)
+    msg.grip_strength = [1.0]
+    assert 'grip strengths' in check_anchor_command(msg, names)
+    msg.grip_strength = []
+    msg.anchored = [True]
+    assert 'anchored values' in check_anchor_command(msg, names)
+    assert 'segments' in check_anchor_command(AnchorState(segment=['x']), names)
+
+
+def test_body_tracker_velocity_distance_and_phase():
+    tr = BodyTracker(window=1.0)
+    w = 2 * math.pi / 4.0
+    for k in range(3001):                     # 3 s at 1 ms, 2 mm/s along +y, heading 0
+        t = k * 1e-3
+        s = tr.update(t, 0.0, 0.002 * t, 0.0, math.sin(w * t), math.cos(w * t))
+    assert s.forward_velocity == pytest.approx(0.002, rel=1e-9)
+    assert s.distance == pytest.approx(0.006, rel=1e-9)
+    assert s.cycles == pytest.approx(0.75, abs=1e-6)
+    assert gait_phase(1.0, 0.0) == pytest.approx(math.pi / 2)
+    assert math.isnan(tr.update(3.001, 0.0, 0.0, 0.0, math.nan, math.nan).gait_phase)
+    with pytest.raises(ValueError, match='window'):
+        BodyTracker(0.0)
+
+
+def test_bad_crawler_parameters_stop_the_nodes():
+    env = ros_env(next_domain())
+    for name, args, field in (
+            ('simulator', ['-p', 'robot:=crawler', '-p', 'design_file:=x.yaml'], 'design_file'),
+            ('simulator', ['-p', 'robot:=worm'], 'robot'),
+            ('gait', ['-p', 'turn:=3.0'], 'turn'),
+            ('readout', ['-p', 'robot:=crawler', '-p', 'sensors:=actuated'], 'sensors')):
+        p = node(name, None, env, *args)
+        out, _ = p.communicate(timeout=60)
+        assert p.returncode == 2, out
+        assert field in out and 'allowed' in out and 'Traceback' not in out
+
+
+def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
+    """bringup crawl --quick with a turn: the readout trained over DDS (teacher forcing with
+    the gait node anchoring, solve, closed loop), then the gait from total rest with a fresh
+    simulator, readout and gait node, recorded.  Weights, closed-loop outputs, the robot's
+    final position and the anchors equal the in-process train_gait / run_gait bit for bit."""
+    bag = tmp_path / 'crawl.mcap'
+    result = bringup('crawl', tmp_path, quick=True, timeout=900, domain_id=next_domain(),
+                     spans={'duration': 12.0}, turn=0.5, record=bag)
+    assert all(c == 0 for c in result['exit_codes'].values()), result['exit_codes']
+    assert all(c == 0 for c in result['training_run']['exit_codes'].values())
+    s = crawl_settings(quick=True)
+    weights, metrics, arrays = train_gait(CrawlerReservoir(s))
+    assert np.array_equal(Readout.load(result['files']['readout']).weights, weights)
+    assert result['training_run']['score']['mse_combined'] == metrics['mse_combined']
+    gait = run_gait(CrawlerReservoir(s), weights, 12.0, turn=0.5)
+    with np.load(result['files']['closed_loop'], allow_pickle=False) as d:
+        assert np.array_equal(d['output'], gait['record']['z'])
+    last = json.loads((tmp_path / 'crawl_crawler.json').read_text())['last']
+    assert (last['x'], last['y']) == tuple(gait['record']['centroid'][-1, :2])
+    with BagReader(bag) as reader:
+        a = bag_arrays(reader)
+    assert np.array_equal(a['body_pose']['position'], gait['record']['centroid'])
+    # anchor command k + 1 is the decision after sample k: in process, anchored[k]
+    assert np.array_equal(a['anchors']['anchored'][1:], gait['record']['anchored'])
+    assert np.allclose(a['anchors']['grip_strength'][0],
+                       np.where(build_crawler().anchor_side == 0, 0.5, 1.5))
+    assert len(a['crawler_state']['t']) == 1200
+    assert (tmp_path / 'crawl.png').stat().st_size > 0
