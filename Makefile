@@ -3,13 +3,20 @@ VENV := .venv
 BIN := $(VENV)/bin
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 
-.PHONY: setup demo demo-engine test bench clean
+.PHONY: setup demo demo-vdp demo-engine test bench clean
 setup:
 	@tools/bootstrap.sh
 
-# The Van der Pol task over DDS: simulator, readout and task node as separate processes.
+# The crawler over DDS (simulator, readout, task and gait node as separate processes): the
+# paper's training, then the gait from total rest, recorded to MCAP (the previous demo's bag
+# is replaced), figures from the bag.
 demo: setup
-	$(BIN)/origami-rc bringup van_der_pol --out-dir out/demo --json out/demo/bringup.json
+	rm -rf out/demo/crawl.mcap
+	$(BIN)/origami-rc bringup crawl --record out/demo/crawl.mcap --out-dir out/demo --json out/demo/bringup.json
+
+# The Van der Pol task over DDS: simulator, readout and task node as separate processes.
+demo-vdp: setup
+	$(BIN)/origami-rc bringup van_der_pol --out-dir out/demo-vdp --json out/demo-vdp/bringup.json
 
 # The dynamics engine alone: 10 s of the 9x9 base design driven by the emulation input.
 demo-engine: setup

@@ -18,8 +18,8 @@ import pytest
 import rclpy
 from rclpy.serialization import deserialize_message, serialize_message
 
-from origami_rc_interfaces.msg import (AnchorState, ReadoutOutput, SimulatorStatus, TaskScore,
-                                       TeacherSignal)
+from origami_rc_interfaces.msg import (AnchorState, CrawlerState, ReadoutOutput, SimulatorStatus,
+                                       TaskScore, TeacherSignal)
 from origami_rc_interfaces.srv import SolveReadout
 
 # lark (used by rosidl when the type support is first imported) warns on Python 3.11
@@ -37,7 +37,11 @@ EXPECTED_FIELDS = {
                     'input': 'sequence<double>', 'reference': 'sequence<double>',
                     'phase': 'uint8'},
     AnchorState: {'header': 'std_msgs/Header', 'segment': 'sequence<string>',
-                  'anchored': 'sequence<boolean>', 'crease_angle': 'sequence<double>'},
+                  'anchored': 'sequence<boolean>', 'crease_angle': 'sequence<double>',
+                  'grip_strength': 'sequence<double>'},
+    CrawlerState: {'header': 'std_msgs/Header', 'step': 'uint64', 'x': 'double', 'y': 'double',
+                   'heading': 'double', 'forward_velocity': 'double', 'distance': 'double',
+                   'gait_phase': 'double', 'cycles': 'double', 'anchored': 'sequence<boolean>'},
     SimulatorStatus: {'header': 'std_msgs/Header', 'step': 'uint64', 'sim_time': 'double',
                       'state': 'uint8', 'missed_commands': 'uint64',
                       'missing_command_policy': 'string', 'fault_active': 'boolean',
@@ -96,8 +100,11 @@ def _sample(cls):
         m = TeacherSignal(step=7, teacher=[0.1, 0.2], input=[0.05], reference=[0.11, 0.19],
                           phase=TeacherSignal.TRAINING)
     elif cls is AnchorState:
-        m = AnchorState(segment=['segment_0', 'segment_1'], anchored=[True, False],
-                        crease_angle=[1.2, 4.9])
+        m = AnchorState(segment=['L_row0', 'L_row2'], anchored=[True, False],
+                        crease_angle=[1.2, 4.9], grip_strength=[0.5, 1.5])
+    elif cls is CrawlerState:
+        m = CrawlerState(step=4000, x=0.001, y=0.035, heading=0.01, forward_velocity=9e-4,
+                         distance=0.0353, gait_phase=-2.5, cycles=9.75, anchored=[True, False])
     elif cls is SimulatorStatus:
         m = SimulatorStatus(step=1000, sim_time=1.0, state=SimulatorStatus.DIVERGED,
                             missed_commands=3, missing_command_policy='hold', fault_active=True,

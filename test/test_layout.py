@@ -47,7 +47,7 @@ def test_ament_python_files_installed_where_ros2_run_looks():
 
 
 @pytest.mark.parametrize('task', ['quadratic', 'van_der_pol', 'lissajous', 'modulation',
-                                  'emulation', 'failure_recovery'])
+                                  'emulation', 'failure_recovery', 'crawl_training'])
 def test_shipped_task_config_is_what_bringup_runs(task):
     """config/<task>.yaml (the launch file's parameters) is the bringup's parameter set:
     regenerate with `origami-rc bringup TASK --write-config origami_rc_ros/config/TASK.yaml`."""
@@ -72,3 +72,13 @@ def test_launch_file_names_installed_executables_and_configs():
                for kw in n.keywords if kw.arg == 'description'][0]
     for task in (c.strip() for c in choices.split('|')):
         assert (ROOT / 'origami_rc_ros' / 'config' / f'{task}.yaml').is_file(), task
+
+
+def test_crawl_launch_file_names_installed_executables_and_config():
+    src = (ROOT / 'origami_rc_ros' / 'launch' / 'crawl.launch.py').read_text()
+    assert "for exe in ('simulator', 'readout', 'task', 'gait')" in src
+    assert "'crawl_training.yaml'" in src
+    setup = (ROOT / 'origami_rc_ros' / 'setup.py').read_text()
+    for exe in ('simulator', 'readout', 'task', 'gait'):
+        assert f"'{exe} = origami_rc_ros.nodes.{exe}:main'" in setup
+    assert (ROOT / 'origami_rc_ros' / 'config' / 'crawl_training.yaml').is_file()

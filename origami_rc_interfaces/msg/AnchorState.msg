@@ -1,10 +1,12 @@
-# State of the anchors of the earthworm-like crawler: which body segments grip the ground.
-# The three arrays are parallel: entry i describes segment[i].
+# Anchors of the earthworm-like crawler: which body segments grip the ground.  The gait node
+# publishes it as the anchor command for a step (gait/anchor_commands), which the simulator or
+# the robot's anchor driver applies.  The arrays are parallel: entry i describes segment[i].
 
-# header.stamp: simulation time of the state.
+# header.stamp: simulation time of the step the command drives (k dt for step k).
 std_msgs/Header header
 
-# Segment names, from head to tail (for example "segment_0", "segment_1", ...).
+# Segment names: the crawler's anchored bottom rows, L_row0 .. L_row8 (left strip, tail to
+# head) then R_row0 .. R_row8 (right strip).
 string[] segment
 
 # True when the segment's anchor is engaged (the segment does not slide), false when free.

@@ -24,6 +24,6 @@ float64 distance
 float64 gait_phase
 float64 cycles
 
-# Anchor of each segment engaged (the gait node's current decision), head to tail as in
+# Anchor of each segment engaged (the gait node's current decision), in the order of
 # AnchorState.segment.
 bool[] anchored

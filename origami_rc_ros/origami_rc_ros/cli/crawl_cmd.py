@@ -26,9 +26,9 @@ def add_crawl_parser(sub, json_option) -> None:
 
 
 def cmd_crawl(args: argparse.Namespace) -> dict[str, Any]:
-    from ..crawler.gait import (GAIT_PERIOD, CrawlerReservoir, GaitSettings, gait_targets,
-                                run_gait, train_gait, turn_grip)
-    from ..crawler.plots import plot_crawl
+    from ..crawler.gait import (GAIT_PERIOD, CrawlerReservoir, GaitSettings, run_gait,
+                                train_gait, turn_grip)
+    from ..crawler.plots import aligned_targets, plot_crawl
     from ..physics.errors import ParameterError
     if not (np.isfinite(args.duration) and args.duration >= 3 * GAIT_PERIOD):
         raise ParameterError('--duration', args.duration, f'>= {3 * GAIT_PERIOD} s (three cycles)')
@@ -43,10 +43,7 @@ def cmd_crawl(args: argparse.Namespace) -> dict[str, Any]:
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t = (np.arange(len(rec['z'])) + 0.5) * s.dt
-    # the gait from rest has its own phase: targets shown shifted to the run's phase
-    last = int(round(GAIT_PERIOD / s.dt))
-    shift = _phase(rec['z'][-last:], t[-last:], GAIT_PERIOD)
-    target = gait_targets(t + shift)
+    target = aligned_targets(t, rec['z'])
     np.savez_compressed(out / 'crawl.npz', t=t, z=rec['z'], centroid=rec['centroid'],
                         anchored=rec['anchored'], grip=rec['grip'], phi=rec['phi'],
                         anchor_ref=res.anchor_ref, weights=weights)
@@ -65,10 +62,3 @@ def cmd_crawl(args: argparse.Namespace) -> dict[str, Any]:
     for f in result['files'].values():
         print(f'wrote {f}')
     return result
-
-
-def _phase(z: np.ndarray, t: np.ndarray, period: float) -> float:
-    """Time shift s such that the targets at t + s best match z (least squares on z1)."""
-    w = 2 * np.pi / period
-    a, b = np.linalg.lstsq(np.column_stack([np.sin(w * t), np.cos(w * t)]), z[:, 0], rcond=None)[0]
-    return float(np.arctan2(b, a) / w)

@@ -7,7 +7,21 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ['plot_crawl', 'plot_crawl_bag', 'wave_profile']
+__all__ = ['plot_crawl', 'plot_crawl_bag', 'wave_profile', 'aligned_targets']
+
+
+def aligned_targets(t: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """The gait targets shifted to the phase of the run ``z`` (a gait from rest has its own
+    phase): least squares of z1 over its last period on sin and cos."""
+    from ..reservoir.targets import PATTERNS, limit_cycle_period
+    from .gait import GAIT_PATTERN
+    period = limit_cycle_period(GAIT_PATTERN)
+    w = 2 * np.pi / period
+    dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
+    last = min(len(t), int(round(period / dt)))
+    a, b = np.linalg.lstsq(np.column_stack([np.sin(w * t[-last:]), np.cos(w * t[-last:])]),
+                           z[-last:, 0], rcond=None)[0]
+    return PATTERNS[GAIT_PATTERN](t + np.arctan2(b, a) / w)
 
 
 def wave_profile(phi: np.ndarray, ref: np.ndarray, crease_y: np.ndarray,
@@ -78,7 +92,7 @@ def plot_crawl(path: str | Path, t: np.ndarray, z: np.ndarray, target: np.ndarra
 def plot_crawl_bag(arrays: dict, path: str | Path, title: str = '') -> Path:
     """The same figure from a recorded crawler run (``bag.export.bag_arrays``): the closed-loop
     span of the bag (every stream is lined up by step, the samples' stamps (k + 1/2) dt)."""
-    from ..reservoir.targets import PATTERNS, limit_cycle_period
+    from ..reservoir.targets import limit_cycle_period
     from .gait import GAIT_PATTERN
     from .robot import build_crawler
     for key in ('crease_angles', 'outputs', 'body_pose', 'anchors'):
@@ -108,10 +122,5 @@ def plot_crawl_bag(arrays: dict, path: str | Path, title: str = '') -> Path:
     p_row = {int(k): i for i, k in enumerate(np.round(pose['t'] / dt - 0.5).astype(np.int64))}
     centroid = np.array([pose['position'][p_row[int(k)]] for k in steps])
     period = limit_cycle_period(GAIT_PATTERN)
-    w = 2 * np.pi / period
-    last = min(len(t), int(round(period / dt)))
-    a, b = np.linalg.lstsq(np.column_stack([np.sin(w * t[-last:]), np.cos(w * t[-last:])]),
-                           z[-last:, 0], rcond=None)[0]
-    target = PATTERNS[GAIT_PATTERN](t + np.arctan2(b, a) / w)
-    return plot_crawl(path, t, z, target, centroid, anchored, phi, phi[0], crawler.crease_y(),
+    return plot_crawl(path, t, z, aligned_targets(t, z), centroid, anchored, phi, phi[0], crawler.crease_y(),
                       period, title=title)
