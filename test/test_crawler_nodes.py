@@ -72,20 +72,21 @@ def test_bad_crawler_parameters_stop_the_nodes():
 
 
 def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
-    """bringup crawl --quick with a turn: the readout trained over DDS (teacher forcing with
+    """bringup crawl (short spans) with a turn: the readout trained over DDS (teacher forcing with
     the gait node anchoring, solve, closed loop), then the gait from total rest with a fresh
     simulator, readout and gait node, recorded.  Weights, closed-loop outputs, the robot's
     final position and the anchors equal the in-process train_gait / run_gait bit for bit."""
     bag = tmp_path / 'crawl.mcap'
+    spans = {'train': 8.0, 'washout': 2.0, 'closed_loop': 1.0}    # short: the bits are the point
     result = bringup('crawl', tmp_path, quick=True, timeout=900, domain_id=next_domain(),
-                     spans={'duration': 12.0}, turn=0.5, record=bag)
+                     overrides=spans, spans={'duration': 8.0}, turn=0.5, record=bag)
     assert all(c == 0 for c in result['exit_codes'].values()), result['exit_codes']
     assert all(c == 0 for c in result['training_run']['exit_codes'].values())
-    s = crawl_settings(quick=True)
+    s = crawl_settings(quick=True, overrides=spans)
     weights, metrics, arrays = train_gait(CrawlerReservoir(s))
     assert np.array_equal(Readout.load(result['files']['readout']).weights, weights)
     assert result['training_run']['score']['mse_combined'] == metrics['mse_combined']
-    gait = run_gait(CrawlerReservoir(s), weights, 12.0, turn=0.5)
+    gait = run_gait(CrawlerReservoir(s), weights, 8.0, turn=0.5)
     with np.load(result['files']['closed_loop'], allow_pickle=False) as d:
         assert np.array_equal(d['output'], gait['record']['z'])
     last = json.loads((tmp_path / 'crawl_crawler.json').read_text())['last']
@@ -97,5 +98,6 @@ def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
     assert np.array_equal(a['anchors']['anchored'][1:], gait['record']['anchored'])
     assert np.allclose(a['anchors']['grip_strength'][0],
                        np.where(build_crawler().anchor_side == 0, 0.5, 1.5))
-    assert len(a['crawler_state']['t']) == 1200
+    assert len(a['crawler_state']['t']) == 800
+    assert gait['record']['anchored'].any()                   # the anchors did switch
     assert (tmp_path / 'crawl.png').stat().st_size > 0
