@@ -16,7 +16,7 @@ pytest.importorskip('origami_rc_interfaces.msg')
 from origami_rc_interfaces.msg import AnchorState  # noqa: E402
 
 from origami_rc_ros.bag import BagReader  # noqa: E402
-from origami_rc_ros.bag.export import bag_arrays  # noqa: E402
+from origami_rc_ros.bag.export import bag_arrays, export_bag  # noqa: E402
 from origami_rc_ros.crawler.gait import CrawlerReservoir, run_gait, train_gait  # noqa: E402
 from origami_rc_ros.crawler.robot import build_crawler  # noqa: E402
 from origami_rc_ros.crawler.state import BodyTracker, gait_phase  # noqa: E402
@@ -101,3 +101,5 @@ def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
     assert len(a['crawler_state']['t']) == 800
     assert gait['record']['anchored'].any()                   # the anchors did switch
     assert (tmp_path / 'crawl.png').stat().st_size > 0
+    written = {p.name for p in export_bag(bag, tmp_path / 'export')}
+    assert {'body_pose.csv', 'anchors.csv', 'crawler_state.csv', 'crease_angles.csv'} <= written

@@ -141,8 +141,9 @@ def _write_csv(path: Path, name: str, arrays: dict[str, np.ndarray]) -> Path:
             continue
         if a.ndim == 1:
             cols.append((key, a))
-        else:
-            labels = list(arrays['names']) if key in ('position', 'velocity') and 'names' in arrays \
+        elif a.shape[1]:           # (the crawler's crease velocities are empty: no column)
+            names = arrays.get('names')
+            labels = list(names) if names is not None and len(names) == a.shape[1] \
                 else [str(j) for j in range(a.shape[1])]
             cols.extend((f'{key}.{lab}', a[:, j]) for j, lab in enumerate(labels))
     with path.open('w', newline='') as fh:
