@@ -219,6 +219,10 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
     t0 = time.monotonic()
     first = None
     crawler = task in ('crawl', 'crawl_training')
+    if crawler and replay is not None:
+        # the player replays the sheet simulator's topics; it does not wait for the gait
+        # node's anchor commands nor replay the body pose
+        raise ParameterError('replay', str(replay), 'no replay for the crawler (record only)')
     if task in ('stability', 'crawl') and not weights_file:
         first_task = 'crawl_training' if crawler else pattern
         # the crawler's bag holds the gait from rest only (the training span would make it
