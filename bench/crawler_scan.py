@@ -1,6 +1,7 @@
 """Crawler: the measurements of docs/CRAWLER.md's tables.
 
     python bench/crawler_scan.py [--out docs/crawler_scan.json]
+    python bench/crawler_scan.py --grip-grid [--out docs/crawler_grip_grid.json]
 
 Each row: the paper's training (100 s teacher forcing, 15 s washout) and the closed-loop MSE
 over the next 10 s, then the gait from total rest for 40 s: forward displacement per cycle
@@ -41,8 +42,21 @@ def row(label: str, design: dict | None = None, settings: dict | None = None,
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument('--out', default=None)
+    ap.add_argument('--grip-grid', action='store_true',
+                    help='anchor_damping x anchor_engage_time grid instead of the scan')
     args = ap.parse_args()
     t0 = time.perf_counter()
+    if args.grip_grid:
+        rows = [row(f'grip {c:g} N s/m, {tau:g} s',
+                    design={'anchor_damping': c, 'anchor_engage_time': tau})
+                for tau in (0.1, 0.2, 0.3) for c in (20.0, 50.0, 100.0, 200.0)]
+        for r in rows:
+            print(json.dumps(r), flush=True)
+        result = {'command': 'python bench/crawler_scan.py --grip-grid', 'rows': rows,
+                  'wall_s': time.perf_counter() - t0}
+        if args.out:
+            Path(args.out).write_text(json.dumps(result, indent=2) + '\n')
+        return
     rows = [row('default', turns=(0.0, 0.5, -0.5, 0.9, -0.9))]
     rows += [row(f'layout seed {k}', settings={'seed': k}) for k in (1, 2, 3)]
     rows += [row('noise seed 2', settings={'noise_seed': 2})]
