@@ -77,21 +77,19 @@ def update_anchors(phi, ref, anchor_creases, band, anchored):
 def crawl_step(x, v, acc, dt, mass, gravity, bar_nodes, bar_l0, bar_ea, bar_mass, zeta,
                hinge_nodes, hinge_k, rest_angles, energy_consistent, anchor_nodes, anchored, grip,
                anchor_c, grip_scale, anchor_tau, stick, k_g, c_g, mu, k_t, c_t, phi, centroid,
-               strain_limit, wrap_margin):
+               strain_limit, wrap_margin, f, vm, inv, drag):
     """One drift-kick-drift step (as kernels.dkd_step, plus the ground and the anchors) with
     the rest angles as they are.  The anchor grips first follow ``anchored`` (first-order,
     time constant anchor_tau); with anchor_c > 0 a grip is a tangential drag anchor_c * grip
     on its row's nodes, integrated implicitly (stable however strong), with anchor_c = 0 an
     engaged anchor holds its nodes fixed (ideal kinematic anchor).  Writes the mid-step fold
-    angles into phi and the centroid after the step; returns the kernel status."""
+    angles into phi and the centroid after the step; returns the kernel status.  f, vm (n, 3),
+    inv, drag (n,): scratch, allocated once by the caller."""
     n = x.shape[0]
-    f = np.empty((n, 3))
-    vm = np.empty((n, 3))
     rate = np.empty(0)
-    inv = np.empty(n)
-    drag = np.zeros(n)
     for a in range(n):
         inv[a] = 1.0 / mass[a]
+        drag[a] = 0.0
     for g in range(anchor_nodes.shape[0]):
         grip[g] += ((1.0 if anchored[g] else 0.0) - grip[g]) * min(1.0, dt / anchor_tau)
         for a in anchor_nodes[g]:
@@ -163,6 +161,11 @@ def crawl_loop(x, v, acc, n_steps, dt, mass, gravity, bar_nodes, bar_l0, bar_ea,
     fb_rest = np.empty(fb_ids.shape[0])
     z = np.empty(n_out)
     centroid = np.empty(3)
+    n = x.shape[0]
+    f = np.empty((n, 3))
+    vm = np.empty((n, 3))
+    inv = np.empty(n)
+    drag = np.empty(n)
     for s in range(n_steps):
         zc = z_prev if closed else z_drive[s]
         feedback_rest_angles(fb_base, fb_w, fb_group, zc, fb_rest)
@@ -172,7 +175,8 @@ def crawl_loop(x, v, acc, n_steps, dt, mass, gravity, bar_nodes, bar_l0, bar_ea,
                             zeta, hinge_nodes, hinge_k, rest_angles, energy_consistent,
                             anchor_nodes, anchored, grip, anchor_c, grip_scale, anchor_tau, stick,
                             k_g, c_g,
-                            mu, k_t, c_t, phi, centroid, strain_limit, wrap_margin)
+                            mu, k_t, c_t, phi, centroid, strain_limit, wrap_margin,
+                            f, vm, inv, drag)
         if status != kernels.STATUS_OK:
             return status, s
         for i in range(sensor_ids.shape[0]):
