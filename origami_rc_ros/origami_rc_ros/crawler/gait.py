@@ -77,9 +77,7 @@ def gait_targets(t: np.ndarray) -> np.ndarray:
 def heading(x: np.ndarray, crawler: Crawler) -> float:
     """Angle [rad] of the body axis (tail-row centroid to head-row centroid) from +y, positive
     to the left (counter-clockwise seen from above)."""
-    rest = crawler.model.sheet.nodes[:, 1]
-    head = rest >= rest.max() - 1e-9
-    tail = rest <= rest.min() + 1e-9
+    head, tail = crawler.end_rows
     d = x[head].mean(axis=0) - x[tail].mean(axis=0)
     return float(np.arctan2(-d[0], d[1]))
 
@@ -109,6 +107,8 @@ class CrawlerReservoir:
         self.anchor_ref = m.sheet.rest_angles.copy()
         self.capture_ref = True        # the next anchored run takes its first sample as reference
         self.centroid = self.x.mean(axis=0)
+        n = len(self.x)                 # step(): the kernel's scratch, allocated once
+        self._scratch = (np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n))
         self.t = 0.0
 
     @staticmethod
@@ -165,15 +165,17 @@ class CrawlerReservoir:
                             self.crawler.anchor_nodes, self.anchored, self.grip, d.anchor_damping,
                             self.grip_scale, d.anchor_engage_time, self.stick, d.ground_stiffness,
                             d.ground_damping, d.friction, d.friction_stiffness,
-                            d.friction_damping, phi, self.centroid, STRAIN_LIMIT, WRAP_MARGIN)
+                            d.friction_damping, phi, self.centroid, STRAIN_LIMIT, WRAP_MARGIN,
+                            *self._scratch)
         if status == kernels.STATUS_OK:
             self.t += s.dt
         return status, phi
 
-    def diverged(self, status: int, step: int) -> SimulationDiverged:
+    def diverged(self, status: int, step: int, t: float) -> SimulationDiverged:
+        """The error for a kernel status at ``step`` (sim time ``t``), naming the cause."""
         cause = divergence_cause(self.crawler.model, State(self.x, self.v), status,
                                  STRAIN_LIMIT, WRAP_MARGIN)
-        return SimulationDiverged(step, self.t + self.settings.dt, f'crawler: {cause}')
+        return SimulationDiverged(step, t, f'crawler: {cause}')
 
     # -- running
     def run(self, n_steps: int, z_drive: np.ndarray | None = None, weights: np.ndarray | None = None,
@@ -206,8 +208,7 @@ class CrawlerReservoir:
             rec['phi'], rec['z'], rec['anchored'], rec['grip'], rec['centroid'], rec['x'], x_every,
             STRAIN_LIMIT, WRAP_MARGIN)
         if status != kernels.STATUS_OK:
-            cause = divergence_cause(m, State(self.x, self.v), status, STRAIN_LIMIT, WRAP_MARGIN)
-            raise SimulationDiverged(done, self.t + done * s.dt, f'crawler: {cause}')
+            raise self.diverged(status, done, self.t + done * s.dt)
         if anchors:
             self.capture_ref = False
         self.t += n_steps * s.dt
@@ -226,7 +227,8 @@ class CrawlerReservoir:
 
 def train_gait(res: CrawlerReservoir, anchors: bool = True) -> tuple[np.ndarray, dict[str, Any], dict[str, np.ndarray]]:
     """Settles, teacher-forces for ``train`` s, fits the readout on the span after the washout,
-    then runs ``closed_loop`` s on: returns the weights, the MSE figures and the records."""
+    then runs ``closed_loop`` s on: returns the weights, the MSE figures and the closed-loop
+    outputs against their targets."""
     s = res.settings
     res.settle()
     n = int(round(s.train / s.dt))
@@ -244,13 +246,11 @@ def train_gait(res: CrawlerReservoir, anchors: bool = True) -> tuple[np.ndarray,
     weights = fit_readout(rec['phi'][w0:w1], target[w0:w1], noise=s.state_noise, rng=rng)
     z_last = Reservoir.output(weights, rec['phi'][-1])
     cl = res.run(m, weights=weights, z_prev=z_last, anchors=anchors)
-    rec['phi_closed'] = cl['phi']
     per = mse(target[n:], cl['z'])
     fitted = weights[0] + rec['phi'][w0:w1] @ weights[1:]
     metrics = {'mse': per.tolist(), 'mse_combined': combined_mse(per),
                'train_mse': mse(target[w0:w1], fitted).tolist(), 'steps_scored': m}
-    return weights, metrics, {'t_closed': t[n:], 'target_closed': target[n:], 'z_closed': cl['z'],
-                              'centroid_train': rec['centroid']}
+    return weights, metrics, {'t_closed': t[n:], 'target_closed': target[n:], 'z_closed': cl['z']}
 
 
 def locomotion_metrics(centroid: np.ndarray, anchored: np.ndarray, dt: float, period: float,
@@ -314,4 +314,4 @@ def run_gait(res: CrawlerReservoir, weights: np.ndarray, duration: float, turn: 
         metrics['recovered_after_s'] = recovered
         metrics['last_window_aligned_nmse'] = rows[-1]['aligned_nmse']
     metrics['turn'] = turn
-    return {'metrics': metrics, 'record': rec, 'x_start': x_start}
+    return {'metrics': metrics, 'record': rec}

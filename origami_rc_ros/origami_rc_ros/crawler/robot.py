@@ -23,6 +23,7 @@ under gravity.  Elsewhere the ground pushes back (penalty stiffness and damping)
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -106,6 +107,12 @@ class Crawler:
         x = self.model.sheet.nodes
         b = self.model.sheet.bars[self.model.hinge_bar[:self.model.n_creases]]
         return 0.5 * (x[b[:, 0], 1] + x[b[:, 1], 1])
+
+    @cached_property
+    def end_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """Node ids of the head row (largest rest y) and of the tail row (smallest)."""
+        y = self.model.sheet.nodes[:, 1]
+        return np.flatnonzero(y >= y.max() - 1e-9), np.flatnonzero(y <= y.min() + 1e-9)
 
     def body_length(self) -> float:
         y = self.model.sheet.nodes[:, 1]

@@ -126,8 +126,9 @@ class SimulatorNode(Node):
         self.fault_steps = fault_window(fault_start, fault_duration, self.dt)
         self.crawler = None
         if self.robot == 'crawler':
-            from ..crawler.gait import CrawlerReservoir, GaitSettings
+            from ..crawler.gait import CrawlerReservoir, GaitSettings, heading
             self.crawler = CrawlerReservoir(GaitSettings(dt=self.dt))
+            self.heading = heading
             sheet = self.crawler.crawler.model.sheet
         else:
             sheet = build_sheet(cfg.geometry, cfg.imperfection)
@@ -262,7 +263,7 @@ class SimulatorNode(Node):
             return self.integrator.phi, self.integrator.phi_rate
         status, phi = self.crawler.step()
         if status:
-            raise self.crawler.diverged(status, self.state.step)
+            raise self.crawler.diverged(status, self.state.step, self.crawler.t + self.dt)
         self.state.step += 1
         self.state.t = self.state.step * self.dt
         return phi, None
@@ -353,13 +354,12 @@ class SimulatorNode(Node):
         self.pub_status.publish(msg)
 
     def body_pose(self, t_sample: float) -> PoseStamped:
-        from ..crawler.gait import heading
         msg = PoseStamped()
         msg.header.stamp = stamp(t_sample)
         msg.header.frame_id = 'odom'
         c = self.crawler.centroid
         msg.pose.position = Point(x=float(c[0]), y=float(c[1]), z=float(c[2]))
-        h = heading(self.crawler.x, self.crawler.crawler)
+        h = self.heading(self.crawler.x, self.crawler.crawler)
         msg.pose.orientation.z = float(np.sin(h / 2))
         msg.pose.orientation.w = float(np.cos(h / 2))
         return msg
