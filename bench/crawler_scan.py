@@ -50,12 +50,7 @@ def main() -> None:
         rows = [row(f'grip {c:g} N s/m, {tau:g} s',
                     design={'anchor_damping': c, 'anchor_engage_time': tau})
                 for tau in (0.1, 0.2, 0.3) for c in (20.0, 50.0, 100.0, 200.0)]
-        for r in rows:
-            print(json.dumps(r), flush=True)
-        result = {'command': 'python bench/crawler_scan.py --grip-grid', 'rows': rows,
-                  'wall_s': time.perf_counter() - t0}
-        if args.out:
-            Path(args.out).write_text(json.dumps(result, indent=2) + '\n')
+        report(rows, 'python bench/crawler_scan.py --grip-grid', t0, args.out)
         return
     rows = [row('default', turns=(0.0, 0.5, -0.5, 0.9, -0.9))]
     rows += [row(f'layout seed {k}', settings={'seed': k}) for k in (1, 2, 3)]
@@ -64,12 +59,15 @@ def main() -> None:
     rows += [row('kinematic anchors', design={'anchor_damping': 0.0})]
     rows += [row('anchor_engage_time 0.02', design={'anchor_engage_time': 0.02})]
     rows += [row('friction 0.2', design={'friction': 0.2}), row('friction 0.6', design={'friction': 0.6})]
+    report(rows, 'python bench/crawler_scan.py', t0, args.out)
+
+
+def report(rows: list[dict], command: str, t0: float, out: str | None) -> None:
     for r in rows:
         print(json.dumps(r), flush=True)
-    result = {'command': 'python bench/crawler_scan.py', 'rows': rows,
-              'wall_s': time.perf_counter() - t0}
-    if args.out:
-        Path(args.out).write_text(json.dumps(result, indent=2) + '\n')
+    if out:
+        result = {'command': command, 'rows': rows, 'wall_s': time.perf_counter() - t0}
+        Path(out).write_text(json.dumps(result, indent=2) + '\n')
 
 
 if __name__ == '__main__':

@@ -35,7 +35,8 @@ BRINGUP_TASKS = ('quadratic', 'van_der_pol', 'lissajous', 'modulation', 'emulati
                  'failure_recovery', 'stability', 'crawl_training', 'crawl')
 # --quick crawler: shorter training and gait (the smoke run of the tests)
 CRAWL_QUICK = {'train': 20.0, 'washout': 5.0, 'closed_loop': 2.0}
-CRAWL_DURATION = 40.0     # s of gait from rest (--quick: 12)
+CRAWL_DURATION = 40.0     # s of gait from rest
+CRAWL_QUICK_DURATION = 12.0
 
 
 def crawl_settings(quick: bool = False, overrides: dict[str, Any] | None = None):
@@ -62,7 +63,8 @@ def crawl_parameters(task: str, quick: bool = False, *, weights_file: str = '',
         raise ParameterError('weights_file', weights_file, 'trained crawler readout weights (.npz)')
     n_train = int(round(s.train / s.dt)) if training else 0
     closed_s = s.closed_loop if training else float(duration if duration is not None
-                                                     else (12.0 if quick else CRAWL_DURATION))
+                                                     else (CRAWL_QUICK_DURATION if quick
+                                                           else CRAWL_DURATION))
     n_closed = int(round(closed_s / s.dt))
     return {
         'simulator': {'ros__parameters': {
@@ -93,19 +95,22 @@ def task_settings(task: str, quick: bool = False, overrides: dict[str, Any] | No
 
 def node_parameters(task: str, design_file: str = '', quick: bool = False,
                     overrides: dict[str, Any] | None = None, *, pattern: str = 'van_der_pol',
-                    weights_file: str = '', spans: dict[str, float] | None = None) -> dict[str, Any]:
+                    weights_file: str = '', spans: dict[str, float] | None = None,
+                    turn: float = 0.0) -> dict[str, Any]:
     """ros__parameters of the three nodes (paper spans, or --quick), so that the run over DDS
     is the in-process task: ``pattern_generation(task, design, task_settings(...))``,
     ``emulation``, ``modulation``, ``failure_recovery`` (Van der Pol by default; ``spans``
     before/outage/after [s], ``overrides`` e.g. sensors='actuated') or ``stability(pattern,
-    readout=Readout.load(weights_file))`` (``spans`` duration [s])."""
+    readout=Readout.load(weights_file))`` (``spans`` duration [s]); the crawler's tasks as
+    ``crawl_parameters`` (``turn``: its turning input)."""
     if task not in BRINGUP_TASKS:
         raise ParameterError('task', task, f'one of {BRINGUP_TASKS}')
     if task in ('crawl', 'crawl_training'):
         if design_file:
             raise ParameterError('design_file', design_file, "'' for the crawler")
         return crawl_parameters(task, quick, weights_file=weights_file,
-                                duration=(spans or {}).get('duration'), overrides=overrides)
+                                duration=(spans or {}).get('duration'), turn=turn,
+                                overrides=overrides)
     from ..config import load_config
     design = load_config(design_file or None)
     spans = dict(spans or {})
@@ -231,15 +236,8 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
                         overrides, record=Path(str(record) + '.training')
                         if record and not crawler else None)
         weights_file = first['files']['readout']
-    if crawler:
-        if design_file:
-            raise ParameterError('design_file', design_file, "'' for the crawler")
-        params_dict = crawl_parameters(task, quick, weights_file=weights_file,
-                                       duration=(spans or {}).get('duration'), turn=turn,
-                                       overrides=overrides)
-    else:
-        params_dict = node_parameters(task, design_file, quick, overrides, pattern=pattern,
-                                      weights_file=weights_file, spans=spans)
+    params_dict = node_parameters(task, design_file, quick, overrides, pattern=pattern,
+                                  weights_file=weights_file, spans=spans, turn=turn)
     scored = 'stability' if task == 'crawl' else task     # no solve, no training
     result_file = (out_dir / f'{task}_closed_loop.npz').resolve()
     readout_file = (out_dir / f'{task}_readout.npz').resolve()

@@ -30,8 +30,8 @@ from ..crawler.gait import GAIT_PERIOD, turn_grip
 from ..crawler.robot import CrawlerDesign, build_crawler
 from ..crawler.state import BodyTracker, CrawlerStateSample
 from ..physics.errors import ParameterError
-from .common import (QOS_LOCKSTEP, QOS_STATUS, TOPICS, RunFinished, crease_name, declare, run_node,
-                     stamp, start_when_matched)
+from .common import (QOS_LOCKSTEP, QOS_STATUS, TOPICS, RunFinished, crease_id, crease_name,
+                     declare, run_node, stamp, start_when_matched)
 from .readout import msg_step
 
 __all__ = ['GaitNode', 'main']
@@ -66,6 +66,9 @@ class GaitNode(Node):
         self.anchored = np.zeros(len(self.names), dtype=np.bool_)
         self.ref: np.ndarray | None = None
         self.row_angles = np.full(len(self.names), math.nan)
+        c = self.crawler.anchor_creases           # -1 padded: masked out of the row means
+        self.row_creases, self.row_mask = np.maximum(c, 0), (c >= 0).astype(float)
+        self.row_count = self.row_mask.sum(axis=1)
         self.z = (math.nan, math.nan)
         self.tracker = BodyTracker(GAIT_PERIOD)
         self.first: CrawlerStateSample | None = None
@@ -115,8 +118,7 @@ class GaitNode(Node):
         if self.ref is None:                 # the robot at rest: the anchors' reference
             self.ref = phi.copy()
         update_anchors(phi, self.ref, self.crawler.anchor_creases, self.band, self.anchored)
-        c = self.crawler.anchor_creases
-        self.row_angles = np.where(c >= 0, phi[np.maximum(c, 0)], 0.0).sum(axis=1) / (c >= 0).sum(axis=1)
+        self.row_angles = (phi[self.row_creases] * self.row_mask).sum(axis=1) / self.row_count
         self.last_k = msg_step(msg, self.dt)
         self.try_command()
 
@@ -150,8 +152,8 @@ class GaitNode(Node):
         missing = [n for n in self.needed if n not in pos]
         if missing:
             raise ParameterError('joint_states.name', missing[:5], 'every crease next to an anchor')
-        crease = [(i, int(n[7:])) for n, i in pos.items()
-                  if n.startswith('crease_') and n[7:].isdigit() and int(n[7:]) < self.n_creases]
+        crease = [(i, crease_id(n)) for n, i in pos.items() if n.startswith('crease_')]
+        crease = [(i, c) for i, c in crease if c < self.n_creases]
         return (np.array([c[0] for c in crease], dtype=np.int64),
                 np.array([c[1] for c in crease], dtype=np.int64))
 
