@@ -83,6 +83,33 @@ def test_fault_window_and_scenario_parameters():
         assert 'invalid parameter' in out and field in out, out
 
 
+def test_solve_waits_for_a_sample_after_the_fit_window():
+    """The task calls SolveReadout on sample ``trigger``; the readout then holds only samples
+    < trigger for certain (it may get sample ``trigger`` after the request), so the fit window
+    must end at or before it: for every task a bringup runs, and for a fit up to train - dt."""
+    from origami_rc_ros.nodes.bringup import BRINGUP_TASKS
+    from origami_rc_ros.nodes.task import solve_steps
+    for task in BRINGUP_TASKS:
+        if task in ('stability', 'crawl'):       # trained weights: no solve
+            continue
+        for quick in (False, True):
+            p = node_parameters(task, quick=quick)['task']['ros__parameters']
+            dt = p['dt']
+            n = int(round(p['train_s'] / dt))
+            fit_end = int(round((p['washout_s'] + p['fit_s']) / dt))
+            solve_step, trigger = solve_steps(p['task'], n, fit_end)
+            assert fit_end <= trigger < n, (task, quick, fit_end, trigger, n)
+            assert trigger <= solve_step           # the trigger sample comes before the solve
+    # emulation: the solve follows the fit window at once; the sample before it is not enough
+    assert solve_steps('emulation', 12000, 10000) == (10000, 10000)
+    assert solve_steps('van_der_pol', 12000, 11999) == (12000, 11999)
+    env = ros_env(next_domain())
+    p = node('task', None, env, '-p', 'train_s:=12.0', '-p', 'washout_s:=2.0', '-p', 'fit_s:=10.0')
+    out, _ = p.communicate(timeout=60)
+    assert p.returncode == 2, out
+    assert 'invalid parameter' in out and 'fit_s' in out and 'train_s - dt = 11.999' in out, out
+
+
 def test_van_der_pol_over_dds_is_bit_identical_to_in_process(tmp_path):
     """The whole quick Van der Pol task through topics (teacher forcing, SolveReadout, closed
     loop) gives exactly the in-process closed-loop MSE: lockstep makes it deterministic."""

@@ -26,7 +26,7 @@ from .common import (QOS_LOCKSTEP, QOS_STATUS, TOPICS, RunFinished, declare, run
                      start_when_matched)
 from .readout import msg_step
 
-__all__ = ['TaskNode', 'main']
+__all__ = ['TaskNode', 'main', 'solve_steps']
 
 
 SCENARIOS = ('failure_recovery', 'stability')
@@ -74,8 +74,11 @@ class TaskNode(Node):
                                    'write targets and closed-loop outputs here (.npz) at the end')
         if self.task == 'stability':
             train = 0.0                   # trained weights: the closed loop starts at step 0
-        elif self.washout + self.fit > train + 1e-9:
-            raise ParameterError('fit_s', self.fit, f'washout_s + fit_s <= train_s = {train}')
+        elif self.washout + self.fit > train - self.dt + 1e-9:
+            # pattern tasks: the fit window ends before the solve trigger (solve_steps);
+            # emulation: at least one scored step after the fit
+            raise ParameterError('fit_s', self.fit, f'washout_s + fit_s <= train_s - dt = '
+                                 f'{train - self.dt:g}')
         if self.task == 'failure_recovery':
             if self.fault[1] <= 0:
                 raise ParameterError('fault_duration_s', self.fault[1], '> 0 for failure_recovery')
@@ -84,14 +87,15 @@ class TaskNode(Node):
                                      f'a failure inside the closed loop [{train}, {train + closed}) s')
         self.n = int(round(train / self.dt))
         self.m = int(round(closed / self.dt))
-        # the readout is solved before this step; the score covers [score_start, score_start + m)
-        self.solve_step = self.n
+        fit_end = int(round((self.washout + self.fit) / self.dt))
+        self.solve_step, self.solve_trigger = solve_steps(self.task, self.n, fit_end)
+        # the score covers [score_start, score_start + m)
         self.score_start = self.n
         t = (np.arange(self.n + self.m) + 0.5) * self.dt
         self.input = None
         if self.task == 'emulation':      # as reservoir.tasks.emulation: open loop, test span
             self.input, self.target = emulation_targets(self.n, self.dt)
-            self.solve_step = self.score_start = int(round((self.washout + self.fit) / self.dt))
+            self.score_start = fit_end
             self.m = self.n - self.score_start
         elif self.task == 'modulation':     # as reservoir.tasks.modulation: u = epsilon(t) - 1
             eps_fn = ModulationInput(float(t[-1]))
@@ -131,7 +135,7 @@ class TaskNode(Node):
         k = msg_step(msg, self.dt)
         if self.task == 'stability':
             return                        # no teacher, no solve: the readout has its weights
-        if k == self.solve_step - 1 and not self.solved and not self.solving:
+        if k == self.solve_trigger and not self.solved and not self.solving:
             self.solving = True
             self.solve(self.solve_step)
         else:
@@ -142,9 +146,8 @@ class TaskNode(Node):
         readout never waits for them; the closed loop starts only after the solve."""
         last = k + 1 + LEAD
         if not self.solved:
-            # commands of the open-loop emulation do not depend on the readout: its teacher
-            # signal for the solve step (carrying the last fit target) may go out before it
-            last = min(last, self.solve_step - (0 if self.task == 'emulation' else 1))
+            # up to the sample that triggers the solve (solve_steps)
+            last = min(last, self.solve_trigger)
         while self.next_signal <= last:
             self.publish_teacher(self.next_signal)
             self.next_signal += 1
@@ -194,6 +197,8 @@ class TaskNode(Node):
 
     def on_solved(self, future, j: int) -> None:
         res = future.result()
+        if not res.success:
+            raise OrigamiError(f'task: the readout node could not solve the readout: {res.message}')
         self.get_logger().info(f'readout solved: {res.message} (train MSE {list(res.train_mse)})')
         self.solved = True
         self.publish_ahead(j - 1)
@@ -238,6 +243,23 @@ class TaskNode(Node):
             return {'pattern': self.pattern, 'recovered': passed, 'recovery_time_s': recovered,
                     'pass': passed, 'windows': rows}
         return {}
+
+
+def solve_steps(task: str, n_train: int, fit_end: int) -> tuple[int, int]:
+    """(solve_step, trigger): the readout is solved before command ``solve_step``; the task
+    calls SolveReadout when sample ``trigger`` arrives.
+
+    The simulator publishes sample k to the readout and the task node at once, so when sample k
+    reaches the task the readout may not have it yet: only the samples up to k - 1 are certain
+    (command k, which produced sample k, followed sample k - 1 at the readout), and with them
+    the teacher signals up to k.  The fit window [washout, fit_end) therefore needs
+    ``trigger >= fit_end``.  Pattern tasks are solved before the first closed-loop command
+    ``n_train`` and trigger on the sample before it (so their fit window ends a step before the
+    training: ``washout_s + fit_s <= train_s - dt``); the open-loop emulation is solved right
+    after its fit window, and the simulator runs up to that step before the solve."""
+    if task == 'emulation':
+        return fit_end, fit_end
+    return n_train, n_train - 1
 
 
 def main(args=None) -> int:
