@@ -103,3 +103,74 @@ def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
     assert (tmp_path / 'crawl.png').stat().st_size > 0
     written = {p.name for p in export_bag(bag, tmp_path / 'export')}
     assert {'body_pose.csv', 'anchors.csv', 'crawler_state.csv', 'crease_angles.csv'} <= written
+
+
+def test_gait_node_turn_changed_while_running():
+    """The turning input is read per anchor command: set over the parameter service while the
+    gait node runs, it changes the grip strengths from the next command on; a value outside
+    [-1, 1] is refused and changes nothing."""
+    import time
+
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Header
+
+    from origami_rc_interfaces.msg import SimulatorStatus
+    from origami_rc_ros.nodes.common import QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_name, stamp
+    from origami_rc_ros.nodes.bringup import stop
+
+    crawler = build_crawler()
+    left = np.asarray(crawler.anchor_side) == 0
+    names = [crease_name(k) for k in range(crawler.model.n_creases)]
+    domain = next_domain()
+    gait = node('gait', None, ros_env(domain))
+    os.environ.update({'ROS_DOMAIN_ID': str(domain), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    rclpy.init()
+    commands: list[AnchorState] = []
+    try:
+        n = rclpy.create_node('probe')
+        n.create_subscription(AnchorState, TOPICS['anchor_commands'], commands.append, QOS_LOCKSTEP)
+        pub_status = n.create_publisher(SimulatorStatus, TOPICS['status'], QOS_STATUS)
+        pub_state = n.create_publisher(JointState, TOPICS['joint_states'], QOS_LOCKSTEP)
+        client = n.create_client(SetParameters, '/gait/set_parameters')
+
+        def spin_until(cond, what: str, timeout: float = 60.0) -> None:
+            deadline = time.monotonic() + timeout
+            while not cond():
+                rclpy.spin_once(n, timeout_sec=0.05)
+                assert time.monotonic() < deadline, what
+
+        def samples(ks) -> None:             # the robot at rest: no anchor switches
+            for k in ks:
+                pub_state.publish(JointState(header=Header(stamp=stamp((k + 0.5) * 1e-3)),
+                                             name=names, position=[2.0] * len(names)))
+            spin_until(lambda: len(commands) >= ks[-1] + 2, f'anchor command {ks[-1] + 1}')
+
+        def set_turn(value: float):
+            assert client.wait_for_service(timeout_sec=30.0)
+            param = Parameter(name='turn', value=ParameterValue(
+                type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+            future = client.call_async(SetParameters.Request(parameters=[param]))
+            spin_until(future.done, 'set_parameters answer')
+            return future.result().results[0]
+
+        spin_until(lambda: pub_status.get_subscription_count() >= 1 and
+                   pub_state.get_subscription_count() >= 1, 'gait node not matched')
+        pub_status.publish(SimulatorStatus(state=SimulatorStatus.WAITING, step=0))
+        spin_until(lambda: len(commands) >= 1, 'anchor command 0')
+        samples(range(0, 5))
+        assert set_turn(0.5).successful
+        samples(range(5, 10))
+        refused = set_turn(1.5)
+        assert not refused.successful and refused.reason, refused
+        samples(range(10, 15))
+        n.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+        stop({'gait': gait})
+    grips = np.array([c.grip_strength for c in commands[:16]])
+    assert np.all(grips[:6] == 1.0)                       # commands 0..5: turn 0
+    turned = np.where(left, 0.5, 1.5)
+    assert np.all(grips[6:] == turned), grips[6:, :4]      # from command 6 on: turn 0.5, kept
+    assert not any(any(c.anchored) for c in commands)
