@@ -58,7 +58,7 @@ def test_body_tracker_velocity_distance_and_phase():
         BodyTracker(0.0)
 
 
-def test_bad_crawler_parameters_stop_the_nodes():
+def test_bad_crawler_parameters_stop_the_nodes(tmp_path):
     env = ros_env(next_domain())
     for name, args, field in (
             ('simulator', ['-p', 'robot:=crawler', '-p', 'design_file:=x.yaml'], 'design_file'),
@@ -69,6 +69,11 @@ def test_bad_crawler_parameters_stop_the_nodes():
         out, _ = p.communicate(timeout=60)
         assert p.returncode == 2, out
         assert field in out and 'allowed' in out and 'Traceback' not in out
+    from origami_rc_ros.physics.errors import ParameterError
+    for task, weights in (('crawl', ''), ('crawl_training', 'w.npz')):
+        with pytest.raises(ParameterError, match='replay.*--weights'):
+            bringup(task, tmp_path / 'out', replay='bag.mcap', weights_file=weights)
+    assert not (tmp_path / 'out').exists()                # refused before anything is written
 
 
 def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
@@ -103,6 +108,24 @@ def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
     assert (tmp_path / 'crawl.png').stat().st_size > 0
     written = {p.name for p in export_bag(bag, tmp_path / 'export')}
     assert {'body_pose.csv', 'anchors.csv', 'crawler_state.csv', 'crease_angles.csv'} <= written
+
+    # the bag replayed in lockstep (player in the simulator's place, waiting for the commands of
+    # a fresh readout and of a fresh gait node) gives the recorded run again, bit for bit
+    again = tmp_path / 'replayed.mcap'
+    replayed = bringup('crawl', tmp_path / 'replay', quick=True, timeout=600,
+                       domain_id=next_domain(), overrides=spans, turn=0.5, replay=bag,
+                       record=again, weights_file=result['files']['readout'])
+    assert all(c == 0 for c in replayed['exit_codes'].values()), replayed['exit_codes']
+    with np.load(replayed['files']['closed_loop'], allow_pickle=False) as d:
+        assert np.array_equal(d['output'], gait['record']['z'])      # the 8 s from the bag
+    with BagReader(again) as reader:
+        b = bag_arrays(reader)
+    assert np.array_equal(b['anchors']['anchored'], a['anchors']['anchored'])
+    assert np.array_equal(b['anchors']['grip_strength'], a['anchors']['grip_strength'])
+    assert np.array_equal(b['body_pose']['position'], a['body_pose']['position'])
+    assert np.array_equal(b['outputs']['output'], a['outputs']['output'])
+    assert np.array_equal(b['crease_angles']['position'], a['crease_angles']['position'])
+    assert replayed['crawler']['distance_m'] == result['crawler']['distance_m']
 
 
 def test_gait_node_turn_changed_while_running():

@@ -431,7 +431,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--timeout', type=float, default=1800.0, help='wall seconds for the whole run')
     p.add_argument('--record', metavar='BAG', help='record every project topic into this MCAP bag')
     p.add_argument('--replay', metavar='BAG',
-                   help='a player replays this bag in the simulator\'s place (lockstep)')
+                   help='a player replays this bag in the simulator\'s place (lockstep); '
+                   'crawl: a recorded crawl bag, with --weights of its readout')
     p.add_argument('--write-config', metavar='YAML',
                    help='only write the three nodes\' parameter file and exit')
     p.add_argument('--json', metavar='PATH')
@@ -467,7 +468,8 @@ def cmd_bringup(args: argparse.Namespace) -> dict[str, Any]:
     if args.name == 'crawl':
         cr = result.get('crawler') or {}
         rt = sc.get('recovery_time_s')
-        print(f"bringup crawl over DDS (domain {result['domain_id']}): from total rest "
+        print(f"bringup crawl over DDS (domain {result['domain_id']})"
+              + (f", replaying {args.replay}" if args.replay else '') + ": from total rest "
               f"{1e3 * cr.get('distance_m', float('nan')):.1f} mm forward in "
               f"{sc['steps_scored'] / 1000:g} s, heading change "
               f"{cr.get('heading_change_deg', float('nan')):+.2f} deg, on the gait cycle "
@@ -488,8 +490,9 @@ def cmd_bringup(args: argparse.Namespace) -> dict[str, Any]:
               f"{sc['mse_combined']:.3e} (per output {', '.join(f'{x:.3e}' for x in sc['mse'])}) "
               f"over {sc['steps_scored']} steps, {result['wall_s']:.1f} s wall; "
               f"exit codes {result['exit_codes']}")
-    for f in result['files'].values():
-        print(f'wrote {f}')
+    for key, f in result['files'].items():
+        # the readout of a run with --weights was read, not written
+        print(f"{'read' if key == 'readout' and args.weights else 'wrote'} {f}")
     return result
 
 

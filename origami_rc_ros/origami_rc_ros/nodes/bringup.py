@@ -232,14 +232,22 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
     The solved readout is saved to ``out_dir/<task>_readout.npz``.  ``stability`` without
     ``weights_file`` first runs the ``pattern`` task over DDS (in ``out_dir/<pattern>``) and
     then the closed loop from total rest with a fresh simulator and readout."""
-    out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     first = None
     crawler = task in ('crawl', 'crawl_training')
-    if crawler and replay is not None:
-        # the player replays the sheet simulator's topics; it does not wait for the gait
-        # node's anchor commands nor replay the body pose
-        raise ParameterError('replay', str(replay), 'no replay for the crawler (record only)')
+    if crawler and replay is not None and (task != 'crawl' or not weights_file):
+        # a crawler bag holds the gait from rest (not the training): it replays into the
+        # readout that drove it
+        raise ParameterError('replay', str(replay), 'a crawl bag with the weights_file '
+                             '(--weights) of the readout that was recorded')
+    if crawler and replay is not None and 'duration' not in (spans or {}):
+        # the gait from rest lasts as long as the recording
+        from ..bag import BagReader
+        from .common import TOPICS
+        with BagReader(replay) as reader:
+            samples = sum(t.count for t in reader.topics() if t.topic == TOPICS['joint_states'])
+        spans = {**(spans or {}), 'duration': samples * crawl_settings(quick, overrides).dt}
+    out_dir.mkdir(parents=True, exist_ok=True)
     if task in ('stability', 'crawl') and not weights_file:
         first_task = 'crawl_training' if crawler else pattern
         # the crawler's bag holds the gait from rest only (the training span would make it
@@ -262,8 +270,10 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
     first_node = 'simulator'
     if replay is not None:
         first_node = 'player'
-        params_dict['player'] = {'ros__parameters': {'bag': str(Path(replay).resolve()),
-                                                     'lockstep': True, 'command_timeout': 30.0}}
+        params_dict['player'] = {'ros__parameters': {
+            'bag': str(Path(replay).resolve()), 'lockstep': True, 'command_timeout': 30.0,
+            # as the simulator's: the crawler's gait node must hear the first sample
+            'min_subscribers': params_dict['simulator']['ros__parameters'].get('min_subscribers', 0)}}
     if record is not None:
         params_dict['recorder'] = {'ros__parameters': {'path': str(Path(record).resolve())}}
         # the loop starts once the recorder hears every lockstep stream from its first message

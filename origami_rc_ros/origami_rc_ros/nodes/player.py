@@ -1,14 +1,16 @@
 """``player`` node: publishes a bag's topics back on DDS, so nodes run against a recording as
 they run against the simulator (or a real sheet).
 
-By default it replays what the simulator publishes (sensor crease angles, /clock, status,
-markers).  ``lockstep: true`` takes the simulator's place in the lockstep loop: sample k is
-published only once the k-th command has arrived on crease_position_controller/commands (a
-missing command for ``command_timeout`` s stops the node with exit 3) and the player reports
-its own SimulatorStatus (WAITING at step 0, RUNNING, DONE) instead of the recorded one, which
-would tell the loop a state the replay is not in.  Otherwise messages go
-out at ``rate`` x their recorded sim-time spacing (0: as fast as possible).  /clock is
-replayed from the bag, or generated from the log times when the bag has none.
+By default it replays what the simulator publishes and the bag holds (sensor crease angles,
+/clock, status, markers, and the crawler's body pose).  ``lockstep: true`` takes the
+simulator's place in the lockstep loop: sample k is published only once the k-th command has
+arrived on crease_position_controller/commands, and for a crawler bag (one that holds
+gait/anchor_commands) also the k-th anchor command of a gait node (a missing command for
+``command_timeout`` s stops the node with exit 3); the player reports its own
+SimulatorStatus (WAITING at step 0, RUNNING, DONE) instead of the recorded one, which would
+tell the loop a state the replay is not in.  Otherwise messages go out at ``rate`` x their
+recorded sim-time spacing (0: as fast as possible).  /clock is replayed from the bag, or
+generated from the log times when the bag has none.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, Header
 
-from origami_rc_interfaces.msg import SimulatorStatus
+from origami_rc_interfaces.msg import AnchorState, SimulatorStatus
 
 from ..bag import BagReader
 from ..bag.errors import BagError
@@ -34,7 +36,9 @@ from .common import (QOS_CLOCK, QOS_LOCKSTEP, QOS_STATUS, TOPICS, declare, run_n
 
 __all__ = ['PlayerNode', 'main', 'from_bag_qos']
 
-SIMULATOR_TOPICS = [TOPICS['joint_states'], '/clock', TOPICS['status'], TOPICS['markers']]
+# what a simulator publishes (the sheet's or the crawler's); the default replays those in the bag
+SIMULATOR_TOPICS = [TOPICS['joint_states'], '/clock', TOPICS['status'], TOPICS['markers'],
+                    TOPICS['body_pose']]
 
 
 def from_bag_qos(profiles) -> QoSProfile | None:
@@ -82,6 +86,11 @@ class PlayerNode(Node):
         except BagError as exc:
             raise ParameterError('bag', path, str(exc)) from None
         infos = {t.topic: t for t in self.reader.topics()}
+        if list(wanted) == SIMULATOR_TOPICS:       # the default: those the bag holds
+            wanted = [t for t in wanted if t in infos or t == '/clock']
+            if TOPICS['joint_states'] not in wanted:
+                raise ParameterError('bag', path, f'a bag with {TOPICS["joint_states"]} '
+                                     f'(this one holds {sorted(infos)})')
         missing = [t for t in wanted if t not in infos and t != '/clock']
         if missing:
             raise ParameterError('topics', missing, f'topics of the bag: {sorted(infos)}')
@@ -94,17 +103,32 @@ class PlayerNode(Node):
         self.make_clock = '/clock' not in self.topics
         self.pub_clock = self.create_publisher(Clock, '/clock', QOS_CLOCK) if self.make_clock else None
         self.commands = 0
+        # a recorded crawler run: the loop also waits for the gait node's anchor commands
+        self.anchor_commands = 0 if self.lockstep and TOPICS['anchor_commands'] in infos else None
         self.samples = 0
         self.published = 0
         if self.lockstep:
             self.create_subscription(Float64MultiArray, TOPICS['commands'], self.on_command,
                                      QOS_LOCKSTEP)
+            if self.anchor_commands is not None:
+                self.create_subscription(AnchorState, TOPICS['anchor_commands'],
+                                         self.on_anchor_command, QOS_LOCKSTEP)
             self.pub_status = self.create_publisher(SimulatorStatus, TOPICS['status'], QOS_STATUS)
+        waits = 'commands and anchor commands' if self.anchor_commands is not None else 'commands'
         self.get_logger().info(f'replaying {len(self.topics)} topics of {path} '
-                               + ('in lockstep' if self.lockstep else f'at rate {self.rate:g}'))
+                               + (f'in lockstep on {waits}' if self.lockstep
+                                  else f'at rate {self.rate:g}'))
 
     def on_command(self, msg: Float64MultiArray) -> None:
         self.commands += 1
+
+    def on_anchor_command(self, msg: AnchorState) -> None:
+        self.anchor_commands += 1
+
+    def answered(self) -> bool:
+        """Every command the next sample depends on has arrived."""
+        return self.commands > self.samples and (self.anchor_commands is None
+                                                 or self.anchor_commands > self.samples)
 
     def publish_status(self, state: int, step: int, t: float = 0.0) -> None:
         self.pub_status.publish(SimulatorStatus(header=Header(stamp=stamp(t)), step=step,
@@ -112,9 +136,10 @@ class PlayerNode(Node):
 
     def wait_for_command(self) -> None:
         deadline = time.monotonic() + self.timeout
-        while self.commands <= self.samples:
+        while not self.answered():
             if time.monotonic() > deadline:
-                raise OrigamiError(f'player: no command for sample {self.samples} within '
+                what = 'command' if self.commands <= self.samples else 'anchor command'
+                raise OrigamiError(f'player: no {what} for sample {self.samples} within '
                                    f'{self.timeout:g} s')
             rclpy.spin_once(self, timeout_sec=0.01)
 
@@ -149,7 +174,7 @@ class PlayerNode(Node):
                 return
         if self.lockstep and self.samples:      # the loop's answer to the last sample
             deadline = time.monotonic() + min(self.timeout, 5.0)
-            while self.commands <= self.samples and time.monotonic() < deadline:
+            while not self.answered() and time.monotonic() < deadline:
                 rclpy.spin_once(self, timeout_sec=0.01)
         if self.lockstep:
             self.publish_status(SimulatorStatus.DONE, self.samples, last_t * 1e-9)
@@ -157,7 +182,9 @@ class PlayerNode(Node):
         for pub in self.pubs.values():          # reliable data reaches every reader first
             pub.wait_for_all_acked(Duration(seconds=5))
         print(json.dumps({'published': self.published, 'samples': self.samples,
-                          'commands': self.commands}), flush=True)
+                          'commands': self.commands,
+                          **({} if self.anchor_commands is None
+                             else {'anchor_commands': self.anchor_commands})}), flush=True)
 
     def destroy_node(self) -> None:
         if getattr(self, 'reader', None) is not None:
