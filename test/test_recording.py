@@ -108,6 +108,40 @@ def test_sigterm_complete_bag_sigkill_loses_at_most_the_last_second(tmp_path):
     assert n_js > 500 and _mcap_count(Path(rep['output']), 'joint_states') == n_js
 
 
+def test_a_stalled_recorder_slows_the_loop_instead_of_losing_messages(tmp_path):
+    """The recorder frozen (SIGSTOP) for 2 s while the simulator steps as fast as it can: the
+    lockstep history (1000) would overwrite what the frozen reader has not acknowledged; the
+    simulator's acknowledgement gate waits for it instead, so the bag holds every sample."""
+    design = tmp_path / 'small.yaml'
+    design.write_text('geometry: {n: 4, m: 4}\n')
+    env = ros_env(next_domain())
+    bag = tmp_path / 'stalled'
+    rec = node('recorder', None, env, '-p', f'path:={bag}', '-p', "topics:=['joint_states']")
+    sim = None
+    try:
+        assert 'recording' in rec.stdout.readline()
+        # no readout: after 0.1 ms without a command each step holds the last one
+        sim = node('simulator', None, env, '-p', f'design_file:={design}', '-p', 'max_steps:=6000',
+                   '-p', 'command_timeout:=0.0001', '-p', 'min_subscribers:=1',
+                   '-p', 'marker_period:=0.0')
+        time.sleep(3.0)                      # discovery, settling, the first steps
+        rec.send_signal(signal.SIGSTOP)
+        time.sleep(2.0)
+        rec.send_signal(signal.SIGCONT)
+        out, _ = sim.communicate(timeout=120)
+        time.sleep(0.5)
+    finally:
+        rec.send_signal(signal.SIGCONT)
+        codes = stop({'recorder': rec, **({'simulator': sim} if sim else {})})
+    assert sim.returncode == 0, out
+    assert 'has not acknowledged' not in out          # the gate waited less than its timeout
+    with BagReader(bag) as reader:
+        stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+                  for _, _, m in reader.messages(['joint_states'])]
+    k = np.round(np.array(stamps) / 1e-3 - 0.5).astype(int)
+    assert len(k) == 6000 and np.all(np.diff(k) == 1), (len(k), codes)
+
+
 def test_player_paces_at_the_rate_factor(tmp_path):
     """A recorded free run replayed at 4x: every sample in order, no faster than 4x."""
     from sensor_msgs.msg import JointState

@@ -10,6 +10,7 @@ import numpy as np
 
 import rclpy
 from builtin_interfaces.msg import Time
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -19,7 +20,7 @@ from ..physics.errors import OrigamiError, ParameterError
 
 __all__ = ['TOPICS', 'QOS_LOCKSTEP', 'QOS_STATUS', 'QOS_CLOCK', 'QOS_MARKERS', 'declare',
            'crease_name', 'crease_id', 'run_node', 'RunFinished', 'ParameterError', 'stamp',
-           'wait_for_subscribers', 'start_when_matched']
+           'wait_for_subscribers', 'start_when_matched', 'AckGate', 'ACK_EVERY']
 
 
 class RunFinished(Exception):
@@ -75,6 +76,38 @@ def wait_for_subscribers(node: Node, pub, n: int, timeout: float = 60.0) -> None
             raise OrigamiError(f'{node.get_name()}: {pub.get_subscription_count()} of {n} '
                                f'subscribers of {pub.topic_name} after {timeout:g} s')
         rclpy.spin_once(node, timeout_sec=0.05)
+
+
+# a lockstep publisher waits for its readers' acknowledgements this often: half the history
+ACK_EVERY = 500
+
+
+class AckGate:
+    """Publishes lockstep messages so that no reliable reader loses one.
+
+    The lockstep topics keep the last 1000 messages (QOS_LOCKSTEP): a reader whose DDS
+    threads fall further behind than that (a recorder starved of CPU by other work on the
+    machine: measured, 99 readout outputs lost in a row) loses the oldest ones, since a
+    keep-last writer overwrites them whether they are acknowledged or not.  So every
+    ``every`` messages of a publisher, the gate waits until every matched reader has
+    acknowledged them: a slow reader slows the loop instead of losing steps, and a reader in
+    time costs nothing.  A reader that does not answer within ``timeout`` s (a killed node,
+    until its discovery lease runs out) is reported and passed over."""
+
+    def __init__(self, node: Node, every: int = ACK_EVERY, timeout: float = 10.0) -> None:
+        self.node = node
+        self.every = every
+        self.timeout = Duration(seconds=timeout)
+        self.counts: dict[int, int] = {}
+
+    def publish(self, pub, msg) -> None:
+        pub.publish(msg)
+        n = self.counts.get(id(pub), 0) + 1
+        self.counts[id(pub)] = n
+        if n % self.every == 0 and not pub.wait_for_all_acked(self.timeout):
+            self.node.get_logger().warning(
+                f'{pub.topic_name}: a reader has not acknowledged message {n} within '
+                f'{self.timeout.nanoseconds * 1e-9:g} s; going on (it may lose messages)')
 
 
 def start_when_matched(node: Node, pub, n: int, start: Callable[[], None]) -> None:

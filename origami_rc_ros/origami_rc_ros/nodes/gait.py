@@ -30,8 +30,8 @@ from ..crawler.gait import GAIT_PERIOD, turn_grip
 from ..crawler.robot import CrawlerDesign, build_crawler
 from ..crawler.state import BodyTracker, CrawlerStateSample
 from ..physics.errors import ParameterError
-from .common import (QOS_LOCKSTEP, QOS_STATUS, TOPICS, RunFinished, crease_id, crease_name,
-                     declare, run_node, stamp, start_when_matched)
+from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, RunFinished, crease_id,
+                     crease_name, declare, run_node, stamp, start_when_matched)
 from .readout import msg_step
 
 __all__ = ['GaitNode', 'main']
@@ -81,6 +81,7 @@ class GaitNode(Node):
 
         self.pub_anchor = self.create_publisher(AnchorState, TOPICS['anchor_commands'], QOS_LOCKSTEP)
         self.pub_state = self.create_publisher(CrawlerState, TOPICS['crawler_state'], QOS_LOCKSTEP)
+        self.gate = AckGate(self)
         self.create_subscription(JointState, TOPICS['joint_states'], self.on_state, QOS_LOCKSTEP)
         self.create_subscription(ReadoutOutput, TOPICS['readout'], self.on_output, QOS_LOCKSTEP)
         self.create_subscription(PoseStamped, TOPICS['body_pose'], self.on_pose, QOS_LOCKSTEP)
@@ -144,7 +145,7 @@ class GaitNode(Node):
             out.gait_phase = sample.gait_phase
             out.cycles = sample.cycles
             out.anchored = self.anchored.tolist()
-            self.pub_state.publish(out)
+            self.gate.publish(self.pub_state, out)
 
     # -- logic
     def match_names(self, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -166,7 +167,7 @@ class GaitNode(Node):
             msg.anchored = self.anchored.tolist()
             msg.grip_strength = turn_grip(self.crawler.anchor_side, self.turn()).tolist()
             msg.crease_angle = self.row_angles.tolist()
-            self.pub_anchor.publish(msg)
+            self.gate.publish(self.pub_anchor, msg)
             self.next_command += 1
 
 

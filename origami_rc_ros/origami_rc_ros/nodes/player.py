@@ -31,8 +31,8 @@ from origami_rc_interfaces.msg import AnchorState, SimulatorStatus
 from ..bag import BagReader
 from ..bag.errors import BagError
 from ..physics.errors import OrigamiError, ParameterError
-from .common import (QOS_CLOCK, QOS_LOCKSTEP, QOS_STATUS, TOPICS, declare, run_node, stamp,
-                     wait_for_subscribers)
+from .common import (AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_STATUS, TOPICS, declare, run_node,
+                     stamp, wait_for_subscribers)
 
 __all__ = ['PlayerNode', 'main', 'from_bag_qos']
 
@@ -100,6 +100,7 @@ class PlayerNode(Node):
         for t in self.topics:
             qos = from_bag_qos(infos[t].offered_qos) or QOS_LOCKSTEP
             self.pubs[t] = self.create_publisher(message_class(infos[t].msgtype), t, qos)
+        self.gate = AckGate(self)
         self.make_clock = '/clock' not in self.topics
         self.pub_clock = self.create_publisher(Clock, '/clock', QOS_CLOCK) if self.make_clock else None
         self.commands = 0
@@ -164,7 +165,7 @@ class PlayerNode(Node):
                 due = t0_wall + (t_ns - t0_bag) * 1e-9 / self.rate
                 while (now := time.monotonic()) < due:
                     rclpy.spin_once(self, timeout_sec=min(0.01, due - now))
-            self.pubs[conn.topic].publish(data)       # the recorded CDR bytes, unchanged
+            self.gate.publish(self.pubs[conn.topic], data)   # the recorded CDR bytes, unchanged
             last_t = t_ns
             self.published += 1
             if self.make_clock and t_ns > last_clock:

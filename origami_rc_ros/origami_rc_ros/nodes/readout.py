@@ -33,12 +33,11 @@ from ..physics.model import build_model
 from ..reservoir.layout import draw_layout
 from ..reservoir.loop import Reservoir
 from ..reservoir.readout import Readout, fit_readout, mse
-from .common import (QOS_LOCKSTEP, QOS_STATUS, TOPICS, RunFinished, crease_name, declare, run_node,
-                     stamp, start_when_matched)
+from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, RunFinished, crease_name, declare,
+                     run_node, stamp, start_when_matched)
 
 __all__ = ['ReadoutNode', 'main']
 
-OUTPUT_BURST = 500
 
 
 class ReadoutNode(Node):
@@ -133,6 +132,7 @@ class ReadoutNode(Node):
 
         self.pub_cmd = self.create_publisher(Float64MultiArray, TOPICS['commands'], QOS_LOCKSTEP)
         self.pub_out = self.create_publisher(ReadoutOutput, TOPICS['readout'], QOS_LOCKSTEP)
+        self.gate = AckGate(self)
         self.create_subscription(JointState, TOPICS['joint_states'], self.on_state, QOS_LOCKSTEP)
         self.create_subscription(TeacherSignal, TOPICS['teacher'], self.on_teacher, QOS_LOCKSTEP)
         self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
@@ -199,12 +199,9 @@ class ReadoutNode(Node):
         response.success = True
         response.message = 'readout solved; closed loop from the next command on'
         self.z_last = self.res.output(self.weights, self.samples[self.last_k])
-        # open loop: the samples that came before the solve, in bursts no longer than the
-        # topic's history (QoS depth 1000), each acknowledged before the next, so that a slow
-        # reader (a recorder) loses none of them
-        for i, k in enumerate(sorted(kk for kk in self.samples if kk >= w1)):
-            if i and i % OUTPUT_BURST == 0:
-                self.pub_out.wait_for_all_acked(Duration(seconds=5))
+        # open loop: the samples that came before the solve (a burst of up to the test span;
+        # the gate keeps it within the topic's history for a slow reader such as a recorder)
+        for k in sorted(kk for kk in self.samples if kk >= w1):
             self.publish_output(k, self.res.output(self.weights, self.samples[k]) * self.scale,
                                 False)
         self.samples.clear()      # training data is not needed (nor kept) after the solve
@@ -253,7 +250,7 @@ class ReadoutNode(Node):
             msg.layout.dim = [MultiArrayDimension(label='creases', size=len(cmd_in) + len(cmd_fb),
                                                   stride=len(cmd_in) + len(cmd_fb))]
             msg.data = np.concatenate([cmd_in, cmd_fb]).tolist()
-            self.pub_cmd.publish(msg)
+            self.gate.publish(self.pub_cmd, msg)
             self.teacher.pop(k - 2, None)
             self.next_command = k + 1
 
@@ -264,7 +261,7 @@ class ReadoutNode(Node):
         msg.output = z.tolist()
         msg.phase = math.nan
         msg.closed_loop = closed
-        self.pub_out.publish(msg)
+        self.gate.publish(self.pub_out, msg)
 
 
 def msg_step(msg: JointState, dt: float) -> int:

@@ -50,8 +50,9 @@ from ..physics.errors import ParameterError, SimulationDiverged
 from ..physics.geometry import build_sheet
 from ..physics.integrate import FixedStepIntegrator, State, rest_state
 from ..physics.model import build_model
-from .common import (QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS, RunFinished,
-                     crease_id, crease_name, declare, run_node, stamp, wait_for_subscribers)
+from .common import (AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS,
+                     RunFinished, crease_id, crease_name, declare, run_node, stamp,
+                     wait_for_subscribers)
 
 __all__ = ['SimulatorNode', 'main', 'check_command', 'check_anchor_command', 'fault_window']
 
@@ -171,6 +172,7 @@ class SimulatorNode(Node):
         self.fault_active = False
 
         self.pub_states = self.create_publisher(JointState, TOPICS['joint_states'], QOS_LOCKSTEP)
+        self.gate = AckGate(self)
         self.pub_clock = self.create_publisher(Clock, '/clock', QOS_CLOCK)
         self.pub_status = self.create_publisher(SimulatorStatus, TOPICS['status'], QOS_STATUS)
         self.pub_markers = self.create_publisher(MarkerArray, TOPICS['markers'], QOS_MARKERS)
@@ -287,9 +289,9 @@ class SimulatorNode(Node):
         else:
             msg.position = phi[self.sensor_ids].tolist()
             msg.velocity = rate[self.sensor_ids].tolist() if rate is not None else []
-        self.pub_states.publish(msg)
+        self.gate.publish(self.pub_states, msg)
         if self.crawler is not None:
-            self.pub_pose.publish(self.body_pose(t_sample))
+            self.gate.publish(self.pub_pose, self.body_pose(t_sample))
         self.pub_clock.publish(Clock(clock=stamp(self.state.t)))
         if self.marker_period > 0 and k % max(1, int(round(self.marker_period / self.dt))) == 0:
             self.pub_markers.publish(self.markers())

@@ -22,8 +22,8 @@ from ..physics.errors import OrigamiError, ParameterError
 from ..reservoir.readout import combined_mse, mse
 from ..reservoir.targets import PATTERNS, emulation_targets, quadratic_limit_cycle
 from ..reservoir.tasks import ModulationInput, recovery_time, stability_windows
-from .common import (QOS_LOCKSTEP, QOS_STATUS, TOPICS, RunFinished, declare, run_node, stamp,
-                     start_when_matched)
+from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, RunFinished, declare, run_node,
+                     stamp, start_when_matched)
 from .readout import msg_step
 
 __all__ = ['TaskNode', 'main', 'solve_steps']
@@ -111,6 +111,7 @@ class TaskNode(Node):
         self.waiting_k: int | None = None
 
         self.pub_teacher = self.create_publisher(TeacherSignal, TOPICS['teacher'], QOS_LOCKSTEP)
+        self.gate = AckGate(self)
         self.pub_score = self.create_publisher(TaskScore, TOPICS['score'], QOS_STATUS)
         self.create_subscription(JointState, TOPICS['joint_states'], self.on_state, QOS_LOCKSTEP)
         self.create_subscription(ReadoutOutput, TOPICS['readout'], self.on_output, QOS_LOCKSTEP)
@@ -184,7 +185,7 @@ class TaskNode(Node):
             msg.reference = self.target[j].tolist()       # what output j is scored against
         if self.input is not None and j < len(self.input):
             msg.input = [float(self.input[j])]            # u(t_j), common to all input creases
-        self.pub_teacher.publish(msg)
+        self.gate.publish(self.pub_teacher, msg)
 
     def solve(self, j: int) -> None:
         if not self.solver.wait_for_service(timeout_sec=10.0):
