@@ -15,6 +15,9 @@ materials:
   zeta: 0.2                  # damping ratio
   gravity: 9.81              # m/s^2 along -z
   hinge_model: energy        # 'energy' (conservative, default) or 'paper' (literal eq. 4)
+  node_mass_range: null      # [low, high] kg: nodal masses drawn uniformly (Table 3: [0.001, 0.05])
+  k_crease_range: null       # [low, high] N/(m rad): passive crease stiffnesses drawn uniformly
+  variation_seed: 0          # seed of those draws
 boundary:
   preset: clamp_x_edges      # free | clamp_x0 | clamp_x_edges | clamp_perimeter | pin_corners
   extra_fixed: []            # additional fixed node ids (i + n*j)

@@ -56,6 +56,9 @@ class DesignConfig:
     def to_dict(self) -> dict[str, Any]:
         out = {k: (asdict(v) if v is not None else None) for k, v in self.__dict__.items()}
         out['boundary']['extra_fixed'] = list(out['boundary']['extra_fixed'])
+        for key in ('node_mass_range', 'k_crease_range'):     # YAML-safe lists, not tuples
+            if out['materials'][key] is not None:
+                out['materials'][key] = list(out['materials'][key])
         return out
 
     def with_overrides(self, **sections: dict[str, Any]) -> DesignConfig:

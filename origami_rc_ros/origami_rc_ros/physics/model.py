@@ -44,7 +44,14 @@ def _positive(name: str, value: float, allow_zero: bool = False, unit: str = '')
 
 @dataclass(frozen=True)
 class Materials:
-    """Material properties (paper Table 1 defaults)."""
+    """Material properties (paper Table 1 defaults).
+
+    The parametric study of the paper (Table 3) varies two of them from node to node and
+    crease to crease: ``node_mass_range`` [kg] draws every nodal mass uniformly from that
+    interval instead of ``node_mass``, ``k_crease_range`` [N/(m rad)] every passive crease's
+    stiffness instead of ``k_crease`` (the actuated creases keep ``k_crease_actuated``), both
+    from ``variation_seed`` (independent streams, so one can vary without the other moving).
+    """
 
     node_mass: float = 0.007          # kg per node
     k_s: float = 100.0                # N/m, axial bar stiffness at rest length
@@ -54,8 +61,29 @@ class Materials:
     zeta: float = 0.2                 # damping ratio
     gravity: float = GRAVITY          # m/s^2 along -z (0 disables)
     hinge_model: str = 'energy'
+    node_mass_range: tuple[float, float] | None = None   # kg, uniform per node (Table 3: 1-50 g)
+    k_crease_range: tuple[float, float] | None = None    # N/(m rad), uniform per passive crease
+    variation_seed: int = 0
 
     def __post_init__(self) -> None:
+        for name, unit, zero in (('node_mass_range', 'kg', False),
+                                 ('k_crease_range', 'N/(m rad)', True)):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            if isinstance(value, list):
+                value = tuple(value)
+                object.__setattr__(self, name, value)
+            if not isinstance(value, tuple) or len(value) != 2:
+                raise ParameterError(f'materials.{name}', value, f'[low, high] in {unit} or null')
+            lo = _positive(f'materials.{name}[0]', value[0], allow_zero=zero, unit=unit)
+            hi = _positive(f'materials.{name}[1]', value[1], allow_zero=zero, unit=unit)
+            if hi < lo:
+                raise ParameterError(f'materials.{name}', value, f'low <= high ({unit})')
+            object.__setattr__(self, name, (lo, hi))
+        if isinstance(self.variation_seed, bool) or not isinstance(self.variation_seed, int) \
+                or self.variation_seed < 0:
+            raise ParameterError('materials.variation_seed', self.variation_seed, 'an integer >= 0')
         _positive('materials.node_mass', self.node_mass, unit='kg')
         _positive('materials.k_s', self.k_s, unit='N/m')
         _positive('materials.k_crease', self.k_crease, allow_zero=True, unit='N/(m rad)')
@@ -182,7 +210,10 @@ def build_model(sheet: Sheet, materials: Materials | None = None,
     materials = materials or Materials()
     boundary = boundary or BoundaryCondition()
     n_nodes, n_creases = sheet.n_nodes, sheet.n_creases
-    if node_mass is None:
+    if node_mass is None and materials.node_mass_range is not None:
+        lo, hi = materials.node_mass_range
+        mass = np.random.default_rng([materials.variation_seed, 0]).uniform(lo, hi, n_nodes)
+    elif node_mass is None:
         mass = np.full(n_nodes, materials.node_mass)
     else:
         mass = np.asarray(node_mass, dtype=float)
@@ -191,6 +222,10 @@ def build_model(sheet: Sheet, materials: Materials | None = None,
     l0 = sheet.bar_rest_lengths()
     if hinge_k is None:
         k = np.where(sheet.hinge_kind == CREASE, materials.k_crease, materials.k_facet).astype(float)
+        if materials.k_crease_range is not None:     # creases are the first hinges
+            lo, hi = materials.k_crease_range
+            k[:n_creases] = np.random.default_rng([materials.variation_seed, 1]).uniform(
+                lo, hi, n_creases)
     else:
         k = np.asarray(hinge_k, dtype=float).copy()
         if k.shape != (len(sheet.hinges),) or not np.all(np.isfinite(k)) or np.any(k < 0):

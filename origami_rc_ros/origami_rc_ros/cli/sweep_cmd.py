@@ -1,0 +1,153 @@
+"""``origami-rc sweep STUDY ...``: the paper's parametric studies (section 4), in process.
+
+Each study writes, in ``--out-dir``: ``STUDY.jsonl`` (one line per design, appended as each
+finishes, so an interrupted sweep keeps what it has and ``--resume`` goes on from there),
+``STUDY.json`` (options, every result, the group summary), ``STUDY.png`` (the paper-style
+figure) and a Markdown table of the groups in ``sweep.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from ..physics.errors import ParameterError
+
+__all__ = ['add_sweep_parser', 'cmd_sweep']
+
+
+def add_sweep_parser(sub, design_options, json_option) -> None:
+    from ..reservoir.sweep import STUDIES
+    p = sub.add_parser('sweep', help='parametric studies of the paper (section 4): MSE against '
+                                     'feedback layout, mass, stiffness, imperfection, geometry, '
+                                     'actuator and sensor counts')
+    p.add_argument('studies', nargs='+', metavar='STUDY',
+                   help=f"one or more of {', '.join(STUDIES)}, or 'all'")
+    p.add_argument('--designs', type=int, default=None,
+                   help='random designs per group (default: the paper\'s, 72 or 24)')
+    p.add_argument('--grid', type=int, default=10,
+                   help='geometry: a/b and gamma values per fold angle (default 10: 100 designs)')
+    p.add_argument('--tasks', nargs='+', default=None, metavar='TASK',
+                   help='quadratic and/or van_der_pol (default both; geometry: quadratic)')
+    p.add_argument('--quick', action='store_true',
+                   help='shorter training (50 s, 10 s washout, 30 s fit) for a fast look')
+    p.add_argument('--jobs', type=int, default=os.cpu_count() or 1,
+                   help='worker processes (default: all cores)')
+    p.add_argument('--resume', action='store_true',
+                   help='keep the designs already in STUDY.jsonl and run only the others')
+    p.add_argument('--out-dir', default='out/sweep')
+    design_options(p)
+    json_option(p)
+    p.set_defaults(func=cmd_sweep, needs_design=True)
+
+
+def cmd_sweep(args: argparse.Namespace, design) -> dict[str, Any]:
+    from ..reservoir.sweep import (STUDIES, SweepOptions, run_sweep, study_cases, summarize)
+    from ..reservoir.sweep_plots import plot_study
+    studies = list(STUDIES) if args.studies == ['all'] else args.studies
+    bad = [s for s in studies if s not in STUDIES]
+    if bad:
+        raise ParameterError('study', bad[0], f"one of {', '.join(STUDIES)} or 'all'")
+    if not isinstance(args.jobs, int) or not 1 <= args.jobs <= 64:
+        raise ParameterError('--jobs', args.jobs, 'an integer in [1, 64]')
+    # --dt of the design options: time step and control period of every design
+    kw: dict[str, Any] = {'designs': args.designs, 'grid': args.grid,
+                          'dt': float(design.simulation.dt)}
+    if args.tasks:
+        kw['tasks'] = tuple(args.tasks)
+    opt = SweepOptions(**kw)
+    plans = {s: study_cases(s, opt, design) for s in studies}   # every study checked first
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    summary: dict[str, Any] = {}
+    for study, cases in plans.items():
+        t0 = time.perf_counter()
+        log = out / f'{study}.jsonl'
+        have = _resume(log, cases) if args.resume else {}
+        todo = [c for c in cases if c.index not in have]
+        if not args.resume:
+            log.write_text('')
+        print(f'sweep {study}: {len(cases)} designs ({len(have)} kept), {args.jobs} jobs',
+              file=sys.stderr, flush=True)
+        with log.open('a') as f:
+            def keep(i: int, res: dict[str, Any]) -> None:
+                f.write(json.dumps(res) + '\n')
+                f.flush()
+                if (i + 1) % 10 == 0 or i + 1 == len(todo):
+                    print(f'  {study}: {len(have) + i + 1}/{len(cases)} '
+                          f'({time.perf_counter() - t0:.0f} s)', file=sys.stderr, flush=True)
+            fresh = run_sweep(todo, quick=args.quick, jobs=args.jobs, on_result=keep)
+        by_index = {**have, **{r['index']: r for r in fresh}}
+        results = [by_index[c.index] for c in cases]
+        rows = summarize(results)
+        plot = plot_study(study, results, rows, out / f'{study}.png')
+        record = {'study': study, 'options': _jsonable(asdict(opt)), 'quick': args.quick,
+                  'design': design.to_dict(), 'wall_s': time.perf_counter() - t0,
+                  'summary': rows, 'results': results}
+        (out / f'{study}.json').write_text(json.dumps(record, indent=1) + '\n')
+        summary[study] = {'summary': rows, 'files': {'json': str(out / f'{study}.json'),
+                                                     'plot': str(plot)},
+                          'wall_s': record['wall_s']}
+        _print_rows(study, rows, record['wall_s'])
+    (out / 'sweep.md').write_text(_markdown(summary))
+    return summary
+
+
+def _resume(log: Path, cases) -> dict[int, dict[str, Any]]:
+    """Results already in the log that belong to these cases (same index and parameters)."""
+    if not log.is_file():
+        return {}
+    want = {c.index: c for c in cases}
+    have = {}
+    for line in log.read_text().splitlines():
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:      # a line cut short by an interruption
+            continue
+        c = want.get(r.get('index'))
+        if c is not None and r.get('task') == c.task and r.get('group') == c.group \
+                and all(r.get(k) == v for k, v in c.params.items()):
+            have[c.index] = r
+    return have
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    return obj
+
+
+def _fmt(x) -> str:
+    return '-' if x is None else f'{x:.2e}'
+
+
+def _print_rows(study: str, rows, wall: float) -> None:
+    print(f'sweep {study} ({wall:.0f} s):')
+    for r in rows:
+        print(f"  {r['task']:12s} {r['group']:18s} n={r['n']:3d} failed={r['failed']:3d} "
+              f"MSE mean {_fmt(r['mean'])} std {_fmt(r['std'])} min {_fmt(r['min'])} "
+              f"max {_fmt(r['max'])}  {_failures(r)}")
+
+
+def _failures(r) -> str:
+    return ', '.join(f'{v} {k}' for k, v in r['failures'].items())
+
+
+def _markdown(summary: dict[str, Any]) -> str:
+    lines = ['| study | task | group | designs | failed (why) | MSE mean | std | min | max |',
+             '|---|---|---|---|---|---|---|---|---|']
+    for study, s in summary.items():
+        for r in s['summary']:
+            why = f' ({_failures(r)})' if r['failed'] else ''
+            lines.append(f"| {study} | {r['task']} | {r['group']} | {r['n']} | {r['failed']}{why} | "
+                         f"{_fmt(r['mean'])} | {_fmt(r['std'])} | {_fmt(r['min'])} | "
+                         f"{_fmt(r['max'])} |")
+    return '\n'.join(lines) + '\n'
