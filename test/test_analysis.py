@@ -164,3 +164,15 @@ def test_cantilever_has_no_equilibrium_near_rest(base_sheet):
     # dynamically, the sheet collapses: bars overstretch within a fraction of a second
     with pytest.raises(SimulationDiverged, match='strain'):
         FixedStepIntegrator(model, 1e-3).run(rest_state(model), 500)
+
+
+def test_equilibrium_converges_where_the_trust_region_stalls():
+    """Layout seed 24 of the base design (its 34 actuated creases stiffer): the energy
+    minimiser stalls at a force residual of 1.1e-8 N; Newton steps on the forces finish it."""
+    from dataclasses import replace as _replace
+    from origami_rc_ros.config import DesignConfig
+    from origami_rc_ros.reservoir.tasks import default_settings, make_reservoir
+    res = make_reservoir(DesignConfig(), _replace(default_settings('quadratic'), seed=24), 2)
+    eq = static_equilibrium(res.model)
+    assert eq.residual <= 1e-8 and eq.stable
+    assert 0.005 < eq.max_displacement < 0.02          # the gravity sag, as the base design's

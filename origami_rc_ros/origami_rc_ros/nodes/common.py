@@ -92,9 +92,9 @@ class AckGate:
     ``every`` messages of a publisher, the gate waits until every matched reader has
     acknowledged them: a slow reader slows the loop instead of losing steps, and a reader in
     time costs nothing.  A reader that does not answer within ``timeout`` s (a killed node,
-    until its discovery lease runs out) is reported and passed over."""
+    until its discovery lease, 20 s, runs out) is reported and passed over."""
 
-    def __init__(self, node: Node, every: int = ACK_EVERY, timeout: float = 10.0) -> None:
+    def __init__(self, node: Node, every: int = ACK_EVERY, timeout: float = 30.0) -> None:
         self.node = node
         self.every = every
         self.timeout = Duration(seconds=timeout)

@@ -125,14 +125,19 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
+RECORDER_NICE = 10
+
+
 def lower_priority() -> None:
-    """The recorder runs only on CPU time the control loop leaves (SCHED_IDLE, else nice 19),
-    catching up from its queue.  Set before rclpy starts the DDS threads, which inherit it
-    (Linux applies both per thread)."""
+    """The recorder yields CPU to the control loop (nice 10) but is never starved of it: the
+    lockstep publishers wait for its acknowledgements (AckGate), so a recorder that got no CPU
+    at all (SCHED_IDLE while other work kept both cores busy) stalled the loop for the gate's
+    timeout every 500 messages and then lost messages.  Set before rclpy starts the DDS
+    threads, which inherit it (Linux applies nice per thread)."""
     try:
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-    except (AttributeError, OSError):
-        os.nice(19)
+        os.nice(RECORDER_NICE)
+    except OSError:
+        pass
 
 
 def main(args=None) -> int:

@@ -120,6 +120,18 @@ def static_equilibrium(model: Model, x0: np.ndarray | None = None, tol: float = 
             hess=hess, method='trust-exact', options={'gtol': tol, 'maxiter': max_iter})
         y = res.x
         iterations = int(res.nit)
+        # the trust region compares energies, which stop resolving progress a little above a
+        # tight force tolerance (measured: stalls at 1.0e-8 - 7e-8 N for 9 of 144 feedback
+        # layouts); Newton steps on the forces themselves finish the job from there
+        for _ in range(10):
+            g = grad(y)
+            if np.max(np.abs(g)) <= tol:
+                break
+            step = np.linalg.solve(hess(y), g)
+            if not np.max(np.abs(grad(y - step))) < np.max(np.abs(g)):
+                break
+            y = y - step
+            iterations += 1
     else:
         energy_model = model.copy()
         energy_model.materials = replace(model.materials, hinge_model='energy')
