@@ -91,23 +91,33 @@ class AckGate:
     keep-last writer overwrites them whether they are acknowledged or not.  So every
     ``every`` messages of a publisher, the gate waits until every matched reader has
     acknowledged them: a slow reader slows the loop instead of losing steps, and a reader in
-    time costs nothing.  A reader that does not answer within ``timeout`` s (a killed node,
-    until its discovery lease, 20 s, runs out) is reported and passed over."""
+    time costs nothing.  The wait is cut into 0.1 s slices, so a node that is asked to shut
+    down is not held; a reader that does not answer within ``timeout`` s (a killed node,
+    until its discovery lease runs out, or one that has not yet discovered the writer) is
+    reported and passed over.  ``every = 0`` never waits (a free-running simulator keeps
+    real time; a reader that cannot keep up with it loses messages)."""
 
     def __init__(self, node: Node, every: int = ACK_EVERY, timeout: float = 30.0) -> None:
         self.node = node
         self.every = every
-        self.timeout = Duration(seconds=timeout)
+        self.timeout = timeout
         self.counts: dict[int, int] = {}
 
     def publish(self, pub, msg) -> None:
         pub.publish(msg)
         n = self.counts.get(id(pub), 0) + 1
         self.counts[id(pub)] = n
-        if n % self.every == 0 and not pub.wait_for_all_acked(self.timeout):
+        if self.every and n % self.every == 0 and not self.wait(pub):
             self.node.get_logger().warning(
                 f'{pub.topic_name}: a reader has not acknowledged message {n} within '
-                f'{self.timeout.nanoseconds * 1e-9:g} s; going on (it may lose messages)')
+                f'{self.timeout:g} s; going on (it may lose messages)')
+
+    def wait(self, pub) -> bool:
+        deadline = time.monotonic() + self.timeout
+        while not pub.wait_for_all_acked(Duration(seconds=0.1)):
+            if time.monotonic() > deadline or not self.node.context.ok():
+                return False
+        return True
 
 
 def start_when_matched(node: Node, pub, n: int, start: Callable[[], None]) -> None:

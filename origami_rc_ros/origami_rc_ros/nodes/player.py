@@ -20,7 +20,6 @@ import json
 import time
 
 import rclpy
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -181,7 +180,7 @@ class PlayerNode(Node):
             self.publish_status(SimulatorStatus.DONE, self.samples, last_t * 1e-9)
             self.pubs[TOPICS['status']] = self.pub_status
         for pub in self.pubs.values():          # reliable data reaches every reader first
-            pub.wait_for_all_acked(Duration(seconds=5))
+            self.gate.wait(pub)                 # (a shutdown request cuts the wait short)
         print(json.dumps({'published': self.published, 'samples': self.samples,
                           'commands': self.commands,
                           **({} if self.anchor_commands is None

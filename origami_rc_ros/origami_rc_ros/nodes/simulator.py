@@ -50,7 +50,7 @@ from ..physics.errors import ParameterError, SimulationDiverged
 from ..physics.geometry import build_sheet
 from ..physics.integrate import FixedStepIntegrator, State, rest_state
 from ..physics.model import build_model
-from .common import (AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS,
+from .common import (ACK_EVERY, AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS,
                      RunFinished, crease_id, crease_name, declare, run_node, stamp,
                      wait_for_subscribers)
 
@@ -172,7 +172,7 @@ class SimulatorNode(Node):
         self.fault_active = False
 
         self.pub_states = self.create_publisher(JointState, TOPICS['joint_states'], QOS_LOCKSTEP)
-        self.gate = AckGate(self)
+        self.gate = AckGate(self, every=ACK_EVERY if self.mode == 'lockstep' else 0)
         self.pub_clock = self.create_publisher(Clock, '/clock', QOS_CLOCK)
         self.pub_status = self.create_publisher(SimulatorStatus, TOPICS['status'], QOS_STATUS)
         self.pub_markers = self.create_publisher(MarkerArray, TOPICS['markers'], QOS_MARKERS)
