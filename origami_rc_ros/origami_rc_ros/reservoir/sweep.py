@@ -36,6 +36,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Iterable
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ..config import DesignConfig
 from ..physics.analysis import modal_analysis
@@ -187,6 +188,12 @@ def run_case(case: SweepCase, quick: bool = False) -> dict[str, Any]:
     out: dict[str, Any] = {'study': case.study, 'group': case.group, 'task': case.task,
                            'index': case.index, **case.params}
     design = case.config()
+    with threadpool_limits(1):      # one BLAS thread: workers on every core do not fight
+        return _run_case(case, design, quick, out, t0)
+
+
+def _run_case(case: SweepCase, design: DesignConfig, quick: bool, out: dict[str, Any],
+              t0: float) -> dict[str, Any]:
     try:
         model = build_model(build_sheet(design.geometry, design.imperfection), design.materials,
                             design.boundary)
