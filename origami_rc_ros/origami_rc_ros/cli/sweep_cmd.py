@@ -87,7 +87,7 @@ def cmd_sweep(args: argparse.Namespace, design) -> dict[str, Any]:
         results = [by_index[c.index] for c in cases]
         rows = summarize(results)
         plot = plot_study(study, results, rows, out / f'{study}.png')
-        record = {'study': study, 'options': _jsonable(asdict(opt)), 'quick': args.quick,
+        record = {'study': study, 'options': asdict(opt), 'quick': args.quick,
                   'design': design.to_dict(), 'wall_s': time.perf_counter() - t0,
                   'summary': rows, 'results': results}
         (out / f'{study}.json').write_text(json.dumps(record, indent=1) + '\n')
@@ -115,14 +115,6 @@ def _resume(log: Path, cases) -> dict[int, dict[str, Any]]:
                 and all(r.get(k) == v for k, v in c.params.items()):
             have[c.index] = r
     return have
-
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    return obj
 
 
 def _fmt(x) -> str:

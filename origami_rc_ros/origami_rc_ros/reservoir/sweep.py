@@ -32,6 +32,7 @@ import math
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Iterable
 
@@ -184,16 +185,15 @@ def study_cases(study: str, options: SweepOptions | None = None,
 
 def run_case(case: SweepCase, quick: bool = False) -> dict[str, Any]:
     """Runs one case; never raises for a design that fails (the failure is the result)."""
+    with threadpool_limits(1):      # one BLAS thread: workers on every core do not fight
+        return _run_case(case, quick)
+
+
+def _run_case(case: SweepCase, quick: bool) -> dict[str, Any]:
     t0 = time.perf_counter()
     out: dict[str, Any] = {'study': case.study, 'group': case.group, 'task': case.task,
                            'index': case.index, **case.params}
     design = case.config()
-    with threadpool_limits(1):      # one BLAS thread: workers on every core do not fight
-        return _run_case(case, design, quick, out, t0)
-
-
-def _run_case(case: SweepCase, design: DesignConfig, quick: bool, out: dict[str, Any],
-              t0: float) -> dict[str, Any]:
     try:
         model = build_model(build_sheet(design.geometry, design.imperfection), design.materials,
                             design.boundary)
@@ -237,15 +237,10 @@ def run_sweep(cases: list[SweepCase], quick: bool = False, jobs: int = 1,
     if not isinstance(jobs, int) or jobs < 1:
         raise ParameterError('jobs', jobs, f'an integer in [1, {os.cpu_count()}]')
     results: list[dict[str, Any]] = []
-    if jobs == 1:
-        done: Iterable[dict[str, Any]] = (run_case(c, quick) for c in cases)
+    work = [(c, quick) for c in cases]
+    with ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else nullcontext() as pool:
+        done = pool.map(_run_one, work, chunksize=1) if pool else map(_run_one, work)
         for i, res in enumerate(done):
-            results.append(res)
-            if on_result:
-                on_result(i, res)
-        return results
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        for i, res in enumerate(pool.map(_run_one, [(c, quick) for c in cases], chunksize=1)):
             results.append(res)
             if on_result:
                 on_result(i, res)
