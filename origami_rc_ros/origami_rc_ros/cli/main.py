@@ -404,6 +404,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .sweep_cmd import add_sweep_parser
     add_sweep_parser(sub, _design_options, lambda q: q.add_argument('--json', metavar='PATH'))
 
+    from .capacity_cmd import add_capacity_parser
+    add_capacity_parser(sub, _design_options, lambda q: q.add_argument('--json', metavar='PATH'))
+
     from .crawl_cmd import add_crawl_parser
     add_crawl_parser(sub, lambda q: q.add_argument('--json', metavar='PATH'))
 
