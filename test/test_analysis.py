@@ -68,14 +68,14 @@ def test_default_boundary_has_stable_equilibrium_under_gravity(base_sheet, base_
     # the sheet sags visibly but stays near its rest shape (measured 10.0 mm)
     assert 1e-3 < eq.max_displacement < 15e-3
     disp = eq.x - base_sheet.nodes
-    assert np.mean(disp[model.free == 1.0, 2]) < 0.0          # it sags downwards
+    assert np.mean(disp[model.free[:, 2] == 1.0, 2]) < 0.0          # it sags downwards
     np.testing.assert_array_equal(eq.x[model.fixed_nodes], base_sheet.nodes[model.fixed_nodes])
     # it is a minimum of the potential energy: random small moves of the free nodes raise it
     rng = np.random.default_rng(0)
     e0 = potential_energy_numpy(model, eq.x)
     for _ in range(5):
         dx = np.zeros_like(eq.x)
-        dx[model.free == 1.0] = rng.normal(scale=1e-5, size=(int(model.free.sum()), 3))
+        dx[model.free == 1.0] = rng.normal(scale=1e-5, size=int(model.free.sum()))
         assert potential_energy_numpy(model, eq.x + dx) > e0
     modes = modal_analysis(model, eq.x)
     assert modes.n_zero == 0

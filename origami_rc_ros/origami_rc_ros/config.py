@@ -31,6 +31,8 @@ class SimulationSettings:
     wrap_margin: float = DEFAULT_WRAP_MARGIN
     rtol: float = 1e-8                    # rk45 only
     atol: float = 1e-11                   # rk45 only
+    # verlet: DKD steps per sample, odd; 'auto': the fewest with (dt/k) omega_max <= 1.5
+    substeps: int | str = 'auto'
 
     def __post_init__(self) -> None:
         for name in ('dt', 'strain_limit', 'rtol', 'atol'):
@@ -40,9 +42,22 @@ class SimulationSettings:
                 raise ParameterError(f'simulation.{name}', value, '> 0 (finite)')
         if self.integrator not in INTEGRATORS:
             raise ParameterError('simulation.integrator', self.integrator, f'one of {INTEGRATORS}')
+        if self.substeps != 'auto' and (isinstance(self.substeps, bool)
+                                        or not isinstance(self.substeps, int)
+                                        or self.substeps < 1 or self.substeps % 2 == 0):
+            raise ParameterError('simulation.substeps', self.substeps,
+                                 "'auto' or an odd integer >= 1")
         if isinstance(self.wrap_margin, bool) or not isinstance(self.wrap_margin, (int, float)) \
                 or not 0 <= self.wrap_margin < 3.14159:
             raise ParameterError('simulation.wrap_margin', self.wrap_margin, '[0, pi) rad')
+
+
+    def substeps_for(self, model) -> int:
+        """Sub-steps per sample for ``model`` (resolves 'auto' by its highest frequency)."""
+        if self.substeps != 'auto':
+            return int(self.substeps)
+        from .physics.analysis import choose_substeps
+        return choose_substeps(model, self.dt)[0]
 
 
 @dataclass(frozen=True)

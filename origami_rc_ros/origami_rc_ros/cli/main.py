@@ -20,6 +20,7 @@ import numpy as np
 from .. import __version__
 from ..config import INTEGRATORS, DesignConfig, load_config
 from ..physics.errors import OrigamiError, ParameterError
+from ..physics.model import BOUNDARY_PRESETS, DAMPING_MODELS
 
 __all__ = ['main', 'build_parser']
 
@@ -40,9 +41,13 @@ def _design_options(p: argparse.ArgumentParser) -> None:
     g.add_argument('--zeta', type=float, help='damping ratio')
     g.add_argument('--gravity', type=float, help='gravity [m/s^2] along -z (0: none)')
     g.add_argument('--hinge-model', choices=('energy', 'paper'))
+    g.add_argument('--damping', choices=DAMPING_MODELS,
+                   help="'bar': per bar (Origami Simulator), 'node': the paper's v_avg form")
     g.add_argument('--boundary', dest='preset',
-                   help='free | clamp_x0 | clamp_x_edges | clamp_perimeter | pin_corners')
-    g.add_argument('--dt', type=float, help='time step [s]')
+                   help=' | '.join(BOUNDARY_PRESETS))
+    g.add_argument('--dt', type=float, help='sample (control) period [s]')
+    g.add_argument('--substeps', type=_substeps_arg,
+                   help="DKD steps per sample: 'auto' (from omega_max) or an odd integer")
 
 
 def _design(args: argparse.Namespace) -> DesignConfig:
@@ -53,9 +58,19 @@ def _design(args: argparse.Namespace) -> DesignConfig:
         geometry={'n': n, 'm': m, 'a': args.a, 'b': args.b, 'gamma_deg': args.gamma_deg,
                   'theta_deg': args.theta_deg},
         materials={'node_mass': args.node_mass, 'zeta': args.zeta, 'gravity': args.gravity,
-                   'hinge_model': args.hinge_model},
+                   'hinge_model': args.hinge_model, 'damping': getattr(args, 'damping', None)},
         boundary={'preset': args.preset},
-        simulation={'dt': getattr(args, 'dt', None), 'integrator': getattr(args, 'integrator', None)})
+        simulation={'dt': getattr(args, 'dt', None), 'integrator': getattr(args, 'integrator', None),
+                    'substeps': getattr(args, 'substeps', None)})
+
+
+def _substeps_arg(text: str) -> int | str:
+    if text == 'auto':
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise ParameterError('--substeps', text, "'auto' or an odd integer >= 1") from None
 
 
 def _model(cfg: DesignConfig, actuated: Sequence[int] = ()):
@@ -236,14 +251,13 @@ def cmd_simulate(args: argparse.Namespace) -> dict[str, Any]:
 
     state = rest_state(model)
     eq = None
-    if args.start == 'equilibrium' and cfg.materials.gravity > 0 \
-            and cfg.boundary.preset != 'free':
+    if args.start == 'equilibrium' and cfg.materials.gravity > 0 and model.supported:
         eq = static_equilibrium(model)
         state.x = eq.x.copy()
     x_start = state.x.copy()
     if args.perturb > 0:
         rng = np.random.default_rng(args.seed + 1)
-        state.x += args.perturb * rng.standard_normal(state.x.shape) * model.free[:, None]
+        state.x += args.perturb * rng.standard_normal(state.x.shape) * model.free
     n_steps = int(round(args.duration / sim.dt))
     snapshot_every = max(1, n_steps // 200)
     t0 = time.perf_counter()
@@ -251,7 +265,7 @@ def cmd_simulate(args: argparse.Namespace) -> dict[str, Any]:
         if model.energy_consistent else float('nan')
     if sim.integrator == 'verlet':
         integ = FixedStepIntegrator(model, sim.dt, strain_limit=sim.strain_limit,
-                                    wrap_margin=sim.wrap_margin)
+                                    wrap_margin=sim.wrap_margin, substeps=sim.substeps_for(model))
         mid = (np.arange(n_steps) + 0.5) * sim.dt
         offsets = np.tanh(signal(mid))[:, None] * np.full(len(act), args.input_weight)[None, :]
         traj = integ.run(state, n_steps, act, offsets, with_rates=True,
@@ -340,8 +354,8 @@ def _plot_simulation(path: Path, traj, model, act: np.ndarray, x_end: np.ndarray
         ax3.plot_trisurf(pos[:, 0] * 1e3, pos[:, 1] * 1e3, pos[:, 2] * 1e3, triangles=tri,
                          color=colour, alpha=0.5 if colour == '0.7' else 0.8, linewidth=0.2,
                          edgecolor='k')
-    fixed = model.fixed_nodes
-    ax3.scatter(*(model.sheet.nodes[fixed] * 1e3).T, c='r', s=6, label='fixed nodes')
+    held = np.flatnonzero(np.any(model.free == 0.0, axis=1))
+    ax3.scatter(*(model.sheet.nodes[held] * 1e3).T, c='r', s=6, label='supported nodes')
     ax3.set_xlabel('x [mm]')
     ax3.set_ylabel('y [mm]')
     ax3.set_zlabel('z [mm]')

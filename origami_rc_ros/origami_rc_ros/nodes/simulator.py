@@ -30,6 +30,7 @@ crawler publishes no crease rates (JointState.velocity empty).
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from collections import deque
 
 import numpy as np
@@ -45,10 +46,10 @@ from visualization_msgs.msg import Marker, MarkerArray
 from origami_rc_interfaces.msg import AnchorState, SimulatorStatus
 
 from ..config import load_config
-from ..physics.analysis import static_equilibrium
+from ..physics.analysis import settled_state
 from ..physics.errors import ParameterError, SimulationDiverged
 from ..physics.geometry import build_sheet
-from ..physics.integrate import FixedStepIntegrator, State, rest_state
+from ..physics.integrate import FixedStepIntegrator, State
 from ..physics.model import build_model
 from .common import (ACK_EVERY, AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS,
                      RunFinished, crease_id, crease_name, declare, run_node, stamp,
@@ -155,12 +156,11 @@ class SimulatorNode(Node):
             self.anchor_names = self.crawler.crawler.anchor_names
         else:
             self.model = build_model(sheet, cfg.materials, cfg.boundary, actuated=self.command_ids)
-            self.integrator = FixedStepIntegrator(self.model, self.dt,
-                                                  strain_limit=cfg.simulation.strain_limit,
-                                                  wrap_margin=cfg.simulation.wrap_margin)
-            self.state = rest_state(self.model)
-            if cfg.materials.gravity > 0 and len(self.model.fixed_nodes):
-                self.state.x = static_equilibrium(self.model).x.copy()
+            self.integrator = FixedStepIntegrator(
+                self.model, self.dt, strain_limit=cfg.simulation.strain_limit,
+                wrap_margin=cfg.simulation.wrap_margin,
+                substeps=replace(cfg.simulation, dt=self.dt).substeps_for(self.model))
+            self.state = settled_state(self.model)
         self.phi0 = sheet.rest_angles[self.command_ids].copy()
         self.pending: deque = deque()
         self.pending_anchors: deque = deque()

@@ -16,10 +16,19 @@ import scipy.optimize
 
 from . import kernels
 from .errors import EquilibriumError
-from .integrate import forces
+from .integrate import State, forces, rest_state
 from .model import Model
 
-__all__ = ['force_jacobian', 'stiffness_matrix', 'Modes', 'modal_analysis', 'Equilibrium', 'static_equilibrium']
+__all__ = ['force_jacobian', 'stiffness_matrix', 'Modes', 'modal_analysis', 'Equilibrium',
+           'static_equilibrium', 'settled_state', 'omega_max', 'choose_substeps',
+           'damping_matrix', 'DampedModes', 'damped_modes',
+           'SUBSTEP_LIMIT']
+
+# dt * omega_max allowed per (sub-)step.  The undamped Verlet limit is 2; with explicit damping
+# of ratio zeta it is 2 (sqrt(1 + zeta^2) - zeta) = 1.64 for zeta = 0.2, where the parametric
+# sweep's 1 ms runs started to diverge (docs/PARAMETRIC.md).  1.5 keeps a margin and leaves the
+# base design (1.22 at 1 ms) at one step per sample.
+SUBSTEP_LIMIT = 1.5
 
 
 def force_jacobian(model: Model, x: np.ndarray, dofs: np.ndarray | None = None,
@@ -153,3 +162,73 @@ def static_equilibrium(model: Model, x0: np.ndarray | None = None, tol: float = 
                        max_displacement=float(np.max(np.linalg.norm(x_eq - model.sheet.nodes, axis=1))),
                        min_eigenvalue=float(w2[0]), stable=bool(w2[0] > 0), iterations=iterations)
 
+
+
+def settled_state(model: Model) -> State:
+    """At rest with the rest angles phi0: in the static equilibrium under gravity when the
+    supports hold anything (otherwise, or without gravity, in the rest shape)."""
+    model.rest_angles[:] = model.sheet.rest_angles
+    state = rest_state(model)
+    if model.materials.gravity > 0 and model.supported:
+        state.x = static_equilibrium(model).x.copy()
+    return state
+
+
+def omega_max(model: Model, x: np.ndarray | None = None) -> float:
+    """Highest natural angular frequency [rad/s] of the held model around ``x`` (rest shape)."""
+    modes = modal_analysis(model, x)
+    return float(2 * np.pi * np.max(np.abs(modes.frequencies_hz)))
+
+
+def choose_substeps(model: Model, dt: float, x: np.ndarray | None = None,
+                    limit: float = SUBSTEP_LIMIT) -> tuple[int, float]:
+    """The smallest odd number of sub-steps k with (dt / k) omega_max <= ``limit``, and
+    dt * omega_max.  Odd, so that the middle sub-step's midpoint is the sample's midpoint."""
+    w_dt = dt * omega_max(model, x)
+    k = max(1, int(np.ceil(w_dt / limit)))
+    return (k if k % 2 else k + 1), w_dt
+
+
+def damping_matrix(model: Model, x: np.ndarray, dofs: np.ndarray | None = None) -> np.ndarray:
+    """C = -dF_damping/dv over ``dofs`` at positions x (the damping force is linear in v, so
+    unit velocities give it exactly)."""
+    dofs = model.free_dofs if dofs is None else np.asarray(dofs)
+    f0 = forces(model, x).ravel()[dofs]
+    cmat = np.empty((len(dofs), len(dofs)))
+    v = np.zeros(3 * model.n_nodes)
+    for col, d in enumerate(dofs):
+        v[d] = 1.0
+        cmat[:, col] = -(forces(model, x, v.reshape(-1, 3)).ravel()[dofs] - f0)
+        v[d] = 0.0
+    return cmat
+
+
+@dataclass
+class DampedModes:
+    frequencies_hz: np.ndarray      # undamped natural frequency |lambda| / 2 pi, ascending
+    damping_ratios: np.ndarray      # -Re(lambda) / |lambda|
+    decay_times_s: np.ndarray       # 1 / -Re(lambda): amplitude falls by e in this time
+
+
+def damped_modes(model: Model, x: np.ndarray | None = None) -> DampedModes:
+    """Eigenvalues of the linearised damped system M u'' + C u' + K u = 0 around ``x`` (rest
+    shape): one entry per oscillating mode (complex pair) or overdamped root, ascending."""
+    x = model.sheet.nodes if x is None else x
+    dofs = model.free_dofs
+    kmat = stiffness_matrix(model, x, dofs)
+    cmat = damping_matrix(model, x, dofs)
+    inv_m = 1.0 / np.repeat(model.mass, 3)[dofs]
+    n = len(dofs)
+    a = np.zeros((2 * n, 2 * n))
+    a[:n, n:] = np.eye(n)
+    a[n:, :n] = -inv_m[:, None] * kmat
+    a[n:, n:] = -inv_m[:, None] * cmat
+    lam = scipy.linalg.eigvals(a)
+    lam = lam[lam.imag >= 0]                     # one of each complex pair, and the real roots
+    wn = np.abs(lam)
+    order = np.argsort(wn)
+    lam, wn = lam[order], wn[order]
+    with np.errstate(divide='ignore', invalid='ignore'):
+        zeta = np.where(wn > 0, -lam.real / wn, 0.0)
+        decay = np.where(lam.real < 0, -1.0 / lam.real, np.inf)
+    return DampedModes(frequencies_hz=wn / (2 * np.pi), damping_ratios=zeta, decay_times_s=decay)

@@ -27,7 +27,7 @@ from .errors import ParameterError, SimulationDiverged
 from .model import Model
 
 __all__ = ['State', 'Trajectory', 'FixedStepIntegrator', 'simulate_adaptive', 'rest_state',
-           'kinetic_energy', 'forces', 'crease_angles', 'divergence_cause', 'DEFAULT_STRAIN_LIMIT', 'DEFAULT_WRAP_MARGIN']
+           'kinetic_energy', 'forces', 'support_reactions', 'crease_angles', 'divergence_cause', 'DEFAULT_STRAIN_LIMIT', 'DEFAULT_WRAP_MARGIN']
 
 DEFAULT_STRAIN_LIMIT = 0.5
 DEFAULT_WRAP_MARGIN = 0.02
@@ -75,11 +75,23 @@ def forces(model: Model, x: np.ndarray, v: np.ndarray | None = None) -> np.ndarr
     f = np.empty_like(x)
     phi = np.empty(len(model.hinge_k))
     vd = x if v is None else np.ascontiguousarray(v, dtype=float)
-    kernels.element_forces(x, vd, v is not None, model.mass, model.gravity, model.bar_nodes,
-                           model.bar_l0, model.bar_ea, model.bar_mass, model.materials.zeta,
-                           model.hinge_nodes, model.hinge_k, model.rest_angles,
-                           model.energy_consistent, f, phi, phi, False)
+    node_damping = model.damping_mode == 1
+    kernels.element_forces(x, vd, v is not None and not node_damping, model.mass, model.gravity,
+                           model.bar_nodes, model.bar_l0, model.bar_ea, model.bar_mass,
+                           model.materials.zeta, model.hinge_nodes, model.hinge_k,
+                           model.rest_angles, model.energy_consistent, f, phi, phi, False)
+    if v is not None and node_damping:
+        kernels.add_node_damping(x, vd, f, model.bar_nodes, model.bar_ea, model.mass,
+                                 model.materials.zeta, model.nbr_ptr, model.nbr_idx,
+                                 np.empty(model.n_nodes))
     return f
+
+
+def support_reactions(model: Model, x: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:
+    """Reactions [N] of the push-only supports (the table's z) at (x, v), one per entry of
+    ``model.push_dofs``: the force the support exerts to hold its coordinate (negative = it
+    would have to pull, the node lifts off).  Static: v None."""
+    return -forces(model, x, v).ravel()[model.push_dofs]
 
 
 def crease_angles(model: Model, x: np.ndarray, v: np.ndarray | None = None,
@@ -113,6 +125,12 @@ def divergence_cause(model: Model, state: State, status: int, strain_limit: floa
     """Human-readable cause of a kernel status code, naming the bar or hinge at fault."""
     if status == kernels.STATUS_NONFINITE:
         return 'non-finite (NaN or Inf) position or velocity'
+    if status == kernels.STATUS_LIFTOFF:
+        r = support_reactions(model, state.x, state.v)
+        k = int(np.argmin(r))
+        node = int(model.push_dofs[k]) // 3
+        return (f'node {node} lifts off its push-only support (the table): reaction '
+                f'{r[k]:+.4f} N, the sheet pulls it up; the table model does not hold there')
     bi, bj = model.bar_nodes[:, 0], model.bar_nodes[:, 1]
     strain = np.linalg.norm(state.x[bi] - state.x[bj], axis=1) / model.bar_l0 - 1.0
     if status == kernels.STATUS_STRAIN:
@@ -129,15 +147,23 @@ def divergence_cause(model: Model, state: State, status: int, strain_limit: floa
 class FixedStepIntegrator:
     """Fixed-step DKD integrator with reusable work buffers.
 
+    ``dt`` is the sample (control) period: actuation is held and the sensors are sampled once
+    per sample.  ``substeps`` (odd) DKD steps of dt/substeps make one sample, for stiff
+    designs whose highest natural frequency the step would not resolve
+    (:func:`~origami_rc_ros.physics.analysis.choose_substeps`); the sensors are read at the
+    midpoint of the middle sub-step, which is the midpoint of the sample.
     ``backend='numba'`` (default) runs the compiled kernels; ``'numpy'`` runs the same scheme
     on the numpy reference forces (slow, for checking the compiled path).
     """
 
     def __init__(self, model: Model, dt: float = 1e-3, backend: str = 'numba',
                  strain_limit: float = DEFAULT_STRAIN_LIMIT,
-                 wrap_margin: float = DEFAULT_WRAP_MARGIN) -> None:
+                 wrap_margin: float = DEFAULT_WRAP_MARGIN, substeps: int = 1) -> None:
         if backend not in ('numba', 'numpy'):
             raise ParameterError('backend', backend, "'numba' or 'numpy'")
+        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) \
+                or substeps < 1 or substeps % 2 == 0:
+            raise ParameterError('simulation.substeps', substeps, 'an odd integer >= 1 or auto')
         if not np.isfinite(strain_limit) or strain_limit <= 0:
             raise ParameterError('strain_limit', strain_limit, '> 0')
         if not np.isfinite(wrap_margin) or not 0 <= wrap_margin < np.pi:
@@ -147,50 +173,61 @@ class FixedStepIntegrator:
         self.backend = backend
         self.strain_limit = float(strain_limit)
         self.wrap_margin = float(wrap_margin)
+        self.substeps = int(substeps)
         n = model.n_nodes
-        self._inv_mass_free = np.ascontiguousarray(model.free / model.mass)
+        self.args = model.kernel_args()
         self._f = np.empty((n, 3))
         self._vm = np.empty((n, 3))
+        self._scratch = np.empty(n)
+        self._phi_work = np.empty(len(model.hinge_k))
+        self._rate_work = np.empty(0)
         self.phi = np.empty(len(model.hinge_k))   # fold angles sampled in the last step
         self.phi_rate = np.empty(model.n_creases)   # and their rates (creases only)
 
     # -- single steps (used by the ROS simulator node, one control period at a time)
     def step(self, state: State) -> None:
-        """Advances the state by one step in place with the model's current rest angles."""
+        """Advances the state by one sample in place with the model's current rest angles."""
         m = self.model
         if state.acc is None:
             state.acc = np.zeros_like(state.x)
         if self.backend == 'numpy':
-            self._step_numpy(state)
-            strain, wrap, ok = self._stats_numpy(state.x)
+            status = kernels.STATUS_OK
+            for k in range(self.substeps):
+                self._step_numpy(state, sample=k == self.substeps // 2)
+                strain, wrap, ok = self._stats_numpy(state.x)
+                status = (kernels.STATUS_NONFINITE if not ok else
+                          kernels.STATUS_STRAIN if strain > self.strain_limit else
+                          kernels.STATUS_WRAP if wrap < self.wrap_margin else
+                          kernels.STATUS_LIFTOFF if len(m.push_dofs) and np.min(
+                              support_reactions(m, state.x, state.v)) < 0 else kernels.STATUS_OK)
+                if status != kernels.STATUS_OK:
+                    break
         else:
-            strain, wrap, ok = kernels.dkd_step(
-                state.x, state.v, state.acc, self.dt, self._inv_mass_free, m.mass, m.gravity,
-                m.bar_nodes, m.bar_l0, m.bar_ea, m.bar_mass, m.materials.zeta, m.hinge_nodes,
-                m.hinge_k, m.rest_angles, m.energy_consistent, self._f, self._vm, self.phi,
-                self.phi_rate, True)
-        status = (kernels.STATUS_NONFINITE if not ok else
-                  kernels.STATUS_STRAIN if strain > self.strain_limit else
-                  kernels.STATUS_WRAP if wrap < self.wrap_margin else kernels.STATUS_OK)
+            status = kernels.sample_step(
+                state.x, state.v, state.acc, self.dt, self.substeps, self.args, self._f,
+                self._vm, self._scratch, self._phi_work, self.phi, self._rate_work,
+                self.phi_rate, True, self.strain_limit, self.wrap_margin)
         state.step += 1
         state.t = state.step * self.dt
         if status != kernels.STATUS_OK:
             raise SimulationDiverged(state.step, state.t, divergence_cause(
                 m, state, status, self.strain_limit, self.wrap_margin))
 
-    def _step_numpy(self, state: State) -> None:
-        m, h = self.model, 0.5 * self.dt
-        inv = self._inv_mass_free[:, None]
-        state.v *= m.free[:, None]
+    def _step_numpy(self, state: State, sample: bool = True) -> None:
+        m = self.model
+        dt = self.dt / self.substeps
+        h = 0.5 * dt
+        state.v *= m.free
         state.x += h * state.v
         vm = state.v + h * state.acc
-        phi, grads, _, _ = kernels.hinge_gradients_numpy(state.x, m.hinge_nodes)
-        self.phi[:] = phi
-        nc = m.n_creases
-        self.phi_rate[:] = np.einsum('kcj,kcj->k', grads[:nc], vm[m.hinge_nodes[:nc]])
+        if sample:
+            phi, grads, _, _ = kernels.hinge_gradients_numpy(state.x, m.hinge_nodes)
+            self.phi[:] = phi
+            nc = m.n_creases
+            self.phi_rate[:] = np.einsum('kcj,kcj->k', grads[:nc], vm[m.hinge_nodes[:nc]])
         f = kernels.conservative_forces_numpy(m, state.x) + kernels.damping_forces_numpy(m, state.x, vm)
-        state.acc[:] = f * inv
-        state.v += self.dt * state.acc
+        state.acc[:] = f * self.args[0]
+        state.v += dt * state.acc
         state.x += h * state.v
 
     def _stats_numpy(self, x: np.ndarray):
@@ -243,7 +280,7 @@ class FixedStepIntegrator:
             done = 0
             for s in range(n_steps):
                 m.rest_angles[act] = base + offsets[s]
-                self.step(state)
+                self.step(state)     # raises SimulationDiverged
                 phi[s] = self.phi[sens]
                 if with_rates:
                     rate[s] = self.phi_rate[sens]
@@ -252,10 +289,9 @@ class FixedStepIntegrator:
                 done = s + 1
         else:
             status, done = kernels.run_steps(
-                state.x, state.v, state.acc, n_steps, self.dt, self._inv_mass_free, m.mass, m.gravity,
-                m.bar_nodes, m.bar_l0, m.bar_ea, m.bar_mass, m.materials.zeta, m.hinge_nodes,
-                m.hinge_k, m.rest_angles, m.energy_consistent, act, base, offsets, sens, phi,
-                rate, with_rates, snaps, snapshot_every, self.strain_limit, self.wrap_margin)
+                state.x, state.v, state.acc, n_steps, self.dt, self.substeps, self.args, act,
+                base, offsets, sens, phi, rate, with_rates, snaps, snapshot_every,
+                self.strain_limit, self.wrap_margin)
             state.step = t0_step + done + (1 if status != kernels.STATUS_OK else 0)
             state.t = state.step * self.dt
             if status != kernels.STATUS_OK:
@@ -265,7 +301,8 @@ class FixedStepIntegrator:
         snap_t = (t0_step + snapshot_every * np.arange(1, n_snap + 1)) * self.dt if n_snap else None
         return Trajectory(t=t, sensor_ids=sens, phi=phi, phi_rate=rate if with_rates else None,
                           x_t=snap_t, x=snaps if n_snap else None,
-                          meta={'dt': self.dt, 'integrator': 'dkd-verlet', 'backend': self.backend})
+                          meta={'dt': self.dt, 'integrator': 'dkd-verlet', 'backend': self.backend,
+                                'substeps': self.substeps})
 
 
 def simulate_adaptive(model: Model, state: State, t_end: float,

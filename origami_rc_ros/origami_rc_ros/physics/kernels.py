@@ -22,13 +22,15 @@ from numba import njit
 __all__ = [
     'conservative_forces_numpy', 'damping_forces_numpy', 'potential_energy_numpy',
     'hinge_gradients_numpy', 'element_forces', 'dkd_step', 'run_steps',
-    'hinge_angles_rates', 'fold_angle', 'STATUS_OK', 'STATUS_NONFINITE', 'STATUS_STRAIN', 'STATUS_WRAP',
+    'hinge_angles_rates', 'fold_angle', 'add_node_damping', 'sample_step',
+    'STATUS_OK', 'STATUS_NONFINITE', 'STATUS_STRAIN', 'STATUS_WRAP', 'STATUS_LIFTOFF',
 ]
 
 STATUS_OK = 0
 STATUS_NONFINITE = 1
 STATUS_STRAIN = 2
 STATUS_WRAP = 3
+STATUS_LIFTOFF = 4
 
 TWO_PI = 2.0 * math.pi
 # Fast-math without 'nnan'/'ninf' and without 'reassoc' (with 'nsz' it folds isfinite(x) to
@@ -82,10 +84,22 @@ def conservative_forces_numpy(model, x: np.ndarray) -> np.ndarray:
 
 
 def damping_forces_numpy(model, x: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Per-bar relative-velocity damping, c = 2 zeta sqrt(K_s m_bar), K_s = EA / l."""
+    """Per-bar relative-velocity damping, c = 2 zeta sqrt(K_s m_bar), K_s = EA / l; or, for
+    ``materials.damping == 'node'``, the paper's -c_p (v_p - v_avg) with c_p = 2 zeta
+    sqrt(K_s,p m_p), K_s,p the mean EA/l of the node's bars, v_avg its neighbours' mean."""
     f = np.zeros_like(v)
     bi, bj = model.bar_nodes[:, 0], model.bar_nodes[:, 1]
     length = np.linalg.norm(x[bi] - x[bj], axis=1)
+    if model.materials.damping == 'node':
+        ks = model.bar_ea / length
+        ks_sum = np.zeros(len(v))
+        np.add.at(ks_sum, bi, ks)
+        np.add.at(ks_sum, bj, ks)
+        for a in range(len(v)):
+            nb = model.nbr_idx[model.nbr_ptr[a]:model.nbr_ptr[a + 1]]
+            c = 2.0 * model.materials.zeta * np.sqrt(ks_sum[a] / len(nb) * model.mass[a])
+            f[a] = -c * (v[a] - v[nb].mean(axis=0))
+        return f
     c = 2.0 * model.materials.zeta * np.sqrt(model.bar_ea / length * model.bar_mass)
     dv = c[:, None] * (v[bi] - v[bj])
     np.add.at(f, bi, -dv)
@@ -320,42 +334,82 @@ def hinge_angles_rates(x, v, hinge_nodes, ids, phi_out, rate_out, with_rates):
 
 
 @njit(cache=True, fastmath=_FASTMATH, error_model='numpy')
-def dkd_step(x, v, acc, dt, inv_mass_free, mass, gravity, bar_nodes, bar_l0, bar_ea, bar_mass,
-             zeta, hinge_nodes, hinge_k, rest_angles, energy_consistent, f, vm, phi, rate,
-             with_rates):
-    """One drift-kick-drift (position Verlet) step, in place on x, v and acc.
+def add_node_damping(x, vd, f, bar_nodes, bar_ea, mass, zeta, nbr_ptr, nbr_idx, ks_sum):
+    """The paper's damping: node p gets -c_p (v_p - v_avg,p), v_avg,p the mean velocity of its
+    bar neighbours, c_p = 2 zeta sqrt(K_s,p m_p) with K_s,p the mean current EA/l of its bars.
+    ks_sum (n,): scratch."""
+    n = x.shape[0]
+    for a in range(n):
+        ks_sum[a] = 0.0
+    for b in range(bar_nodes.shape[0]):
+        i = bar_nodes[b, 0]
+        j = bar_nodes[b, 1]
+        d0 = x[i, 0] - x[j, 0]
+        d1 = x[i, 1] - x[j, 1]
+        d2 = x[i, 2] - x[j, 2]
+        ks = bar_ea[b] / math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        ks_sum[i] += ks
+        ks_sum[j] += ks
+    for a in range(n):
+        lo = nbr_ptr[a]
+        hi = nbr_ptr[a + 1]
+        if hi == lo:
+            continue
+        inv = 1.0 / (hi - lo)
+        c = 2.0 * zeta * math.sqrt(ks_sum[a] * inv * mass[a])
+        for k in range(3):
+            avg = 0.0
+            for e in range(lo, hi):
+                avg += vd[nbr_idx[e], k]
+            f[a, k] -= c * (vd[a, k] - avg * inv)
+
+
+@njit(cache=True, fastmath=_FASTMATH, error_model='numpy')
+def dkd_step(x, v, acc, dt, args, f, vm, scratch, phi, rate, with_rates):
+    """One drift-kick-drift (position Verlet) step, in place on x, v and acc.  ``args`` is
+    :meth:`Model.kernel_args` (the model's arrays).
 
     Leaves in phi (and rate) the fold angles (and rates) at the half-step position, i.e. at
     the midpoint of the step: that is where the sensors are sampled.
 
     Forces are evaluated once, at the half-step position.  Damping, linear in velocity, needs
     the midpoint velocity; it is predicted as v + dt/2 * acc with acc the previous step's
-    acceleration (second order, no extra force pass).  Rows of inv_mass_free are 0 for fixed
-    nodes, so their velocity stays 0.
+    acceleration (second order, no extra force pass).  Entries of inv_mass_free are 0 for held
+    coordinates, so their velocity stays 0.  Returns (max |bar strain|, min fold-angle distance
+    to 0/2 pi, all finite, min reaction of the push-only supports [N], +inf without any).
     """
+    (inv_mass_free, mass, gravity, bar_nodes, bar_l0, bar_ea, bar_mass, zeta, damping_mode,
+     nbr_ptr, nbr_idx, hinge_nodes, hinge_k, rest_angles, energy_consistent, push_dofs) = args
     n = x.shape[0]
     h = 0.5 * dt
     for a in range(n):
-        if inv_mass_free[a] == 0.0:  # fixed node: held in place whatever v it was given
-            for c in range(3):
-                v[a, c] = 0.0
         for c in range(3):
+            if inv_mass_free[a, c] == 0.0:  # held coordinate: stays whatever v it was given
+                v[a, c] = 0.0
             x[a, c] += h * v[a, c]
             vm[a, c] = v[a, c] + h * acc[a, c]
             f[a, c] = mass[a] * gravity[c]
-    stats = add_element_forces(x, vm, True, bar_nodes, bar_l0, bar_ea, bar_mass, zeta,
-                               hinge_nodes, hinge_k, rest_angles, energy_consistent, f, phi, rate,
-                               with_rates)
+    stats = add_element_forces(x, vm, damping_mode == 0, bar_nodes, bar_l0, bar_ea, bar_mass,
+                               zeta, hinge_nodes, hinge_k, rest_angles, energy_consistent, f,
+                               phi, rate, with_rates)
+    if damping_mode == 1:
+        add_node_damping(x, vm, f, bar_nodes, bar_ea, mass, zeta, nbr_ptr, nbr_idx, scratch)
+    # a push-only support (the table) holds its coordinate with the reaction -f, which must
+    # not pull: a negative reaction means the node would lift off
+    reaction = math.inf
+    for k in range(push_dofs.shape[0]):
+        r = -f[push_dofs[k] // 3, push_dofs[k] % 3]
+        if r < reaction:
+            reaction = r
     # NaN/Inf anywhere (a velocity, hence a position, a bar length or a fold angle) makes this
     # sum non-finite; three partial sums keep the add chain short (no reassociation allowed).
     s0 = stats[0] + stats[1]
     s1 = 0.0
     s2 = 0.0
     for a in range(n):
-        im = inv_mass_free[a]
-        acc[a, 0] = f[a, 0] * im
-        acc[a, 1] = f[a, 1] * im
-        acc[a, 2] = f[a, 2] * im
+        acc[a, 0] = f[a, 0] * inv_mass_free[a, 0]
+        acc[a, 1] = f[a, 1] * inv_mass_free[a, 1]
+        acc[a, 2] = f[a, 2] * inv_mass_free[a, 2]
         v[a, 0] += dt * acc[a, 0]
         v[a, 1] += dt * acc[a, 1]
         v[a, 2] += dt * acc[a, 2]
@@ -365,38 +419,62 @@ def dkd_step(x, v, acc, dt, inv_mass_free, mass, gravity, bar_nodes, bar_l0, bar
         s0 += v[a, 0]
         s1 += v[a, 1]
         s2 += v[a, 2]
-    return stats[0], stats[1], math.isfinite(s0 + s1 + s2)
+    return stats[0], stats[1], math.isfinite(s0 + s1 + s2), reaction
 
 
 @njit(cache=True, fastmath=_FASTMATH, error_model='numpy')
-def run_steps(x, v, acc, n_steps, dt, inv_mass_free, mass, gravity, bar_nodes, bar_l0, bar_ea,
-              bar_mass, zeta, hinge_nodes, hinge_k, rest_angles, energy_consistent,
-              act_ids, act_base, act_offsets, sensor_ids, rec_phi, rec_rate, with_rates,
-              rec_x, rec_x_every, strain_limit, wrap_margin):
-    """n_steps DKD steps; actuated creases ``act_ids`` get rest angle act_base + act_offsets[s]
-    during step s.  Records the sensor angles (and rates) sampled at the midpoint of step s
-    into rec_phi[s] (rec_rate[s]) and, every rec_x_every steps, the positions at the end of
-    the step into rec_x.  Returns (status, steps done)."""
+def sample_step(x, v, acc, dt, substeps, args, f, vm, scratch, phi_work, phi, rate_work, rate,
+                with_rates, strain_limit, wrap_margin):
+    """One control period (sample) of length dt as ``substeps`` (odd) DKD steps of dt/substeps
+    with the rest angles as they are.  phi (rate) gets the fold angles (rates) at the midpoint
+    of the middle sub-step, which is the midpoint of the sample, as with one step.  Returns the
+    kernel status (checked after every sub-step)."""
+    h = dt / substeps
+    mid = substeps // 2
+    for k in range(substeps):
+        if k == mid:
+            strain, wrap, ok, reaction = dkd_step(x, v, acc, h, args, f, vm, scratch, phi, rate,
+                                                  with_rates)
+        else:
+            strain, wrap, ok, reaction = dkd_step(x, v, acc, h, args, f, vm, scratch, phi_work,
+                                                  rate_work, False)
+        if not ok:
+            return STATUS_NONFINITE
+        if strain > strain_limit:
+            return STATUS_STRAIN
+        if wrap < wrap_margin:
+            return STATUS_WRAP
+        if reaction < 0.0:
+            return STATUS_LIFTOFF
+    return STATUS_OK
+
+
+@njit(cache=True, fastmath=_FASTMATH, error_model='numpy')
+def run_steps(x, v, acc, n_steps, dt, substeps, args, act_ids, act_base, act_offsets,
+              sensor_ids, rec_phi, rec_rate, with_rates, rec_x, rec_x_every, strain_limit,
+              wrap_margin):
+    """n_steps samples (each ``substeps`` DKD steps); actuated creases ``act_ids`` get rest
+    angle act_base + act_offsets[s] during sample s.  Records the sensor angles (and rates)
+    at the midpoint of sample s into rec_phi[s] (rec_rate[s]) and, every rec_x_every samples,
+    the positions at the end of the sample into rec_x.  Returns (status, samples done)."""
+    rest_angles = args[13]
     n = x.shape[0]
     f = np.empty((n, 3))
     vm = np.empty((n, 3))
-    phi = np.empty(hinge_nodes.shape[0])
+    scratch = np.empty(n)
+    phi = np.empty(rest_angles.shape[0])
+    phi_work = np.empty(rest_angles.shape[0])
     n_sens = sensor_ids.shape[0]
     rate = np.empty(sensor_ids.max() + 1 if n_sens > 0 and with_rates else 0)
+    rate_work = np.empty(0)
     n_act = act_ids.shape[0]
     for s in range(n_steps):
         for k in range(n_act):
             rest_angles[act_ids[k]] = act_base[k] + act_offsets[s, k]
-        strain, wrap, ok = dkd_step(x, v, acc, dt, inv_mass_free, mass, gravity, bar_nodes,
-                                    bar_l0, bar_ea, bar_mass, zeta, hinge_nodes, hinge_k,
-                                    rest_angles, energy_consistent, f, vm, phi, rate,
-                                    with_rates)
-        if not ok:
-            return STATUS_NONFINITE, s
-        if strain > strain_limit:
-            return STATUS_STRAIN, s
-        if wrap < wrap_margin:
-            return STATUS_WRAP, s
+        status = sample_step(x, v, acc, dt, substeps, args, f, vm, scratch, phi_work, phi,
+                             rate_work, rate, with_rates, strain_limit, wrap_margin)
+        if status != STATUS_OK:
+            return status, s
         for k in range(n_sens):
             rec_phi[s, k] = phi[sensor_ids[k]]
             if with_rates:

@@ -6,10 +6,13 @@ Interpretations of the paper's open points (docs/MODEL.md has the reasoning):
   per bar and the current stiffness is ``K_s = EA / l`` (paper: K_s = EA / l(t)).
 * ``k_crease``, ``k_crease_actuated`` and ``k_facet`` [N/(m rad)] are torsional stiffnesses per
   unit hinge length: ``K_b = k_b l(t)`` with ``l(t)`` the current length of the hinge bar.
-* Damping is per bar (as in Origami Simulator): bar p-q applies
+* Damping (``damping``): ``'bar'`` (as in Origami Simulator): bar p-q applies
   ``-c_pq (v_p - v_q)`` to p and the opposite to q, ``c_pq = 2 zeta sqrt(K_s,pq m_pq)`` with
-  ``m_pq`` the mean of the two nodal masses.  With equal coefficients this is the paper's
-  ``-c (v_p - v_avg)`` times the node's bar count; rigid translations are not damped.
+  ``m_pq`` the mean of the two nodal masses; ``'node'`` (the paper's form, after Hiller &
+  Lipson): node p gets ``-c_p (v_p - v_avg,p)`` with v_avg the mean velocity of its bar
+  neighbours and ``c_p = 2 zeta sqrt(K_s,p m_p)``, K_s,p the mean current stiffness EA/l of its
+  bars.  Per bar is about the node's bar count (~6) times the node form.  Neither damps rigid
+  translations.
 * Hinge force: ``hinge_model='energy'`` (default) is ``-grad(1/2 k_b l (phi - phi0)^2)``;
   ``'paper'`` is the literal ``-k_b l (phi - phi0) grad(phi)``, which is not a gradient.
 """
@@ -26,11 +29,13 @@ from .errors import ParameterError
 from .geometry import CREASE, Sheet
 
 __all__ = ['Materials', 'BoundaryCondition', 'Model', 'build_model', 'BOUNDARY_PRESETS',
-           'GRAVITY']
+           'DAMPING_MODELS', 'GRAVITY']
 
 GRAVITY = 9.81
 HINGE_MODELS = ('energy', 'paper')
-BOUNDARY_PRESETS = ('free', 'clamp_x0', 'clamp_x_edges', 'clamp_perimeter', 'pin_corners')
+DAMPING_MODELS = ('bar', 'node')
+BOUNDARY_PRESETS = ('free', 'rollers', 'table', 'support_321', 'clamp_x0', 'clamp_x_edges',
+                    'clamp_perimeter', 'pin_corners')
 
 
 def _positive(name: str, value: float, allow_zero: bool = False, unit: str = '') -> float:
@@ -61,6 +66,7 @@ class Materials:
     zeta: float = 0.2                 # damping ratio
     gravity: float = GRAVITY          # m/s^2 along -z (0 disables)
     hinge_model: str = 'energy'
+    damping: str = 'bar'              # 'bar' (per bar) or 'node' (the paper's v_avg form)
     node_mass_range: tuple[float, float] | None = None   # kg, uniform per node (Table 3: 1-50 g)
     k_crease_range: tuple[float, float] | None = None    # N/(m rad), uniform per passive crease
     variation_seed: int = 0
@@ -94,21 +100,32 @@ class Materials:
         _positive('materials.gravity', self.gravity, allow_zero=True, unit='m/s^2')
         if self.hinge_model not in HINGE_MODELS:
             raise ParameterError('materials.hinge_model', self.hinge_model, f'one of {HINGE_MODELS}')
+        if self.damping not in DAMPING_MODELS:
+            raise ParameterError('materials.damping', self.damping, f'one of {DAMPING_MODELS}')
 
 
 @dataclass(frozen=True)
 class BoundaryCondition:
-    """Nodes whose three coordinates are held at their rest position.
+    """Supports: which coordinates of which nodes are held at their rest position.
 
-    Presets (x = the direction of the n nodes):
+    Presets (x = the direction of the n nodes, z up; docs/MODEL.md has the measurements):
 
-    * ``free``: no fixed node (free-free modal analysis; drifts under gravity).
-    * ``clamp_x0``: the edge i = 0 (a cantilever; under gravity the base design has no
-      equilibrium near its rest shape, see docs/MODEL.md).
-    * ``clamp_x_edges``: both edges i = 0 and i = n-1 (default: a stable equilibrium under
-      gravity close to the rest shape).
+    * ``free``: nothing held (six zero modes; with gravity the sheet falls).
+    * ``rollers``: planar roller supports.  The lower nodes of the rest shape (rows j even)
+      are held in z only and slide freely in x and y (sliders on a plane), so the sheet folds
+      as a mechanism under gravity.  The in-plane rigid motions are removed by statically
+      determinate pins: x and y of the node (0, 0), y of the node (n-1, 0).
+    * ``table``: the same supports, but the plane only pushes (a frictionless table): a node
+      the sheet pulls up stops the run with the lift-off as its cause.  Needs gravity.
+    * ``support_321``: statically determinate point supports (3-2-1): x, y, z of node (0, 0),
+      y and z of node (n-1, 0), z of node (0, m-1); exactly the six rigid-body motions removed.
+    * ``clamp_x0``: the edge i = 0 (a cantilever).
+    * ``clamp_x_edges``: both edges i = 0 and i = n-1 (the old default; it freezes the
+      Miura-ori's folding, whose rigid mode changes both in-plane dimensions).
     * ``clamp_perimeter``: every boundary node.
     * ``pin_corners``: the four corner nodes.
+
+    ``extra_fixed`` node ids are held in all three coordinates in addition.
     """
 
     preset: str = 'clamp_x_edges'
@@ -118,24 +135,50 @@ class BoundaryCondition:
         if self.preset not in BOUNDARY_PRESETS:
             raise ParameterError('boundary.preset', self.preset, f'one of {BOUNDARY_PRESETS}')
 
-    def fixed_nodes(self, n: int, m: int) -> np.ndarray:
+    def fixed_dofs(self, n: int, m: int) -> np.ndarray:
+        """(n m, 3) bool: True where a coordinate of a node is held."""
         ii, jj = np.meshgrid(np.arange(n), np.arange(m), indexing='xy')
         ii, jj = ii.ravel(), jj.ravel()
-        if self.preset == 'free':
-            mask = np.zeros(n * m, dtype=bool)
-        elif self.preset == 'clamp_x0':
-            mask = ii == 0
+        held = np.zeros((n * m, 3), dtype=bool)
+        all3 = np.zeros(n * m, dtype=bool)
+        if self.preset == 'clamp_x0':
+            all3 = ii == 0
         elif self.preset == 'clamp_x_edges':
-            mask = (ii == 0) | (ii == n - 1)
+            all3 = (ii == 0) | (ii == n - 1)
         elif self.preset == 'clamp_perimeter':
-            mask = (ii == 0) | (ii == n - 1) | (jj == 0) | (jj == m - 1)
-        else:
-            mask = ((ii == 0) | (ii == n - 1)) & ((jj == 0) | (jj == m - 1))
+            all3 = (ii == 0) | (ii == n - 1) | (jj == 0) | (jj == m - 1)
+        elif self.preset == 'pin_corners':
+            all3 = ((ii == 0) | (ii == n - 1)) & ((jj == 0) | (jj == m - 1))
+        elif self.preset in ('rollers', 'table'):
+            held[jj % 2 == 0, 2] = True
+            held[0, 0:2] = True
+            held[n - 1, 1] = True
+        elif self.preset == 'support_321':
+            held[0, :] = True
+            held[n - 1, 1:] = True
+            held[n * (m - 1), 2] = True
+        held[all3, :] = True
         for k in self.extra_fixed:
             if not 0 <= int(k) < n * m:
                 raise ParameterError('boundary.extra_fixed', k, f'node ids in [0, {n * m - 1}]')
-            mask[int(k)] = True
-        return np.flatnonzero(mask)
+            held[int(k), :] = True
+        return held
+
+    def unilateral_dofs(self, n: int, m: int) -> np.ndarray:
+        """(n m, 3) bool: held coordinates whose support can only push in +direction (the
+        table's z); the rest of the held coordinates are bilateral."""
+        out = np.zeros((n * m, 3), dtype=bool)
+        if self.preset == 'table':
+            _, jj = np.meshgrid(np.arange(n), np.arange(m), indexing='xy')
+            out[jj.ravel() % 2 == 0, 2] = True
+            out &= self.fixed_dofs(n, m)
+            for k in self.extra_fixed:
+                out[int(k), :] = False
+        return out
+
+    def fixed_nodes(self, n: int, m: int) -> np.ndarray:
+        """Ids of the nodes held in all three coordinates."""
+        return np.flatnonzero(self.fixed_dofs(n, m).all(axis=1))
 
 
 @dataclass
@@ -159,8 +202,11 @@ class Model:
     hinge_bar: np.ndarray           # (n_hinges,) int64
     hinge_k: np.ndarray             # (n_hinges,) N/(m rad) per unit length
     rest_angles: np.ndarray         # (n_hinges,) current rest angles [rad]
-    free: np.ndarray                # (n_nodes,) float 1.0 free / 0.0 fixed
+    free: np.ndarray                # (n_nodes, 3) float: 1.0 free / 0.0 held coordinate
     gravity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    push_dofs: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    nbr_ptr: np.ndarray = field(default_factory=lambda: np.zeros(1, dtype=np.int64))
+    nbr_idx: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     @property
     def n_nodes(self) -> int:
@@ -176,12 +222,33 @@ class Model:
 
     @property
     def fixed_nodes(self) -> np.ndarray:
-        return np.flatnonzero(self.free == 0.0)
+        """Nodes held in all three coordinates."""
+        return np.flatnonzero(np.all(self.free == 0.0, axis=1))
+
+    @property
+    def supported(self) -> bool:
+        """True if any coordinate is held (a static equilibrium under gravity can exist)."""
+        return bool(np.any(self.free == 0.0))
 
     @property
     def free_dofs(self) -> np.ndarray:
         """Indices into x.ravel() of the free coordinates."""
-        return (np.flatnonzero(self.free)[:, None] * 3 + np.arange(3)).ravel()
+        return np.flatnonzero(self.free.ravel())
+
+    @property
+    def damping_mode(self) -> int:
+        """0: per bar, 1: per node against the neighbours' mean velocity (kernel flag)."""
+        return DAMPING_MODELS.index(self.materials.damping)
+
+    def kernel_args(self) -> tuple:
+        """The arrays the compiled step (kernels.dkd_step) reads, in its order.  They are the
+        model's own arrays (rest_angles is shared, so actuation written into the model or by
+        a compiled loop is seen by both)."""
+        inv_mass_free = np.ascontiguousarray(self.free / self.mass[:, None])
+        return (inv_mass_free, self.mass, self.gravity, self.bar_nodes, self.bar_l0, self.bar_ea,
+                self.bar_mass, float(self.materials.zeta), self.damping_mode, self.nbr_ptr,
+                self.nbr_idx, self.hinge_nodes, self.hinge_k, self.rest_angles,
+                self.energy_consistent, self.push_dofs)
 
     def crease_ids(self, ids: Iterable[int], field_name: str = 'creases') -> np.ndarray:
         out = np.asarray(list(ids), dtype=np.int64)
@@ -231,8 +298,19 @@ def build_model(sheet: Sheet, materials: Materials | None = None,
         if k.shape != (len(sheet.hinges),) or not np.all(np.isfinite(k)) or np.any(k < 0):
             raise ParameterError('hinge_k', 'array',
                                  f'{len(sheet.hinges)} finite values >= 0 N/(m rad)')
-    model_free = np.ones(n_nodes)
-    model_free[boundary.fixed_nodes(sheet.design.n, sheet.design.m)] = 0.0
+    n_x, n_y = sheet.design.n, sheet.design.m
+    if boundary.preset == 'table' and materials.gravity <= 0:
+        raise ParameterError('boundary.preset', 'table', "gravity > 0 (the table only pushes; "
+                             "without weight use 'rollers')")
+    model_free = np.where(boundary.fixed_dofs(n_x, n_y), 0.0, 1.0)
+    push_dofs = np.flatnonzero(boundary.unilateral_dofs(n_x, n_y).ravel()).astype(np.int64)
+    # bar neighbours of every node (CSR), for the node-averaged damping
+    nbrs: list[list[int]] = [[] for _ in range(n_nodes)]
+    for i, j in sheet.bars:
+        nbrs[int(i)].append(int(j))
+        nbrs[int(j)].append(int(i))
+    nbr_ptr = np.cumsum([0] + [len(b) for b in nbrs]).astype(np.int64)
+    nbr_idx = np.array([j for b in nbrs for j in b], dtype=np.int64)
     model = Model(
         sheet=sheet, materials=materials, boundary=boundary,
         actuated=np.zeros(0, dtype=np.int64), mass=mass,
@@ -240,7 +318,8 @@ def build_model(sheet: Sheet, materials: Materials | None = None,
         bar_mass=0.5 * (mass[sheet.bars[:, 0]] + mass[sheet.bars[:, 1]]),
         hinge_nodes=sheet.hinges.astype(np.int64), hinge_bar=sheet.hinge_bar.astype(np.int64),
         hinge_k=k, rest_angles=sheet.rest_angles.copy(), free=model_free,
-        gravity=np.array([0.0, 0.0, -materials.gravity]))
+        gravity=np.array([0.0, 0.0, -materials.gravity]), push_dofs=push_dofs,
+        nbr_ptr=nbr_ptr, nbr_idx=nbr_idx)
     act = model.crease_ids(actuated, 'actuated')
     model.actuated = act
     if hinge_k is None:

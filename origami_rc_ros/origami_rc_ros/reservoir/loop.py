@@ -17,7 +17,8 @@ from numba import njit
 
 from ..physics import kernels
 from ..physics.errors import ParameterError, SimulationDiverged
-from ..physics.integrate import FixedStepIntegrator, State, divergence_cause, rest_state
+from ..physics.analysis import settled_state
+from ..physics.integrate import FixedStepIntegrator, State, divergence_cause
 from ..physics.model import Model
 from .layout import ReservoirLayout
 
@@ -66,14 +67,16 @@ def _weighted_tanh(w, columns, z, out):
 
 
 @njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
-def _closed_loop(x, v, acc, n_steps, dt, inv_mass_free, mass, gravity, bar_nodes, bar_l0,
-                 bar_ea, bar_mass, zeta, hinge_nodes, hinge_k, rest_angles, energy_consistent,
-                 in_ids, in_base, in_offsets, fb_ids, fb_base, fb_w, fb_group, weights,
-                 sensor_ids, z_prev, fail, rec_phi, rec_z, strain_limit, wrap_margin):
+def _closed_loop(x, v, acc, n_steps, dt, substeps, args, in_ids, in_base, in_offsets, fb_ids,
+                 fb_base, fb_w, fb_group, weights, sensor_ids, z_prev, fail, rec_phi, rec_z,
+                 strain_limit, wrap_margin):
+    rest_angles = args[13]
     n = x.shape[0]
     f = np.empty((n, 3))
     vm = np.empty((n, 3))
-    phi = np.empty(hinge_nodes.shape[0])
+    scratch = np.empty(n)
+    phi = np.empty(rest_angles.shape[0])
+    phi_work = np.empty(rest_angles.shape[0])
     rate = np.empty(0)
     n_out = weights.shape[1]
     n_s = sensor_ids.shape[0]
@@ -85,16 +88,10 @@ def _closed_loop(x, v, acc, n_steps, dt, inv_mass_free, mass, gravity, bar_nodes
         feedback_rest_angles(fb_base, fb_w, fb_group, zero if fail[s] else z_prev, fb_rest)
         for k in range(fb_ids.shape[0]):
             rest_angles[fb_ids[k]] = fb_rest[k]
-        strain, wrap, ok = kernels.dkd_step(x, v, acc, dt, inv_mass_free, mass, gravity,
-                                            bar_nodes, bar_l0, bar_ea, bar_mass, zeta,
-                                            hinge_nodes, hinge_k, rest_angles, energy_consistent,
-                                            f, vm, phi, rate, False)
-        if not ok:
-            return kernels.STATUS_NONFINITE, s
-        if strain > strain_limit:
-            return kernels.STATUS_STRAIN, s
-        if wrap < wrap_margin:
-            return kernels.STATUS_WRAP, s
+        status = kernels.sample_step(x, v, acc, dt, substeps, args, f, vm, scratch, phi_work,
+                                     phi, rate, rate, False, strain_limit, wrap_margin)
+        if status != kernels.STATUS_OK:
+            return status, s
         for i in range(n_s):
             rec_phi[s, i] = 0.0 if fail[s] else phi[sensor_ids[i]]   # failed sensors read 0
         readout_output(weights, rec_phi[s], z_prev)
@@ -107,7 +104,8 @@ class Reservoir:
     """An origami sheet with a crease layout: the physical reservoir computer."""
 
     def __init__(self, model: Model, layout: ReservoirLayout, dt: float = 1e-3,
-                 strain_limit: float | None = None, wrap_margin: float | None = None) -> None:
+                 strain_limit: float | None = None, wrap_margin: float | None = None,
+                 substeps: int = 1) -> None:
         layout.validate(model.sheet.rest_angles[:model.n_creases])
         if set(map(int, model.actuated)) != set(map(int, layout.actuated_ids)):
             raise ParameterError('model.actuated', sorted(map(int, model.actuated)),
@@ -117,7 +115,7 @@ class Reservoir:
         self.layout = layout
         limits = {k: v for k, v in (('strain_limit', strain_limit), ('wrap_margin', wrap_margin))
                   if v is not None}
-        self.integrator = FixedStepIntegrator(model, dt, **limits)
+        self.integrator = FixedStepIntegrator(model, dt, substeps=substeps, **limits)
         self.dt = self.integrator.dt
         self.input_ids = np.array(layout.input_ids, dtype=np.int64)
         self.feedback_ids = np.array(layout.feedback_ids, dtype=np.int64)
@@ -172,13 +170,7 @@ class Reservoir:
 
     def settled_state(self) -> State:
         """At rest in the static equilibrium under gravity with unactuated creases."""
-        from ..physics.analysis import static_equilibrium
-        m = self.model
-        m.rest_angles[:] = m.sheet.rest_angles
-        state = rest_state(m)
-        if m.materials.gravity > 0 and len(m.fixed_nodes):
-            state.x = static_equilibrium(m).x.copy()
-        return state
+        return settled_state(self.model)
 
     # -- phases
     def teacher_forced(self, state: State, z_teacher: np.ndarray | None, n_steps: int,
@@ -223,10 +215,9 @@ class Reservoir:
         integ = self.integrator
         base = m.sheet.rest_angles
         status, done = _closed_loop(
-            state.x, state.v, state.acc, n_steps, self.dt, integ._inv_mass_free, m.mass,
-            m.gravity, m.bar_nodes, m.bar_l0, m.bar_ea, m.bar_mass, m.materials.zeta,
-            m.hinge_nodes, m.hinge_k, m.rest_angles, m.energy_consistent, self.input_ids,
-            base[self.input_ids].copy(), in_off, self.feedback_ids, base[self.feedback_ids].copy(),
+            state.x, state.v, state.acc, n_steps, self.dt, integ.substeps, integ.args,
+            self.input_ids, base[self.input_ids].copy(), in_off, self.feedback_ids,
+            base[self.feedback_ids].copy(),
             self.w_fb, self.feedback_group, weights, self.sensor_ids, zp, fail, rec_phi, rec_z,
             integ.strain_limit, integ.wrap_margin)
         start = state.step

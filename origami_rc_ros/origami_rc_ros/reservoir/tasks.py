@@ -115,7 +115,8 @@ def make_reservoir(design: DesignConfig, settings: TaskSettings, n_outputs: int)
                          w_in=settings.w_in, w_fb=settings.w_fb, seed=settings.seed)
     model = build_model(sheet, design.materials, design.boundary, actuated=layout.actuated_ids)
     return Reservoir(model, layout, settings.dt, strain_limit=design.simulation.strain_limit,
-                     wrap_margin=design.simulation.wrap_margin)
+                     wrap_margin=design.simulation.wrap_margin,
+                     substeps=replace(design.simulation, dt=settings.dt).substeps_for(model))
 
 
 def _steps(seconds: float, dt: float) -> int:
