@@ -128,12 +128,16 @@ def test_cli_small_sheet_end_to_end(tmp_path, cli):
     assert data['memory_per_delay'][0] > 0.9
     assert set(data['per_degree']) == {'1', '2'}
     assert data['threshold']['used'] >= data['threshold']['shuffled_max']
+    pcs = data['info']['principal_components_above_noise']
+    assert 0 < pcs['0.001'] <= pcs['0.0001'] <= pcs['1e-05'] <= 24
     assert (tmp_path / 'capacity.png').stat().st_size > 1000
     assert 'total' in out and 'memory capacity per delay' in out
     # redraw from the JSON
     code, out, _ = cli(['capacity', '--plot', path, path, '--labels', 'a', 'b',
-                        '--out-dir', tmp_path / 'again'])
-    assert code == 0 and (tmp_path / 'again' / 'capacity.png').is_file()
+                        '--out-dir', tmp_path / 'again', '--png', 'two.png'])
+    assert code == 0 and (tmp_path / 'again' / 'two.png').is_file()
+    code, _, err = cli(['capacity', '--plot', tmp_path / 'capacity.png', '--out-dir', tmp_path])
+    assert code == 2 and '--plot = ' in err
 
 
 @pytest.mark.parametrize('args, field', [(['--hold', -0.01], '--hold'),

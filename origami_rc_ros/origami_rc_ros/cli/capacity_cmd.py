@@ -3,7 +3,7 @@
 Drives the design's input creases with an i.i.d. input uniform in [-1, 1] (held ``--hold`` s per
 sample), estimates the capacity of every product of Legendre polynomials of delayed inputs up
 to ``--max-degree``, prints memory, per-degree and total capacity against N_s, and writes
-``capacity.png`` (and with ``--json`` every number) to ``--out-dir``.  ``--plot A.json B.json``
+``capacity.png`` (``--png``; and with ``--json`` every number) to ``--out-dir``.  ``--plot A.json B.json``
 only redraws earlier results side by side.
 """
 
@@ -60,6 +60,7 @@ def add_capacity_parser(sub, design_options, json_option) -> None:
                    help='only plot these --json results of earlier runs side by side')
     g.add_argument('--labels', nargs='+', metavar='LABEL', help='with --plot: column titles')
     p.add_argument('--out-dir', default='out/capacity')
+    p.add_argument('--png', default='capacity.png', help='file name of the figure in --out-dir')
     design_options(p)
     json_option(p)
     p.set_defaults(func=cmd_capacity, needs_design=True)
@@ -100,7 +101,7 @@ def cmd_capacity(args: argparse.Namespace, design) -> dict[str, Any]:
                 raise ParameterError('--plot', f, 'a JSON file written by origami-rc capacity --json')
         if args.labels and len(args.labels) != len(summaries):
             raise ParameterError('--labels', args.labels, f'one label per file ({len(summaries)})')
-        png = plot_capacity(summaries, out / 'capacity.png', labels=args.labels)
+        png = plot_capacity(summaries, out / _png(args.png), labels=args.labels)
         print(f'wrote {png}')
         return {'plot': str(png), 'inputs': list(args.plot)}
     settings = _settings(args)
@@ -110,11 +111,17 @@ def cmd_capacity(args: argparse.Namespace, design) -> dict[str, Any]:
         raise ParameterError('--' + exc.field.replace('_', '-'), exc.value, exc.allowed) from None
     result = measure_capacity(design, settings)
     summary = result.summary()
-    png = plot_capacity([summary], out / 'capacity.png')
+    png = plot_capacity([summary], out / _png(args.png))
     summary['files'] = {'plot': str(png)}
     _print(summary)
     print(f'wrote {png}')
     return summary
+
+
+def _png(name: str) -> str:
+    if not name.endswith('.png') or Path(name).name != name:
+        raise ParameterError('--png', name, 'a file name ending in .png (no directory)')
+    return name
 
 
 def _print(s: dict[str, Any]) -> None:
@@ -133,6 +140,10 @@ def _print(s: dict[str, Any]) -> None:
         print(f"  degree {d}: capacity {v:8.3f}  ({s['kept'][d]} of {s['evaluated'][d]} products "
               f"above the threshold, delays to {s['searched_delay'][d]}; unthresholded sum "
               f"{s['per_degree_raw_unthresholded'][d]:.3f}){more}")
+    pcs = info.get('principal_components_above_noise', {})
+    if pcs:
+        print('  principal components of the clean states above uniform noise of amplitude '
+              + ', '.join(f'{a}: {n}' for a, n in pcs.items()))
     mem = s['memory_per_delay']
     print('  memory capacity per delay: ' + ' '.join(f'{c:.2f}' for c in mem[:20])
           + (' ...' if len(mem) > 20 else ''))

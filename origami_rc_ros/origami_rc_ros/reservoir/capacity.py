@@ -395,6 +395,11 @@ def drive_sheet(design: DesignConfig, settings: CapacitySettings) -> tuple[np.nd
         phi = res.teacher_forced(state, None, (k1 - k0) * hold, u=np.repeat(u[k0:k1], hold))
         states[k0:k1] = phi[hold - 1::hold]
     t_run = time.perf_counter() - t1
+    # how many directions of the clean states stand out of a noise floor: principal components
+    # whose std exceeds that of uniform noise [-a, a] (a / sqrt 3)
+    clean = states[s.washout:] - states[s.washout:].mean(axis=0)
+    pc_std = np.linalg.svd(clean, compute_uv=False) / math.sqrt(len(clean))
+    above = {f'{a:g}': int(np.sum(pc_std > a / math.sqrt(3))) for a in (1e-5, 1e-4, 1e-3)}
     if s.state_noise > 0:
         states += np.random.default_rng(s.noise_seed + 1).uniform(-s.state_noise, s.state_noise,
                                                                   states.shape)
@@ -404,7 +409,8 @@ def drive_sheet(design: DesignConfig, settings: CapacitySettings) -> tuple[np.nd
             'n_creases': res.model.n_creases, 'n_inputs': len(res.input_ids),
             'input_ids': res.input_ids.tolist(), 'n_sensors': len(res.sensor_ids),
             'boundary': design.boundary.preset, 'gravity': design.materials.gravity,
-            'fold_std_median_rad': float(np.median(states[s.washout:].std(axis=0)))}
+            'fold_std_median_rad': float(np.median(states[s.washout:].std(axis=0))),
+            'principal_components_above_noise': above}
     return states, u, info
 
 

@@ -24,12 +24,15 @@ def plot_capacity(summaries: Sequence[dict[str, Any]], path: str | Path,
     path.parent.mkdir(parents=True, exist_ok=True)
     n = len(summaries)
     labels = list(labels) if labels else [_label(s) for s in summaries]
-    fig = plt.figure(figsize=(4.2 * n + 1.2, 6.4))
+    fig = plt.figure(figsize=(3.4 * n + 1.4, 6.0))
     grid = fig.add_gridspec(2, n, height_ratios=(1.15, 1.0), hspace=0.45, wspace=0.28)
     top_max = max((sum(v[i] if i < len(v) else 0.0 for v in s['by_delay'].values())
                    for s in summaries for i in range(max(len(v) for v in s['by_delay'].values()))),
                   default=1.0)
     degrees = sorted({int(d) for s in summaries for d in s['per_degree']})
+    # one delay axis for all columns: up to the oldest delay with capacity in any of them
+    last = max((i for s in summaries for v in s['by_delay'].values()
+                for i, x in enumerate(v) if x > 0), default=0)
     for j, (s, label) in enumerate(zip(summaries, labels)):
         ax = fig.add_subplot(grid[0, j])
         width = max(len(v) for v in s['by_delay'].values())
@@ -40,10 +43,9 @@ def plot_capacity(summaries: Sequence[dict[str, Any]], path: str | Path,
             ax.bar(range(width), v, bottom=bottom, width=1.0, color=_COLOURS[(d - 1) % 8],
                    label=f'degree {d}', linewidth=0)
             bottom = [b + x for b, x in zip(bottom, v)]
-        last = max((i for i, b in enumerate(bottom) if b > 0), default=0)
-        ax.set_xlim(-0.5, min(width, last + 4) - 0.5)
+        ax.set_xlim(-0.5, last + 3.5)
         ax.set_ylim(0, top_max * 1.05)
-        ax.set_xlabel('oldest delay of the product [input samples]')
+        ax.set_xlabel('oldest delay of the product [samples]', fontsize=8)
         if j == 0:
             ax.set_ylabel('capacity')
         ax.set_title(f"{label}\ntotal {s['total']:.1f} of N_s = {s['n_states']}", fontsize=9)
