@@ -143,8 +143,9 @@ def main(argv=None) -> int:
     Path(args.out).write_text(json.dumps(payload, indent=1))
     for c, per in summary.items():
         for p, v in per.items():
-            print(f"{c:24s} {p:12s} median {v['median']!s:>10.10} min {v['min']!s:>10.10} "
-                  f"max {v['max']!s:>10.10} failed {v['failed']}/{v['runs']}")
+            fmt = lambda x: 'n/a' if x is None else f'{x:.3g}'   # noqa: E731
+            print(f"{c:24s} {p:12s} median {fmt(v['median'])} min {fmt(v['min'])} "
+                  f"max {fmt(v['max'])} failed {v['failed']}/{v['runs']}")
     print(f'wrote {args.out}')
     return 0
 

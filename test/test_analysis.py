@@ -19,7 +19,7 @@ def base_sheet():
 
 @pytest.fixture(scope='module')
 def base_equilibrium(base_sheet):
-    model = build_model(base_sheet, Materials(), BoundaryCondition())
+    model = build_model(base_sheet, Materials(), BoundaryCondition('clamp_x_edges'))
     return model, static_equilibrium(model)
 
 
@@ -103,7 +103,7 @@ def test_stiffness_symmetric_for_energy_model_not_for_paper():
     x = sheet.nodes + rng.normal(scale=3e-4, size=sheet.nodes.shape)
     asym = {}
     for hm in ('energy', 'paper'):
-        model = build_model(sheet, Materials(hinge_model=hm), BoundaryCondition(), actuated=act)
+        model = build_model(sheet, Materials(hinge_model=hm), BoundaryCondition('clamp_x_edges'), actuated=act)
         model.set_actuation(act, np.array([0.4, -0.3, 0.2, 0.5]))
         jac = force_jacobian(model, x)
         asym[hm] = np.max(np.abs(jac - jac.T)) / np.max(np.abs(jac))
@@ -135,7 +135,7 @@ def test_lowest_mode_frequency_matches_free_vibration():
     """Released from equilibrium + a small lowest-mode displacement (no damping), the
     modal coordinate follows cos(2 pi f1 t) with the f1 of modal_analysis."""
     sheet = build_sheet(MiuraDesign(5, 5))
-    model = build_model(sheet, Materials(zeta=0.0), BoundaryCondition())
+    model = build_model(sheet, Materials(zeta=0.0), BoundaryCondition('clamp_x_edges'))
     eq = static_equilibrium(model)
     modes = modal_analysis(model, eq.x, k=3)
     f1 = modes.frequencies_hz[0]
@@ -172,7 +172,8 @@ def test_equilibrium_converges_where_the_trust_region_stalls():
     from dataclasses import replace as _replace
     from origami_rc_ros.config import DesignConfig
     from origami_rc_ros.reservoir.tasks import default_settings, make_reservoir
-    res = make_reservoir(DesignConfig(), _replace(default_settings('quadratic'), seed=24), 2)
+    design = DesignConfig().with_overrides(boundary={'preset': 'clamp_x_edges'})
+    res = make_reservoir(design, _replace(default_settings('quadratic'), seed=24), 2)
     eq = static_equilibrium(res.model)
     assert eq.residual <= 1e-8 and eq.stable
     assert 0.005 < eq.max_displacement < 0.02          # the gravity sag, as the base design's

@@ -137,11 +137,13 @@ def test_bad_yaml_key_and_file(tmp_path, cli):
 
 
 def test_diverging_run_reports_step_time_cause(tmp_path):
-    """dt = 5 ms is beyond the stability limit of the stiff bar modes (omega dt > 2): a tiny
+    """dt = 5 ms in one step (auto sub-steps would resolve it) is beyond the stability limit
+    of the stiff bar modes (omega dt > 2): a tiny
     perturbation grows until a bar overstretches.  Non-zero exit with step, time and cause and
     no traceback, run as a real process."""
     proc = subprocess.run([sys.executable, '-m', 'origami_rc_ros.cli.main', 'simulate', '--size', '4',
                            '--duration', '5', '--dt', '0.005', '--perturb', '1e-5',
+                           '--substeps', '1',
                            '--out-dir', str(tmp_path)],
                           capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 2, proc.stdout + proc.stderr

@@ -326,7 +326,7 @@ def test_boundary_validation_and_presets():
     assert ids['clamp_x_edges'] == {nid(i, j) for j in range(m) for i in (0, n - 1)}
     assert ids['pin_corners'] == {nid(i, j) for i in (0, n - 1) for j in (0, m - 1)}
     assert len(ids['clamp_perimeter']) == 2 * n + 2 * m - 4
-    assert BoundaryCondition().preset == 'clamp_x_edges'
+    assert BoundaryCondition().preset == 'rollers'
 
 
 def test_build_model_validation():

@@ -99,12 +99,16 @@ def test_run_case_scores_and_classifies_failures():
     assert ok['failed'] is False and ok['failure'] is None
     assert ok['mse_combined'] > 0 and ok['cycle_nmse'] < 0.05
     assert 0 < ok['dt_omega_max'] < 2                   # the explicit step is stable here
-    # 1 g nodes: the highest mode is too fast for a 1 ms explicit step, and the run says so
+    # 1 g nodes: the highest mode is too fast for a 1 ms explicit step, and the run says so;
+    # the automatic sub-steps resolve it
     light = SweepCase('mass', 'light', 'quadratic', 0, {}, SMALL.with_overrides(
-        materials={'node_mass': 0.001}).to_dict())
+        materials={'node_mass': 0.001}, simulation={'substeps': 1}).to_dict())
     r = run_case(light, quick=True)
     assert r['failed'] and r['failure'] == 'diverged' and 'diverged at step' in r['error']
     assert r['dt_omega_max'] > 2
+    substepped = SweepCase('mass', 'light', 'quadratic', 0, {}, SMALL.with_overrides(
+        materials={'node_mass': 0.001}).to_dict())
+    assert run_case(substepped, quick=True)['failure'] != 'diverged'
     # a crease too close to flat for the feedback weights: an invalid reservoir design
     flat = SweepCase('geometry', 'flat', 'quadratic', 0, {}, SMALL.with_overrides(
         geometry={'theta_deg': 5.0}).to_dict())

@@ -15,15 +15,17 @@ materials:
   zeta: 0.2                  # damping ratio
   gravity: 9.81              # m/s^2 along -z
   hinge_model: energy        # 'energy' (conservative, default) or 'paper' (literal eq. 4)
+  damping: bar               # 'bar' (per bar, Origami Simulator) or 'node' (the paper's v_avg form)
   node_mass_range: null      # [low, high] kg: nodal masses drawn uniformly (Table 3: [0.001, 0.05])
   k_crease_range: null       # [low, high] N/(m rad): passive crease stiffnesses drawn uniformly
   variation_seed: 0          # seed of those draws
 boundary:
-  preset: clamp_x_edges      # free | clamp_x0 | clamp_x_edges | clamp_perimeter | pin_corners
-  extra_fixed: []            # additional fixed node ids (i + n*j)
+  preset: rollers            # free | rollers | table | support_321 | clamp_x0 | clamp_x_edges | clamp_perimeter | pin_corners
+  extra_fixed: []            # additional node ids held in x, y and z (i + n*j)
 imperfection: null           # e.g. {chi: 0.0064, length: 0.064, seed: 0, components: xyz}
 simulation:
-  dt: 0.001                  # s, fixed step (paper: 1 ms)
+  dt: 0.001                  # s, sample (control) period (paper: 1 ms)
+  substeps: auto             # DKD steps per sample: auto (fewest odd k with (dt/k) omega_max <= 1.5) or odd int
   integrator: verlet         # verlet (fixed step) | rk45 (adaptive reference)
   strain_limit: 0.5          # |bar strain| that counts as divergence
   wrap_margin: 0.02          # rad; a fold angle this close to 0/2pi counts as divergence

@@ -111,7 +111,7 @@ class BoundaryCondition:
     Presets (x = the direction of the n nodes, z up; docs/MODEL.md has the measurements):
 
     * ``free``: nothing held (six zero modes; with gravity the sheet falls).
-    * ``rollers``: planar roller supports.  The lower nodes of the rest shape (rows j even)
+    * ``rollers`` (default): planar roller supports.  The lower nodes of the rest shape (rows j even)
       are held in z only and slide freely in x and y (sliders on a plane), so the sheet folds
       as a mechanism under gravity.  The in-plane rigid motions are removed by statically
       determinate pins: x and y of the node (0, 0), y of the node (n-1, 0).
@@ -128,7 +128,7 @@ class BoundaryCondition:
     ``extra_fixed`` node ids are held in all three coordinates in addition.
     """
 
-    preset: str = 'clamp_x_edges'
+    preset: str = 'rollers'
     extra_fixed: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:

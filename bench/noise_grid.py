@@ -1,0 +1,159 @@
+"""Teacher noise x state noise for the pattern tasks, chosen on a held-out span (issue 11).
+
+For every (teacher noise, state noise) pair, pattern, layout seed and noise seed the readout
+is trained as the task does (teacher forcing for ``train`` s, fit over [washout, washout +
+fit]).  The choice is made on a **validation** closed loop that starts from the teacher-forced
+state at ``--validate-at`` s (inside the training run, after the fit window, so neither fitted
+nor scored) and runs 10 s against the target there.  The task's own scored window (the first
+10 s of closed loop after the training run) is computed too and reported, but never used to
+choose.  Rows stream into JSONL; the summary ranks the pairs by the median validation MSE
+(failures count as infinitely bad) per pattern.
+
+    python bench/noise_grid.py --out docs/noise_grid.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+
+PATTERNS = ('quadratic', 'van_der_pol', 'lissajous')
+
+
+def run_one(pattern: str, teacher: float, state_noise: float, seed: int, noise_seed: int,
+            validate_at: float, boundary: str) -> dict:
+    from dataclasses import replace
+
+    from threadpoolctl import threadpool_limits
+
+    from origami_rc_ros.config import DesignConfig
+    from origami_rc_ros.physics.errors import OrigamiError
+    from origami_rc_ros.reservoir.readout import combined_mse, fit_readout, mse
+    from origami_rc_ros.reservoir.targets import PATTERNS as TARGETS
+    from origami_rc_ros.reservoir.tasks import default_settings, make_reservoir
+
+    design = DesignConfig().with_overrides(boundary={'preset': boundary})
+    s = replace(default_settings(pattern), teacher_noise=teacher, state_noise=state_noise,
+                seed=seed, noise_seed=noise_seed)
+    row = {'pattern': pattern, 'teacher_noise': teacher, 'state_noise': state_noise,
+           'seed': seed, 'noise_seed': noise_seed, 'boundary': boundary}
+    t0 = time.perf_counter()
+    dt = s.dt
+    n, m = int(round(s.train / dt)), int(round(s.closed_loop / dt))
+    k_val = int(round(validate_at / dt))
+    w0, w1 = int(round(s.washout / dt)), int(round((s.washout + s.fit) / dt))
+    with threadpool_limits(1):
+        try:
+            if not w1 <= k_val <= n - m:
+                raise ValueError(f'--validate-at {validate_at} s: in [{w1 * dt}, {(n - m) * dt}] s')
+            res = make_reservoir(design, s, n_outputs=2)
+            t = (np.arange(n + m) + 0.5) * dt
+            target = TARGETS[pattern](t)
+            rng = np.random.default_rng(s.noise_seed)      # the task's own noise stream
+            state = res.settled_state()
+            z_feed = target[:n] / s.feedback_scale
+            if s.teacher_noise > 0:
+                z_feed = z_feed + s.teacher_noise * rng.standard_normal(z_feed.shape)
+            phi_a = res.teacher_forced(state, z_feed[:k_val], k_val)
+            at_val = state.copy()
+            phi_b = res.teacher_forced(state, z_feed[k_val:], n - k_val, z_before=z_feed[k_val - 1])
+            phi = np.vstack([phi_a, phi_b])
+            weights = fit_readout(phi[w0:w1], target[w0:w1] / s.feedback_scale,
+                                  noise=s.state_noise, ridge=s.ridge, rng=rng)
+            row['train_mse'] = combined_mse(mse(target[w0:w1] / s.feedback_scale,
+                                                res.outputs(weights, phi[w0:w1])))
+            for name, st, z0, tgt in (
+                    ('validation_mse', at_val, res.output(weights, phi[k_val - 1]),
+                     target[k_val:k_val + m]),
+                    ('scored_mse', state, res.output(weights, phi[-1]), target[n:])):
+                try:
+                    z, _ = res.closed_loop(st, weights, m, z_prev=z0)
+                    row[name] = combined_mse(mse(tgt, z * s.feedback_scale))
+                except OrigamiError as exc:
+                    row[name] = None
+                    row[name.replace('mse', 'error')] = str(exc)
+        except OrigamiError as exc:
+            row.update(validation_mse=None, scored_mse=None, error=str(exc))
+    row['wall_s'] = time.perf_counter() - t0
+    return row
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--teacher', default='0.0003,0.001,0.003,0.01')
+    ap.add_argument('--state', default='1e-6,1e-5,1e-4,1e-3')
+    ap.add_argument('--patterns', default=','.join(PATTERNS))
+    ap.add_argument('--layout-seeds', default='0,1,2')
+    ap.add_argument('--noise-seeds', default='1,2')
+    ap.add_argument('--validate-at', type=float, default=80.0)
+    ap.add_argument('--boundary', default='rollers')
+    ap.add_argument('--workers', type=int, default=2)
+    ap.add_argument('--rows', default='out/bench/noise_grid.jsonl')
+    ap.add_argument('--out', default='docs/noise_grid.json')
+    args = ap.parse_args(argv)
+    grid = [(p, float(tn), float(sn), int(ls), int(ns), args.validate_at, args.boundary)
+            for p, tn, sn, ls, ns in itertools.product(
+                args.patterns.split(','), args.teacher.split(','), args.state.split(','),
+                args.layout_seeds.split(','), args.noise_seeds.split(','))]
+    rows_path = Path(args.rows)
+    rows_path.parent.mkdir(parents=True, exist_ok=True)
+    done = [json.loads(x) for x in rows_path.read_text().splitlines() if x.strip()] \
+        if rows_path.exists() else []
+    key = lambda r: (r[0], r[1], r[2], r[3], r[4], r[6])   # noqa: E731
+    have = {(r['pattern'], r['teacher_noise'], r['state_noise'], r['seed'], r['noise_seed'],
+             r['boundary']) for r in done}
+    todo = [g for g in grid if key(g) not in have]
+    print(f'{len(grid)} runs, {len(grid) - len(todo)} done before', flush=True)
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=args.workers) as pool, rows_path.open('a') as fh:
+        for k, fut in enumerate(as_completed([pool.submit(run_one, *g) for g in todo]), 1):
+            row = fut.result()
+            fh.write(json.dumps(row) + '\n')
+            fh.flush()
+            done.append(row)
+            el = time.perf_counter() - t0
+            print(f"[{k}/{len(todo)} {el:.0f} s ETA {el / k * (len(todo) - k):.0f} s] {row['pattern']} "
+                  f"tn {row['teacher_noise']} sn {row['state_noise']} layout {row['seed']} "
+                  f"noise {row['noise_seed']}: val {row.get('validation_mse')} scored "
+                  f"{row.get('scored_mse')}", flush=True)
+    wanted = {key(g) for g in grid}
+    rows = [r for r in done if (r['pattern'], r['teacher_noise'], r['state_noise'], r['seed'],
+                                r['noise_seed'], r['boundary']) in wanted]
+    summary: dict = {}
+    for p in args.patterns.split(','):
+        table = []
+        for tn, sn in itertools.product(map(float, args.teacher.split(',')),
+                                        map(float, args.state.split(','))):
+            sel = [r for r in rows if r['pattern'] == p and r['teacher_noise'] == tn
+                   and r['state_noise'] == sn]
+            val = [r['validation_mse'] if r.get('validation_mse') is not None else np.inf for r in sel]
+            sc = [r['scored_mse'] if r.get('scored_mse') is not None else np.inf for r in sel]
+            table.append({'teacher_noise': tn, 'state_noise': sn, 'runs': len(sel),
+                          'validation_median': float(np.median(val)),
+                          'scored_median': float(np.median(sc)),
+                          'scored_min': float(np.min(sc)), 'scored_max': float(np.max(sc))})
+        table.sort(key=lambda e: e['validation_median'])
+        summary[p] = {'chosen': table[0], 'table': table}
+        c = table[0]
+        print(f"{p}: chosen teacher {c['teacher_noise']} state {c['state_noise']} (validation median "
+              f"{c['validation_median']:.3g}; scored median {c['scored_median']:.3g})")
+    payload = {'command': 'python bench/noise_grid.py ' + ' '.join(argv or sys.argv[1:]),
+               'boundary': args.boundary, 'validate_at_s': args.validate_at,
+               'layout_seeds': args.layout_seeds, 'noise_seeds': args.noise_seeds,
+               'summary': summary, 'rows': rows}
+    Path(args.out).write_text(json.dumps(payload, indent=1))
+    print(f'wrote {args.out}')
+    return 0
+
+
+if __name__ == '__main__':
+    os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+    sys.exit(main())
