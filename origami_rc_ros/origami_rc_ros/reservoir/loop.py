@@ -174,9 +174,12 @@ class Reservoir:
 
     # -- phases
     def teacher_forced(self, state: State, z_teacher: np.ndarray | None, n_steps: int,
-                       u: np.ndarray | None = None) -> np.ndarray:
+                       u: np.ndarray | None = None,
+                       z_before: np.ndarray | None = None) -> np.ndarray:
         """Open loop for n_steps: feedback creases get the teacher (delayed one step), input
-        creases get u.  Returns the sensor fold angles (n_steps, N_s)."""
+        creases get u.  ``z_before``: the teacher of the step before the first (default 0:
+        from rest), so a run split in two pieces equals the run in one.  Returns the sensor
+        fold angles (n_steps, N_s)."""
         # absolute rest angles: inputs phi0 + W_in tanh(u) (added like the closed loop does),
         # feedback by the closed loop's own function
         parts = [self.input_commands(u, n_steps)]
@@ -184,7 +187,9 @@ class Reservoir:
             if z_teacher is None or np.shape(z_teacher) != (n_steps, self.layout.n_outputs):
                 raise ParameterError('teacher', np.shape(z_teacher),
                                      f'({n_steps}, {self.layout.n_outputs})')
-            z_prev = np.vstack([np.zeros((1, self.layout.n_outputs)), z_teacher[:-1]])
+            first = np.zeros((1, self.layout.n_outputs)) if z_before is None else \
+                np.asarray(z_before, dtype=float).reshape(1, self.layout.n_outputs)
+            z_prev = np.vstack([first, z_teacher[:-1]])
             parts.append(self.feedback_commands(z_prev))
         commands = np.hstack(parts)
         traj = self.integrator.run(state, n_steps, self.layout.actuated_ids, commands,
