@@ -8,40 +8,40 @@ simulator:
     missing_command_policy: hold
     max_steps: 110000
     command_joints:
-    - crease_094
-    - crease_111
-    - crease_007
-    - crease_014
-    - crease_092
-    - crease_010
-    - crease_081
-    - crease_034
-    - crease_076
-    - crease_054
-    - crease_040
-    - crease_025
-    - crease_104
-    - crease_061
-    - crease_059
-    - crease_098
-    - crease_045
-    - crease_101
-    - crease_091
-    - crease_018
-    - crease_051
-    - crease_108
-    - crease_093
-    - crease_052
-    - crease_102
-    - crease_005
-    - crease_066
-    - crease_011
-    - crease_013
-    - crease_028
-    - crease_082
-    - crease_089
-    - crease_090
+    - crease_080
+    - crease_065
+    - crease_048
+    - crease_096
+    - crease_020
+    - crease_019
     - crease_006
+    - crease_022
+    - crease_095
+    - crease_045
+    - crease_110
+    - crease_024
+    - crease_043
+    - crease_100
+    - crease_063
+    - crease_034
+    - crease_005
+    - crease_060
+    - crease_109
+    - crease_008
+    - crease_073
+    - crease_013
+    - crease_052
+    - crease_017
+    - crease_055
+    - crease_092
+    - crease_016
+    - crease_044
+    - crease_088
+    - crease_070
+    - crease_056
+    - crease_081
+    - crease_083
+    - crease_014
     marker_period: 0.1
     fault_start_s: 0.0
     fault_duration_s: 0.0
@@ -49,7 +49,7 @@ readout:
   ros__parameters:
     design_file: ''
     n_outputs: 2
-    layout_seed: 2
+    layout_seed: 1
     feedback_fraction: 0.3
     input_fraction: 0.0
     sensors: all
@@ -57,44 +57,44 @@ readout:
     w_in: 0.5
     feedback_scale: 2.0
     state_noise: 1.0e-05
-    teacher_noise: 0.003
+    teacher_noise: 0.001
     noise_seed: 1
     train_steps: 100000
     command_joints:
-    - crease_094
-    - crease_111
-    - crease_007
-    - crease_014
-    - crease_092
-    - crease_010
-    - crease_081
-    - crease_034
-    - crease_076
-    - crease_054
-    - crease_040
-    - crease_025
-    - crease_104
-    - crease_061
-    - crease_059
-    - crease_098
-    - crease_045
-    - crease_101
-    - crease_091
-    - crease_018
-    - crease_051
-    - crease_108
-    - crease_093
-    - crease_052
-    - crease_102
-    - crease_005
-    - crease_066
-    - crease_011
-    - crease_013
-    - crease_028
-    - crease_082
-    - crease_089
-    - crease_090
+    - crease_080
+    - crease_065
+    - crease_048
+    - crease_096
+    - crease_020
+    - crease_019
     - crease_006
+    - crease_022
+    - crease_095
+    - crease_045
+    - crease_110
+    - crease_024
+    - crease_043
+    - crease_100
+    - crease_063
+    - crease_034
+    - crease_005
+    - crease_060
+    - crease_109
+    - crease_008
+    - crease_073
+    - crease_013
+    - crease_052
+    - crease_017
+    - crease_055
+    - crease_092
+    - crease_016
+    - crease_044
+    - crease_088
+    - crease_070
+    - crease_056
+    - crease_081
+    - crease_083
+    - crease_014
     weights_file: ''
     use_teacher: true
 task:

@@ -56,8 +56,8 @@ readout:
     w_fb: 0.5
     w_in: 0.5
     feedback_scale: 3.0
-    state_noise: 1.0e-05
-    teacher_noise: 0.003
+    state_noise: 1.0e-06
+    teacher_noise: 0.0003
     noise_seed: 1
     train_steps: 100000
     command_joints:
@@ -106,7 +106,7 @@ task:
     fit_s: 51.0
     closed_loop_s: 10.0
     ridge: 0.0
-    state_noise: 1.0e-05
+    state_noise: 1.0e-06
     pattern: van_der_pol
     fault_start_s: 0.0
     fault_duration_s: 0.0

@@ -129,8 +129,11 @@ def divergence_cause(model: Model, state: State, status: int, strain_limit: floa
         r = support_reactions(model, state.x, state.v)
         k = int(np.argmin(r))
         node = int(model.push_dofs[k]) // 3
-        return (f'node {node} lifts off its push-only support (the table): reaction '
-                f'{r[k]:+.4f} N, the sheet pulls it up; the table model does not hold there')
+        # the step saw a negative reaction at its midpoint; at its end (this state) the
+        # smallest one may have recovered, so it is reported as 'now'
+        return (f'a node lifts off its push-only support (the table): a reaction became '
+                f'negative during the step (now smallest at node {node}, {r[k]:+.4f} N): the '
+                'sheet pulls it up and the table model does not hold there')
     bi, bj = model.bar_nodes[:, 0], model.bar_nodes[:, 1]
     strain = np.linalg.norm(state.x[bi] - state.x[bj], axis=1) / model.bar_l0 - 1.0
     if status == kernels.STATUS_STRAIN:
