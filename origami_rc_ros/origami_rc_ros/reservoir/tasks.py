@@ -68,10 +68,13 @@ class TaskSettings:
 # Per-task defaults.  Spans are the paper's; the reservoir options are explained in
 # docs/RESERVOIR.md.  Crease-layout seeds: the paper took its base design as the best of 72
 # random feedback distributions; the Lissajous seed and scale are the best of those tried.
+# On the rollers support (issue 11) the layout seeds and the quadratic noise pair are chosen on a
+# validation closed loop from t = 80 s of the training run, never on the scored window
+# (bench/noise_grid.py; docs/noise_grid.json, docs/layout_validation.json).
 _DEFAULTS: dict[str, dict[str, Any]] = {
-    'quadratic': {},
-    'van_der_pol': {},
-    'lissajous': {'feedback_scale': 2.0, 'seed': 2},
+    'quadratic': {'teacher_noise': 3e-4, 'state_noise': 1e-6},
+    'van_der_pol': {'seed': 1, 'teacher_noise': 1e-3},
+    'lissajous': {'feedback_scale': 2.0, 'seed': 1, 'teacher_noise': 1e-3},
     'emulation': {'train': 100.0, 'washout': 50.0, 'fit': 45.0, 'feedback_fraction': 0.0,
                   'input_fraction': 0.15, 'teacher_noise': 0.0},
     'modulation': {'train': 500.0, 'washout': 15.0, 'fit': 400.0, 'input_fraction': 0.15},
