@@ -573,5 +573,30 @@ def test_emulation_volterra_matches_double_sum():
                 h = math.exp(-(t1 * dt - 0.1) ** 2 / (2 * 0.05 ** 2)
                              - (t2 * dt - 0.1) ** 2 / (2 * 0.05 ** 2))
                 total += h * u[k - t1] * u[k - t2]
-        assert z[k, 2] == pytest.approx(100.0 * total, rel=1e-10, abs=1e-15), k
-    assert z[600:, 2].max() > 1e-2
+        # the double integral: the double sum times dt^2 (docs/RESERVOIR.md)
+        assert z[k, 2] == pytest.approx(100.0 * dt * dt * total, rel=1e-10, abs=1e-21), k
+    assert z[600:, 2].max() > 1e-3
+
+
+def test_emulation_volterra_is_a_continuous_integral_of_order_1e_3():
+    """z3 = 100 int int h u u dt1 dt2: its size does not depend on the step (the bare double
+    sum of Table 2 grows as 1/dt^2: std 2.9e3 at 1 ms).  Measured std over 5-20 s: 2.9e-3."""
+    stds = []
+    for dt in (1e-3, 5e-4):
+        _, z = emulation_targets(int(round(20.0 / dt)), dt)
+        stds.append(z[int(round(5.0 / dt)):, 2].std())
+    assert 1e-3 < stds[0] < 1e-2                  # not 1e3
+    assert stds[1] == pytest.approx(stds[0], rel=0.02)
+
+
+@pytest.mark.parametrize('eps', ['const', 'fn'])
+def test_quadratic_family_rk4_matches_rk45_target(eps):
+    from origami_rc_ros.reservoir.targets import quadratic_family
+    eps_fn = (lambda tt: 1.0 + 0.5 * np.sin(0.7 * np.asarray(tt))) if eps == 'fn' else 1.0
+    t = 3.0 + np.arange(0, 30.0, 0.01)
+    ref = quadratic_limit_cycle(t, epsilon=(lambda tt: float(eps_fn(tt))) if eps == 'fn' else 1.0)
+    fam = quadratic_family(np.vstack([ref[0], [0.3, -0.2]]), t[0], 0.01, len(t) - 1, eps_fn)
+    assert fam.shape == (len(t), 2, 2)
+    assert np.abs(fam[:, 0] - ref).max() < 1e-6   # measured 3e-8
+    if eps == 'const':             # (a periodic epsilon(t) entrains the phases: not here)
+        assert np.abs(fam[-500:, 1] - ref[-500:]).max() > 0.1    # another phase

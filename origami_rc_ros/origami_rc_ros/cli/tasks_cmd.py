@@ -41,10 +41,15 @@ def run_named_task(task: str, args: argparse.Namespace, design):
     s = replace(_settings(args, task), dt=design.simulation.dt)   # --dt / the design file's dt
     if task in ('quadratic', 'van_der_pol', 'lissajous'):
         return T.pattern_generation(task, design, s)
+    seeds = getattr(args, 'seeds', None)
+    if seeds is not None and not (isinstance(seeds, int) and seeds >= 1):
+        raise ParameterError('--seeds', seeds, 'an integer >= 1')
     if task.startswith('emulation'):
-        return T.emulation(design, s)
+        return T.emulation(design, s, seeds=seeds or 1)
     if task == 'modulation':
-        return T.modulation(design, s)
+        span = args.duration if getattr(args, 'duration', None) is not None \
+            else T.modulation_span(getattr(args, 'quick', False))
+        return T.modulation(design, s, span=span)
     if task == 'stability':
         if not args.pattern:
             raise ParameterError('--pattern', None, "one of 'quadratic', 'van_der_pol', 'lissajous'")
@@ -79,12 +84,19 @@ def _task_options(p: argparse.ArgumentParser) -> None:
     g.add_argument('--w-in', type=float)
     g.add_argument('--feedback-fraction', type=float)
     g.add_argument('--input-fraction', type=float)
+    g.add_argument('--seeds', type=int, metavar='N',
+                   help='emulation: also run N crease layouts and N noise seeds and report mean, '
+                        'std, min and max of MSE and NMSE per target (Fig. 3(c) error bars)')
     g.add_argument('--out-dir', default=None)
 
 
 def cmd_task(args: argparse.Namespace, design) -> dict[str, Any]:
     from ..reservoir.plots import plot_task
     out = Path(args.out_dir or f'out/task/{args.name}')
+    if args.seeds is not None and not args.name.startswith('emulation'):
+        raise ParameterError('--seeds', args.seeds, 'only with the emulation tasks')
+    if args.duration is not None and args.name not in ('stability', 'modulation'):
+        raise ParameterError('--duration', args.duration, 'only with stability and modulation')
     result = run_named_task(args.name, args, design)
     out.mkdir(parents=True, exist_ok=True)
     png = plot_task(result, out / f'{args.name}.png')
@@ -99,10 +111,42 @@ def cmd_task(args: argparse.Namespace, design) -> dict[str, Any]:
     return summary
 
 
+def _fmt_period(p) -> str:
+    return 'none' if p is None else f'{p:.3f} s'
+
+
+def _modulation_note(m: dict) -> str:
+    """The modulation figures in one line (closed loop over the span, from rest, first 10 s)."""
+    w0, w1 = m['window_s']
+    return (f"{w1 - w0:g} s window {w0:g}-{w1:g} s with {m['level_changes']} epsilon changes "
+            f"({m['large_level_changes']} by > 0.1): continued MSE {m['mse_modulated_combined']:.2e} "
+            f"(phase-aligned {m['mse_modulated_aligned_combined']:.2e}), from rest "
+            f"(phase-aligned, started {m['from_rest_start_s']:g} s) {m['mse_from_rest_combined']:.2e}; "
+            f"first {m['first_s']:g} s {m['mse_combined']:.2e}")
+
+
+def _spread_lines(m: dict) -> list[str]:
+    sp = m.get('seed_spread')
+    if not sp:
+        return []
+    lines = []
+    for key, what in (('by_layout', f"layout seeds {sp['layout_seeds'][0]}-{sp['layout_seeds'][-1]} "
+                                    f"(noise seed {sp['noise_seed']})"),
+                      ('by_noise', f"noise seeds {sp['noise_seeds'][0]}-{sp['noise_seeds'][-1]} "
+                                   f"(layout seed {sp['layout_seed']})")):
+        for q in ('mse', 'nmse'):
+            lines.append(f"  {what}: {q.upper()} " + '; '.join(
+                f"{name} {v['mean']:.2e} +- {v['std']:.1e} [{v['min']:.2e}, {v['max']:.2e}]"
+                for name, v in sp[key][q].items()))
+    return lines
+
+
 def _print_result(result) -> None:
     m = result.metrics
     line = f'{result.name}: '
-    if 'mse_combined' in m:
+    if 'mse_modulated' in m:
+        line += _modulation_note(m)
+    elif 'mse_combined' in m:
         line += f"MSE {m['mse_combined']:.3e} (per output {', '.join(f'{x:.3e}' for x in m['mse'])})"
         if 'nmse' in m:
             line += f"; NMSE {', '.join(f'{x:.3e}' for x in m['nmse'])}"
@@ -111,12 +155,16 @@ def _print_result(result) -> None:
                  and r['t_start'] >= m['recovered_by_s']]
         line += f"stability {'PASS' if m['pass'] else 'FAIL'} (on the cycle from " \
                 f"{m['recovered_by_s']} s on, worst aligned NMSE from then " \
-                f"{max(after or [float('nan')]):.2e}, period {m['period_measured_s']} s " \
-                f"vs {m['period_target_s']:.3f} s)"
+                f"{max(after or [float('nan')]):.2e}, period of the curve " \
+                f"{_fmt_period(m['period_measured_s'])} vs {m['period_target_s']:.3f} s: " \
+                f"{'matches' if m['period_matches'] else 'does not match'}; components " \
+                f"{', '.join(_fmt_period(p) for p in m['period_components_s'])})"
     if 'recovery_time_s' in m:
         line += f"recovery after a {m['outage_s']:g} s outage: " + (
             f"{m['recovery_time_s']:.1f} s" if m['recovered'] else 'not recovered')
     print(line + f'  [{result.wall_s:.1f} s wall]')
+    for extra in _spread_lines(m):
+        print(extra)
 
 
 def cmd_reproduce(args: argparse.Namespace, design) -> dict[str, Any]:
@@ -168,7 +216,18 @@ def results_markdown(payload: dict) -> str:
     for r in payload['rows']:
         m = r['metrics']
         paper = r['paper']
-        if 'mse_combined' in m and not r['task'].startswith('emulation'):
+        if 'mse_modulated' in m:
+            val = m['mse_modulated_combined']
+            ratio = f'{val / paper:.2g}x' if paper else ''
+            w0, w1 = m['window_s']
+            lines.append(f"| {r['task']} ({w1 - w0:g} s, {m['level_changes']} epsilon changes) | "
+                         f"MSE {val:.2e}; from rest {m['mse_from_rest_combined']:.2e} | "
+                         f"{paper:.2e} | {ratio} | closed loop {w0:g}-{w1:g} s after the training, "
+                         f"{m['large_level_changes']} of the changes by > 0.1; from rest: started "
+                         f"{m['from_rest_start_s']:g} s, phase-aligned (continued loop phase-aligned "
+                         f"{m['mse_modulated_aligned_combined']:.2e}); first {m['first_s']:g} s "
+                         f"{m['mse_combined']:.2e} |")
+        elif 'mse_combined' in m and not r['task'].startswith('emulation'):
             val = m['mse_combined']
             ratio = f'{val / paper:.2g}x' if paper else ''
             lines.append(f"| {r['task']} | MSE {val:.2e} | {paper:.2e} | {ratio} | "
@@ -187,12 +246,27 @@ def results_markdown(payload: dict) -> str:
                          f"{'PASS' if m['pass'] else 'FAIL'} | passes | | "
                          + (f"on the cycle from {rec:g} s on, worst phase-aligned NMSE {worst:.2e}"
                             if rec is not None else f"never on the cycle (best window NMSE {worst:.2e})")
-                         + f" (threshold {m['threshold_nmse']}); period "
-                         + (f"{per:.3f}" if per else 'none') + f" s vs {m['period_target_s']:.3f} s |")
+                         + f" (threshold {m['threshold_nmse']}); period of the curve "
+                         + (f"{per:.3f} s" if per else 'none') + f" vs {m['period_target_s']:.3f} s"
+                         + (f" ({'matches' if m['period_matches'] else 'does not match'}; "
+                            f"components {', '.join(_fmt_period(p) for p in m['period_components_s'])})"
+                            if 'period_matches' in m else '') + ' |')
         elif 'recovery_time_s' in m:
             rec = f"{m['recovery_time_s']:.1f} s" if m['recovered'] else 'not recovered'
             lines.append(f"| {r['task']} (N_s = {m['n_sensors']}) | recovery {rec} | "
                          f"'immediately' | | {m['outage_s']:g} s outage |")
+    for r in payload['rows']:
+        sp = r['metrics'].get('seed_spread')
+        if not sp:
+            continue
+        lines += ['', f"{r['task']} over seeds (N_s = {r['metrics']['n_sensors']}): mean, std, "
+                  'min, max of the NMSE (MSE in results.json)', '',
+                  '| seeds | 2nd order | 10th order | Volterra |', '|---|---|---|---|']
+        for key, what in (('by_layout', f"layouts {sp['layout_seeds'][0]}-{sp['layout_seeds'][-1]}"),
+                          ('by_noise', f"noise {sp['noise_seeds'][0]}-{sp['noise_seeds'][-1]}")):
+            lines.append(f'| {what} | ' + ' | '.join(
+                f"{v['mean']:.2e} +- {v['std']:.1e} [{v['min']:.2e}, {v['max']:.2e}]"
+                for v in sp[key]['nmse'].values()) + ' |')
     spread = payload.get('noise_seed_spread', {})
     if spread:
         lines += ['', 'Closed-loop MSE over the noise seeds 1-5 (same layout, other state and '
@@ -211,7 +285,9 @@ def add_task_parsers(sub, design_options, json_option) -> None:
                    help='pattern of the stability task')
     p.add_argument('--sensor-set', choices=('all', 'feedback'), default='all',
                    help='failure_recovery: N_s = N or only the feedback creases')
-    p.add_argument('--duration', type=float, help='stability: closed loop from rest [s]')
+    p.add_argument('--duration', type=float,
+                   help='stability: closed loop from rest [s]; modulation: closed-loop span '
+                        'scored after the training [s] (default 125, --quick 100)')
     p.add_argument('--weights', metavar='NPZ',
                    help='stability: use this trained readout (from `task PATTERN`) instead of training')
     design_options(p)

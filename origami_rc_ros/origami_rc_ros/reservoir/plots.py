@@ -24,7 +24,7 @@ def plot_task(result: TaskResult, path: str | Path) -> Path:
     plt = _plt()
     a = result.arrays
     if result.name.startswith('pattern') or result.name == 'modulation':
-        rows = 3 if result.name == 'modulation' else 2
+        rows = (4 if 't_rest' in a else 3) if result.name == 'modulation' else 2
         fig = plt.figure(figsize=(13, 2.4 * rows + 0.5))
         grid = fig.add_gridspec(rows, 3)
         for j in range(2):
@@ -39,18 +39,32 @@ def plot_task(result: TaskResult, path: str | Path) -> Path:
             ax.set_ylabel(f'$x_{j + 1}$')
             if j == 0:
                 ax.legend(fontsize=7, loc='upper left', ncol=3)
-        if rows == 3:
+        if rows >= 3:
             ax = fig.add_subplot(grid[2, :2])
-            t_eps = np.concatenate([a['t_train'], a['t_closed']])
-            ax.plot(t_eps[-len(a['epsilon']):], a['epsilon'], 'C2')
+            t_eps = np.concatenate([a['t_train'], a['t_closed']])[-len(a['epsilon']):]
+            shown = t_eps > a['t_train'][-1] - 20          # the span of the rows above
+            ax.plot(t_eps[shown], a['epsilon'][shown], 'C2')
             ax.set_ylabel(r'$\epsilon(t)$')
+        if rows == 4:     # modulation from total rest against the phase-aligned target
+            ax = fig.add_subplot(grid[3, :2])
+            for j, colour in ((0, 'C3'), (1, 'C1')):
+                ax.plot(a['t_rest'], a['target_rest'][:, j], 'k--', lw=1)
+                ax.plot(a['t_rest'], a['output_rest'][:, j], colour, lw=0.8,
+                        label=f'$x_{j + 1}$ from rest')
+            ax.axvline(a['t_closed'][0], color='0.5', lw=0.5)
+            lim = 1.5 * np.max(np.abs(a['target_rest']))    # not the start-up transient
+            ax.set_ylim(-lim, lim)
+            ax.legend(fontsize=7, loc='upper left', ncol=2)
+            ax.set_ylabel('from rest')
         ax.set_xlabel('time [s]')
         ax = fig.add_subplot(grid[:, 2])
         ax.plot(a['target_closed'][:, 0], a['target_closed'][:, 1], 'k--', lw=1)
         ax.plot(a['output_closed'][:, 0], a['output_closed'][:, 1], 'C3', lw=0.8)
         ax.set_xlabel('$x_1$')
         ax.set_ylabel('$x_2$')
-        ax.set_title(f"closed loop, MSE {result.metrics['mse_combined']:.2e}", fontsize=9)
+        m = result.metrics
+        ax.set_title(f"closed loop, MSE {m.get('mse_modulated_combined', m['mse_combined']):.2e}",
+                     fontsize=9)
     elif result.name == 'emulation' or result.name.startswith('emulation'):
         names = ['input u(t)', '2nd order', '10th order', 'Volterra']
         fig, axes = plt.subplots(4, 1, figsize=(11, 8), sharex=True)

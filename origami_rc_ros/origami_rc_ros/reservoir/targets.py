@@ -8,13 +8,14 @@ takes the sample times ``t`` (the sensor sampling instants, (k + 1/2) dt) and re
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy.integrate import solve_ivp
 
 from ..signals import emulation_input
 
 __all__ = [
     'quadratic_limit_cycle', 'van_der_pol', 'lissajous', 'peristaltic', 'PERISTALTIC_PERIOD',
-    'emulation_targets',
+    'emulation_targets', 'quadratic_family',
     'LISSAJOUS_OMEGA', 'limit_cycle_period', 'PATTERNS',
 ]
 
@@ -45,12 +46,54 @@ def _integrate(rhs, x0, t, args, burn_in):
     return sol.y.T
 
 
-def quadratic_limit_cycle(t: np.ndarray, epsilon=1.0, burn_in: float = 50.0) -> np.ndarray:
+def quadratic_limit_cycle(t: np.ndarray, epsilon=1.0, burn_in: float = 50.0,
+                          x0=(0.5, 0.0)) -> np.ndarray:
     """x1' = x1 + x2 - eps(t) x1 (x1^2 + x2^2), x2' = -2 x1 + x2 - x2 (x1^2 + x2^2).
 
-    ``epsilon``: a number or a function of t (output modulation task)."""
+    ``epsilon``: a number or a function of t (output modulation task).  The integration
+    starts at t[0] - burn_in from ``x0`` (continue a trajectory: its last state and the time
+    since it)."""
     eps_fn = epsilon if callable(epsilon) else (lambda _t, e=float(epsilon): e)
-    return _integrate(_qlc_rhs, [0.5, 0.0], t, (eps_fn,), burn_in)
+    return _integrate(_qlc_rhs, [float(x0[0]), float(x0[1])], t, (eps_fn,), burn_in)
+
+
+@njit(cache=True)
+def _quadratic_rk4(x0, h, e0, e_half, out):
+    for k in range(x0.shape[0]):
+        a, b = x0[k, 0], x0[k, 1]
+        out[0, k, 0], out[0, k, 1] = a, b
+        for i in range(e0.shape[0] - 1):
+            r2 = a * a + b * b
+            k1a, k1b = a + b - e0[i] * a * r2, -2.0 * a + b - b * r2
+            p, q = a + 0.5 * h * k1a, b + 0.5 * h * k1b
+            r2 = p * p + q * q
+            k2a, k2b = p + q - e_half[i] * p * r2, -2.0 * p + q - q * r2
+            p, q = a + 0.5 * h * k2a, b + 0.5 * h * k2b
+            r2 = p * p + q * q
+            k3a, k3b = p + q - e_half[i] * p * r2, -2.0 * p + q - q * r2
+            p, q = a + h * k3a, b + h * k3b
+            r2 = p * p + q * q
+            k4a, k4b = p + q - e0[i + 1] * p * r2, -2.0 * p + q - q * r2
+            a = a + h / 6.0 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
+            b = b + h / 6.0 * (k1b + 2.0 * k2b + 2.0 * k3b + k4b)
+            out[i + 1, k, 0], out[i + 1, k, 1] = a, b
+
+
+def quadratic_family(x0: np.ndarray, t0: float, h: float, n_steps: int, epsilon) -> np.ndarray:
+    """Solutions of the quadratic limit-cycle ODE from many initial states at once: classic
+    RK4 with step ``h`` from ``x0`` (K, 2) at t0; ``epsilon`` a number or a vectorised
+    function of t.  Returns the states at t0 + i h, i = 0..n_steps, shape (n_steps + 1, K, 2).
+    (For phase alignment; at h = 0.01 s it agrees with the RK45 targets to ~1e-8.)"""
+    ts = t0 + h * np.arange(n_steps + 1)
+    if callable(epsilon):
+        e0 = np.asarray(epsilon(ts), dtype=float).reshape(-1)
+        e_half = np.asarray(epsilon(ts + h / 2), dtype=float).reshape(-1)
+    else:
+        e0 = e_half = np.full(n_steps + 1, float(epsilon))
+    x0 = np.ascontiguousarray(np.asarray(x0, dtype=float).reshape(-1, 2))
+    out = np.empty((n_steps + 1, len(x0), 2))
+    _quadratic_rk4(x0, float(h), np.ascontiguousarray(e0), np.ascontiguousarray(e_half), out)
+    return out
 
 
 def van_der_pol(t: np.ndarray, mu: float = 1.0, burn_in: float = 50.0) -> np.ndarray:
@@ -98,9 +141,14 @@ def emulation_targets(steps: int, dt: float = 1e-3) -> tuple[np.ndarray, np.ndar
     z1: 2nd-order system  z1(k+1) = 0.4 z1(k) + 0.4 z1(k) z1(k-1) + 0.6 u(k)^3 + 0.1
     z2: 10th-order (NARMA) z2(k+1) = 0.3 z2(k) + 0.05 z2(k) sum_{i=0}^{9} z2(k-i)
                                      + 1.5 u(k-9) u(k) + 0.1
-    z3: Volterra series   z3(k+1) = 100 sum_{t1,t2=0}^{T} h(t1,t2) u(k-t1) u(k-t2),
+    z3: Volterra series, the continuous double integral
+            z3(t) = 100 int_0^T int_0^T h(t1, t2) u(t - t1) u(t - t2) dt1 dt2
+        discretised as the double sum times dt^2:
+            z3(k+1) = 100 dt^2 sum_{t1,t2=0}^{T} h(t1,t2) u(k-t1) u(k-t2),
         h = exp(-(t1 dt - mu)^2/(2 s^2) - (t2 dt - mu)^2/(2 s^2)), mu = 0.1 s, s = 0.05 s,
-        window T dt = 0.2 s (Hauser et al. 2011); h is separable, so z3 = 100 (g * u)^2.
+        window T dt = 0.2 s (Hauser et al. 2011); h is separable, so z3 = 100 (dt g * u)^2.
+        (Table 2 prints the bare sum, whose size then grows as 1/dt^2: std 2.9e3 at 1 ms;
+        with dt^2 the std is 2.9e-3, independent of the step.)
     Returns (u (steps,), z (steps, 3)).
     """
     t = (np.arange(steps) + 0.5) * dt
@@ -115,7 +163,7 @@ def emulation_targets(steps: int, dt: float = 1e-3) -> tuple[np.ndarray, np.ndar
     window = int(round(0.2 / dt))
     tau = np.arange(window + 1) * dt
     g = np.exp(-(tau - 0.1) ** 2 / (2 * 0.05 ** 2))
-    conv = np.convolve(u, g)[:steps]          # sum_tau g(tau) u(k - tau)
+    conv = dt * np.convolve(u, g)[:steps]     # dt sum_tau g(tau) u(k - tau) ~ int g u
     z[:, 0] = z1[1:]
     z[:, 1] = z2[1:]
     z[:, 2] = 100.0 * conv ** 2

@@ -23,8 +23,11 @@ from .targets import PATTERNS, emulation_targets, limit_cycle_period, quadratic_
 
 __all__ = ['TaskSettings', 'TaskResult', 'make_reservoir',
            'pattern_generation', 'emulation', 'stability', 'failure_recovery', 'modulation',
-           'CycleTemplate', 'measured_period', 'stability_windows', 'recovery_time',
-           'FAILURE_SPANS', 'stability_duration', 'ModulationInput', 'default_settings']
+           'CycleTemplate', 'measured_period', 'component_periods', 'stability_windows',
+           'recovery_time', 'PERIOD_TOLERANCE',
+           'FAILURE_SPANS', 'stability_duration', 'ModulationInput', 'default_settings',
+           'modulation_span', 'modulated_cycle_fit', 'MODULATION_SPAN', 'MODULATION_REST_LEAD',
+           'EMULATION_OUTPUTS', 'time_lag_blocks']
 
 
 @dataclass(frozen=True)
@@ -180,11 +183,66 @@ class CycleTemplate:
         return float(err[k] / self.variance), k * self.dt
 
 
-def measured_period(x: np.ndarray, dt: float) -> float | None:
-    """Mean time between upward zero crossings of x (None if fewer than two)."""
-    up = np.flatnonzero((x[:-1] < 0) & (x[1:] >= 0))
-    return float(np.mean(np.diff(up)) * dt) if len(up) >= 2 else None
+def measured_period(x: np.ndarray, dt: float, min_corr: float = 0.8) -> float | None:
+    """Period of a whole (multi-component) signal ``x`` (n,) or (n, d) sampled every ``dt`` s:
+    the lag T at which the curve repeats itself, the first maximum above ``min_corr`` (after
+    the first drop below it) of the normalised square-difference function of the centred
+    signal summed over its components,
+    ``r(T) = 2 sum_t x(t).x(t + T) / sum_t (|x(t)|^2 + |x(t + T)|^2)`` over the overlap
+    (1 exactly where x(t + T) = x(t)), refined by a parabola through the samples at the peak.
 
+    Unlike the zero crossings of one component this is the lowest common period: for the
+    Lissajous curve x1 = cos(t / 2), x2 = sin(t), r(2 pi) = 0 and r(4 pi) = 1, while a
+    single-frequency oscillation repeats after one of its periods.  None if x is constant
+    or does not repeat within half its length."""
+    x = np.asarray(x, dtype=float)
+    x = x[:, None] if x.ndim == 1 else x
+    n = len(x)
+    xc = x - x.mean(axis=0)
+    sq = np.sum(xc * xc, axis=1)
+    power = float(sq.sum())
+    if n < 8 or power <= 1e-24 * float(np.sum(x * x)):
+        return None
+    half = n // 2 + 1
+    nfft = 1 << int(np.ceil(np.log2(2 * n)))
+    spec = np.fft.rfft(xc, nfft, axis=0)
+    acf = np.fft.irfft(np.sum(spec.real ** 2 + spec.imag ** 2, axis=1), nfft)[:half]
+    csum = np.concatenate([[0.0], np.cumsum(sq)])
+    lags = np.arange(half)
+    energy = (csum[n - lags] - csum[0]) + (csum[n] - csum[lags])   # x(t)^2 + x(t+T)^2
+    r = 2.0 * acf / np.maximum(energy, 1e-300)
+    low = np.flatnonzero(r < min_corr)
+    if len(low) == 0:
+        return None
+    above = np.flatnonzero(r[low[0]:] >= min_corr)
+    if len(above) == 0:
+        return None
+    first = low[0] + above[0]
+    drop = np.flatnonzero(r[first:] < min_corr)
+    last = first + (drop[0] if len(drop) else len(r) - first)
+    k = first + int(np.argmax(r[first:last]))
+    if k + 1 >= len(r):
+        return float(k * dt)
+    a, b, c = r[k - 1], r[k], r[k + 1]
+    denom = a - 2 * b + c
+    shift = 0.5 * (a - c) / denom if denom < 0 else 0.0
+    return float((k + shift) * dt)
+
+
+def component_periods(x: np.ndarray, dt: float) -> list[float | None]:
+    """Mean time between upward zero crossings of each (centred) component of x (n, d); None
+    where fewer than two.  The Lissajous curve's components have 12.57 s and 6.28 s."""
+    x = np.asarray(x, dtype=float)
+    x = x[:, None] if x.ndim == 1 else x
+    out: list[float | None] = []
+    for col in (x - x.mean(axis=0)).T:
+        up = np.flatnonzero((col[:-1] < 0) & (col[1:] >= 0))
+        out.append(float(np.mean(np.diff(up)) * dt) if len(up) >= 2 else None)
+    return out
+
+
+# the measured period of a closed loop "matches" the target's within this relative error
+PERIOD_TOLERANCE = 0.02
 
 
 # failure test: closed loop before the failure, the failure, closed loop after it [s]
@@ -270,31 +328,76 @@ def pattern_generation(pattern: str, design: DesignConfig | None = None,
         wall_s=time.perf_counter() - t0)
 
 
+EMULATION_OUTPUTS = ('2nd_order', '10th_order', 'volterra')
+
+
+def _emulation_fit(phi: np.ndarray, z: np.ndarray, s: TaskSettings, noise_seed: int):
+    """Readout fitted over the fit span with the given noise seed, scored over the rest:
+    (weights, outputs, MSE, NMSE = MSE / variance of the target over the scored span)."""
+    w0, w1 = _steps(s.washout, s.dt), _steps(s.washout + s.fit, s.dt)
+    weights = fit_readout(phi[w0:w1], z[w0:w1], noise=s.state_noise, ridge=s.ridge,
+                          rng=np.random.default_rng(noise_seed))
+    out = Reservoir.outputs(weights, phi)
+    per = mse(z[w1:], out[w1:])
+    return weights, out, per, per / z[w1:].var(axis=0)
+
+
+def _emulation_states(design: DesignConfig, s: TaskSettings, u: np.ndarray):
+    res = make_reservoir(design, s, n_outputs=3)
+    return res, res.teacher_forced(res.settled_state(), None, len(u), u=u)
+
+
+def _spread(values: list) -> dict[str, Any]:
+    """mean, std, min, max per target of rows of per-target values."""
+    a = np.asarray(values, dtype=float)
+    return {name: {'mean': float(a[:, j].mean()), 'std': float(a[:, j].std()),
+                   'min': float(a[:, j].min()), 'max': float(a[:, j].max()),
+                   'values': a[:, j].tolist()} for j, name in enumerate(EMULATION_OUTPUTS)}
+
+
 def emulation(design: DesignConfig | None = None, settings: TaskSettings | None = None,
-              sensors: Any = None) -> TaskResult:
+              sensors: Any = None, seeds: int = 1) -> TaskResult:
     """Table 2: one input u(t), three readouts trained in parallel (2nd order, 10th order,
-    Volterra).  100 s from rest, 50 s washout, 45 s fit, MSE over the last 5 s."""
+    Volterra).  100 s from rest, 50 s washout, 45 s fit, MSE over the last 5 s.
+
+    ``seeds`` > 1 (the error bars of the paper's Fig. 3(c)): also runs the crease layouts
+    ``seed .. seed + seeds - 1`` (input creases and weights; noise seed fixed) and the noise
+    seeds ``noise_seed .. noise_seed + seeds - 1`` (state noise of the fit; layout fixed, so
+    the sheet is simulated once), and reports per target the mean, std (population), min
+    and max of MSE and NMSE over each set in ``metrics['seed_spread']``."""
     design = design or DesignConfig()
     s = settings or default_settings('emulation')
     if sensors is not None:
         s = replace(s, sensors=sensors)
     s.validate()
+    if not (isinstance(seeds, int) and seeds >= 1):
+        raise ParameterError('seeds', seeds, 'an integer >= 1')
     t0 = time.perf_counter()
-    res = make_reservoir(design, s, n_outputs=3)
     n = _steps(s.train, s.dt)
     u, z = emulation_targets(n, s.dt)
-    state = res.settled_state()
-    phi = res.teacher_forced(state, None, n, u=u)
-    w0, w1 = _steps(s.washout, s.dt), _steps(s.washout + s.fit, s.dt)
-    weights = fit_readout(phi[w0:w1], z[w0:w1], noise=s.state_noise, ridge=s.ridge,
-                          rng=np.random.default_rng(s.noise_seed))
-    out = res.outputs(weights, phi)
-    per = mse(z[w1:], out[w1:])
-    var = z[w1:].var(axis=0)
+    res, phi = _emulation_states(design, s, u)
+    weights, out, per, nmse = _emulation_fit(phi, z, s, s.noise_seed)
+    w1 = _steps(s.washout + s.fit, s.dt)
     t = (np.arange(n) + 0.5) * s.dt
-    metrics = {'mse': per.tolist(), 'nmse': (per / var).tolist(), 'mse_combined': combined_mse(per),
-               'outputs': ['2nd_order', '10th_order', 'volterra'], 'M': n - w1,
-               'n_sensors': len(res.sensor_ids), 'n_inputs': len(res.input_ids)}
+    metrics = {'mse': per.tolist(), 'nmse': nmse.tolist(), 'mse_combined': combined_mse(per),
+               'outputs': list(EMULATION_OUTPUTS), 'M': n - w1,
+               'n_sensors': len(res.sensor_ids), 'n_inputs': len(res.input_ids),
+               'target_std': z[w1:].std(axis=0).tolist(), 'target_mean': z[w1:].mean(axis=0).tolist()}
+    if seeds > 1:
+        by_noise = [(per, nmse)] + [_emulation_fit(phi, z, s, s.noise_seed + k)[2:]
+                                    for k in range(1, seeds)]
+        by_layout = [(per, nmse)]
+        for k in range(1, seeds):
+            sk = replace(s, seed=s.seed + k)
+            by_layout.append(_emulation_fit(_emulation_states(design, sk, u)[1], z, sk,
+                                            s.noise_seed)[2:])
+        metrics['seed_spread'] = {
+            'layout_seeds': [s.seed + k for k in range(seeds)], 'noise_seed': s.noise_seed,
+            'noise_seeds': [s.noise_seed + k for k in range(seeds)], 'layout_seed': s.seed,
+            'by_layout': {'mse': _spread([r[0] for r in by_layout]),
+                          'nmse': _spread([r[1] for r in by_layout])},
+            'by_noise': {'mse': _spread([r[0] for r in by_noise]),
+                         'nmse': _spread([r[1] for r in by_noise])}}
     return TaskResult(name='emulation', metrics=metrics, settings=_jsonable(asdict(s)),
                       arrays={'t': t[w1 - 5000:], 'u': u[w1 - 5000:], 'target': z[w1 - 5000:],
                               'output': out[w1 - 5000:]},
@@ -330,10 +433,16 @@ def stability(pattern: str, design: DesignConfig | None = None,
     z, _ = res.closed_loop(state, readout.weights, m, z_prev=np.zeros(2))
     z = z * s.feedback_scale
     rows, recovered, passed = stability_windows(z, pattern, s.dt, every, threshold)
-    tail = z[m // 2:, 1]
+    tail = z[m // 2:]                       # both components: the period of the whole curve
+    period_target = limit_cycle_period(pattern)
+    period = measured_period(tail, s.dt)
+    rel = None if period is None else abs(period - period_target) / period_target
     metrics = {'pattern': pattern, 'duration_s': duration, 'every_s': every,
                'threshold_nmse': threshold, 'pass': passed, 'recovered_by_s': recovered,
-               'period_target_s': limit_cycle_period(pattern), 'period_measured_s': measured_period(tail, s.dt),
+               'period_target_s': period_target, 'period_measured_s': period,
+               'period_rel_error': rel,
+               'period_matches': bool(rel is not None and rel <= PERIOD_TOLERANCE),
+               'period_components_s': component_periods(tail, s.dt),
                'windows': rows, 'training_mse': training_mse}
     keep = slice(0, m, 10)
     t = (np.arange(m) + 0.5) * s.dt
@@ -379,7 +488,11 @@ def failure_recovery(design: DesignConfig | None = None, settings: TaskSettings 
 
 class ModulationInput:
     """epsilon(t): random levels in [0.5, 2] held for ``hold`` s, joined by smooth 5 s ramps
-    (constant before t = 0, for the targets' burn-in)."""
+    (constant before t = 0, for the targets' burn-in).  Level k holds on [k hold, (k + 1) hold
+    - 5 s] and ramps to level k + 1 over the last 5 s of its block.  The levels do not depend
+    on ``t_max`` beyond their number (a longer run sees the same epsilon(t))."""
+
+    ramp = 5.0
 
     def __init__(self, t_max: float, seed: int = 7, hold: float = 25.0) -> None:
         self.hold = float(hold)
@@ -388,38 +501,187 @@ class ModulationInput:
     def __call__(self, t):
         t = np.clip(np.asarray(t, dtype=float), 0.0, None)
         k = np.floor(t / self.hold).astype(int)
-        frac = np.clip((t - k * self.hold - (self.hold - 5.0)) / 5.0, 0.0, 1.0)
+        frac = np.clip((t - k * self.hold - (self.hold - self.ramp)) / self.ramp, 0.0, 1.0)
         smooth = frac * frac * (3 - 2 * frac)
         return self.levels[k] + (self.levels[k + 1] - self.levels[k]) * smooth
 
+    def changes(self, start: float, end: float) -> list[dict[str, float]]:
+        """The level changes whose whole ramp lies in [start, end] [s]: ramp start and end,
+        level before and after."""
+        out = []
+        for k in range(max(int(start // self.hold) - 1, 0), int(end // self.hold) + 1):
+            a, b = (k + 1) * self.hold - self.ramp, (k + 1) * self.hold
+            if a >= start - 1e-9 and b <= end + 1e-9 and k + 1 < len(self.levels):
+                out.append({'t_start_s': a, 't_end_s': b, 'from': float(self.levels[k]),
+                            'to': float(self.levels[k + 1])})
+        return out
 
-def modulation(design: DesignConfig | None = None, settings: TaskSettings | None = None) -> TaskResult:
+
+# The modulation closed loop is scored over this span [s] after the training (several epsilon
+# changes: 125 s after 500 s of training holds five, three of them by more than 0.1; the quick
+# run's 100 s after 150 s holds four, three by more than 0.1), and a second closed loop is
+# started from total rest MODULATION_REST_LEAD s before the same window.
+MODULATION_SPAN = {'full': 125.0, 'quick': 100.0}
+MODULATION_REST_LEAD = 20.0
+# a level change of epsilon counts as "large" from this size on
+LARGE_EPSILON_CHANGE = 0.1
+
+
+def modulation_span(quick: bool = False) -> float:
+    """Closed-loop span scored by the modulation task [s]."""
+    return MODULATION_SPAN['quick' if quick else 'full']
+
+
+def modulated_cycle_fit(z: np.ndarray, epsilon, t0: float, dt: float, start: int = 0,
+                        settle: float = 20.0, stride: int = 10, n_phases: int = 64,
+                        levels: int = 3, radius: float = 1.0) -> tuple[np.ndarray, float]:
+    """The solution of the modulated quadratic limit-cycle ODE (epsilon(t) a vectorised
+    function) that the output ``z`` (m, 2), sampled at t0 + i dt, is closest to.  On the
+    attractor the solutions differ only in phase: they are started ``settle`` s before t0 on a
+    circle of ``radius`` around the unstable origin at angle theta (every phase occurs), and
+    theta is chosen to minimise the mean squared error over the samples [start, m) (a grid
+    of ``n_phases`` angles, refined ``levels`` times around the best; RK4 with the step
+    ``stride`` dt, cubic Hermite in between).  Returns (that solution at the m sample times,
+    theta)."""
+    from scipy.interpolate import CubicHermiteSpline
+    from .targets import quadratic_family
+    z = np.asarray(z, dtype=float)
+    m = len(z)
+    h = stride * dt
+    lead = int(np.ceil(settle / h - 1e-9))           # coarse steps before t0
+    n_nodes = lead + (m - 1) // stride + 2            # the last node at or after the last sample
+    tf = t0 - lead * h
+    first = -(-start // stride)                       # first node at a sample index >= start
+    zc = z[first * stride::stride]
+    rows = slice(lead + first, lead + first + len(zc))
+
+    def family(thetas):
+        x0 = radius * np.column_stack([np.cos(thetas), np.sin(thetas)])
+        return quadratic_family(x0, tf, h, n_nodes - 1, epsilon)
+
+    lo, hi, best = 0.0, 2 * np.pi, 0.0
+    for level in range(levels + 1):
+        thetas = np.linspace(lo, hi, n_phases, endpoint=level > 0)
+        err = np.mean(np.sum((family(thetas)[rows] - zc[:, None, :]) ** 2, axis=2), axis=0)
+        k = int(np.argmin(err))
+        step = thetas[1] - thetas[0]
+        best = float(thetas[k])
+        lo, hi = best - step, best + step
+    coarse = family(np.array([best]))[lead:, 0, :]
+    tc = t0 + h * np.arange(len(coarse))
+    eps_c = (np.asarray(epsilon(tc), dtype=float).reshape(-1) if callable(epsilon)
+             else np.full(len(tc), float(epsilon)))
+    a, b = coarse[:, 0], coarse[:, 1]
+    r2 = a * a + b * b
+    deriv = np.column_stack([a + b - eps_c * a * r2, -2.0 * a + b - b * r2])
+    return CubicHermiteSpline(tc, coarse, deriv, axis=0)(t0 + dt * np.arange(m)), best % (2 * np.pi)
+
+
+def time_lag_blocks(z: np.ndarray, target: np.ndarray, dt: float, t0: float = 0.0,
+                    block: float = 12.5, max_lag: float = 1.5) -> list[dict[str, float]]:
+    """Per block of ``block`` s of a closed-loop output ``z`` against its ``target`` (both
+    (m, 2), sampled every dt from t0): the time by which the output lags the target (the
+    shift in [-max_lag, max_lag] s with the least MSE, on a 10 dt grid then to dt), the MSE
+    and the MSE after that shift.  The lag growing from block to block is a phase drift (a
+    period slightly off); the MSE after the shift is the error of the shape and size."""
+    z, target = np.asarray(z, dtype=float), np.asarray(target, dtype=float)
+    nb, ml = _steps(block, dt), _steps(max_lag, dt)
+    rows = []
+    for a in range(0, len(z) - nb + 1, nb):
+        seg = z[a:a + nb]
+
+        def err(lag):                      # output at t compared with the target at t - lag
+            lo, hi = max(a - lag, 0), min(a - lag + nb, len(target))
+            return float(np.mean(np.sum((seg[lo - (a - lag):hi - (a - lag)] - target[lo:hi]) ** 2,
+                                        axis=1)))
+
+        coarse = min(range(-ml, ml + 1, 10), key=err)
+        lag = min(range(coarse - 10, coarse + 11), key=err)
+        rows.append({'t_start_s': round(t0 + a * dt, 9), 'lag_s': round(lag * dt, 9), 'mse': err(0),
+                     'mse_at_lag': err(lag)})
+    return rows
+
+
+def modulation(design: DesignConfig | None = None, settings: TaskSettings | None = None,
+               span: float | None = None, rest_lead: float = MODULATION_REST_LEAD) -> TaskResult:
     """Quadratic limit cycle whose shape follows epsilon(t), fed to 15 % input creases (as
-    W_in tanh(epsilon - 1)); 500 s of training, MSE over 10 s of closed loop."""
+    W_in tanh(epsilon - 1)); 500 s of training.  Two closed loops, each scored over the
+    ``span`` s after the training (default ``modulation_span()``; several epsilon changes):
+
+    * the trained loop continued from the end of the training (the paper's Fig. 5(b)); its
+      MSE over the whole span, and over the first ``settings.closed_loop`` s (the earlier
+      10 s figure, in ``mse``/``mse_combined``/``M`` as the ROS task node scores it);
+    * from total rest (settled sheet, z = 0) started ``rest_lead`` s before the window (the
+      paper's Fig. 5(c)).  Its phase is its own, so it is scored against the solution of the
+      modulated target ODE with the best-fitting phase (``modulated_cycle_fit``); the same
+      phase-aligned MSE of the continued loop is reported beside it."""
     design = design or DesignConfig()
     s = settings or default_settings('modulation')
     s.validate()
+    span = modulation_span() if span is None else span
+    if not (isinstance(span, (int, float)) and np.isfinite(span) and span > 0):
+        raise ParameterError('span', span, '> 0')
+    if not (isinstance(rest_lead, (int, float)) and np.isfinite(rest_lead) and rest_lead >= 0):
+        raise ParameterError('rest_lead', rest_lead, '>= 0')
     t0 = time.perf_counter()
     res = make_reservoir(design, s, n_outputs=2)
     n, m = _steps(s.train, s.dt), _steps(s.closed_loop, s.dt)
-    t = (np.arange(n + m) + 0.5) * s.dt
+    ms = _steps(span, s.dt)
+    mc = max(m, ms)                                  # closed-loop steps after the training
+    lead = _steps(min(rest_lead, s.train), s.dt)
+    t = (np.arange(n + mc) + 0.5) * s.dt
     eps_fn = ModulationInput(float(t[-1]))
     eps = eps_fn(t)
-    target = quadratic_limit_cycle(t, epsilon=lambda tt: float(eps_fn(tt)))
+    # the target up to the end of the first closed_loop s exactly as before (and as the ROS
+    # task node computes it: bit-identical), then continued from its last state
+    target = quadratic_limit_cycle(t[:n + m], epsilon=lambda tt: float(eps_fn(tt)))
+    if mc > m:
+        more = quadratic_limit_cycle(t[n + m:], epsilon=lambda tt: float(eps_fn(tt)),
+                                     burn_in=float(t[n + m] - t[n + m - 1]), x0=target[-1])
+        target = np.vstack([target, more])
     u = eps - 1.0
     weights, state, phi = _train(res, target, s, u=u)
-    z_cl, _ = res.closed_loop(state, weights, m, z_prev=res.output(weights, phi[-1]), u=u[n:])
+    z_cl, _ = res.closed_loop(state, weights, mc, z_prev=res.output(weights, phi[-1]), u=u[n:])
     z_cl = z_cl * s.feedback_scale
-    per = mse(target[n:], z_cl)
+    first = mse(target[n:n + m], z_cl[:m])
+    per = mse(target[n:n + ms], z_cl[:ms])
+    # from total rest, lead s before the window, the same epsilon(t)
+    z_rest, _ = res.closed_loop(res.settled_state(), weights, lead + ms, z_prev=np.zeros(2),
+                                u=u[n - lead:n + ms])
+    z_rest = z_rest * s.feedback_scale
+    t_rest = t[n - lead:n + ms]
+    fit_rest, theta_rest = modulated_cycle_fit(z_rest, eps_fn, float(t_rest[0]), s.dt, start=lead)
+    per_rest = mse(fit_rest[lead:], z_rest[lead:])
+    fit_cl, _ = modulated_cycle_fit(z_cl[:ms], eps_fn, float(t[n]), s.dt)
+    per_aligned = mse(fit_cl, z_cl[:ms])
+    window = [n * s.dt, (n + ms) * s.dt]
+    lags = time_lag_blocks(z_cl[:ms], target[n:n + ms], s.dt, t0=window[0])
+    changes = eps_fn.changes(*window)
     fit_end = _steps(s.washout + s.fit, s.dt)
     test_out = (weights[0] + phi[fit_end:] @ weights[1:]) * s.feedback_scale
-    metrics = {'mse': per.tolist(), 'mse_combined': combined_mse(per), 'M': m,
+    metrics = {'mse': first.tolist(), 'mse_combined': combined_mse(first), 'M': m,
+               'first_s': m * s.dt,
+               'mse_modulated': per.tolist(), 'mse_modulated_combined': combined_mse(per),
+               'M_modulated': ms, 'window_s': window,
+               'mse_modulated_aligned': per_aligned.tolist(),
+               'mse_modulated_aligned_combined': combined_mse(per_aligned),
+               'lag_blocks': lags,
+               'lag_end_s': lags[-1]['lag_s'] if lags else None,
+               'mse_time_aligned_max': max((r['mse_at_lag'] for r in lags), default=None),
+               'mse_from_rest': per_rest.tolist(), 'mse_from_rest_combined': combined_mse(per_rest),
+               'from_rest_start_s': (n - lead) * s.dt, 'from_rest_theta': theta_rest,
+               'level_changes': len(changes),
+               'large_level_changes': sum(abs(c['to'] - c['from']) > LARGE_EPSILON_CHANGE
+                                          for c in changes),
+               'epsilon_changes': changes,
                'teacher_forced_test_mse': mse(target[fit_end:n], test_out).tolist(),
-               'epsilon_range': [float(eps.min()), float(eps.max())]}
+               'epsilon_range': [float(eps.min()), float(eps.max())],
+               'epsilon_range_window': [float(eps[n:n + ms].min()), float(eps[n:n + ms].max())]}
     return TaskResult(name='modulation', metrics=metrics, settings=_jsonable(asdict(s)),
                       arrays={'t_train': t[fit_end:n], 'target_train': target[fit_end:n],
-                              'output_train': test_out, 't_closed': t[n:],
-                              'target_closed': target[n:], 'output_closed': z_cl,
-                              'epsilon': eps[fit_end:]},
+                              'output_train': test_out, 't_closed': t[n:n + mc],
+                              'target_closed': target[n:n + mc], 'output_closed': z_cl,
+                              'epsilon': eps[fit_end:n + mc], 't_rest': t_rest,
+                              'output_rest': z_rest, 'target_rest': fit_rest},
                       readout=_readout(res, weights, design, 'modulation', s),
                       wall_s=time.perf_counter() - t0)
