@@ -302,8 +302,16 @@ def build_model(sheet: Sheet, materials: Materials | None = None,
     if boundary.preset == 'table' and materials.gravity <= 0:
         raise ParameterError('boundary.preset', 'table', "gravity > 0 (the table only pushes; "
                              "without weight use 'rollers')")
-    model_free = np.where(boundary.fixed_dofs(n_x, n_y), 0.0, 1.0)
-    push_dofs = np.flatnonzero(boundary.unilateral_dofs(n_x, n_y).ravel()).astype(np.int64)
+    held = np.zeros((n_nodes, 3), dtype=bool)
+    push = np.zeros((n_nodes, 3), dtype=bool)
+    if boundary.preset != 'free' or boundary.extra_fixed:
+        if n_x * n_y != n_nodes:      # a composite sheet (the crawler): not one n x m grid
+            raise ParameterError('boundary.preset', boundary.preset,
+                                 "'free' without extra_fixed for a sheet that is not one n x m grid")
+        held = boundary.fixed_dofs(n_x, n_y)
+        push = boundary.unilateral_dofs(n_x, n_y)
+    model_free = np.where(held, 0.0, 1.0)
+    push_dofs = np.flatnonzero(push.ravel()).astype(np.int64)
     # bar neighbours of every node (CSR), for the node-averaged damping
     nbrs: list[list[int]] = [[] for _ in range(n_nodes)]
     for i, j in sheet.bars:
