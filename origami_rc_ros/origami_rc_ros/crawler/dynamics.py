@@ -108,7 +108,7 @@ def crawl_step(x, v, acc, dt, mass, gravity, bar_nodes, bar_l0, bar_ea, bar_mass
             f[a, c] = mass[a] * gravity[c]
     stats = kernels.add_element_forces(x, vm, True, bar_nodes, bar_l0, bar_ea, bar_mass, zeta,
                                        hinge_nodes, hinge_k, rest_angles, energy_consistent,
-                                       f, phi, rate, False)
+                                       f, phi, rate, False, rate)   # rate, ks_sum: empty
     _ground_forces(x, vm, f, stick, k_g, c_g, mu, k_t, c_t)
     tot = stats[0] + stats[1]
     cx = 0.0

@@ -17,6 +17,7 @@ within ``wrap_margin`` of 0 or 2 pi (facets passing through each other).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -75,15 +76,15 @@ def forces(model: Model, x: np.ndarray, v: np.ndarray | None = None) -> np.ndarr
     f = np.empty_like(x)
     phi = np.empty(len(model.hinge_k))
     vd = x if v is None else np.ascontiguousarray(v, dtype=float)
-    node_damping = model.damping_mode == 1
+    node_damping = v is not None and model.damping_mode == 1
+    ks_sum = np.empty(model.n_nodes if node_damping else 0)
     kernels.element_forces(x, vd, v is not None and not node_damping, model.mass, model.gravity,
                            model.bar_nodes, model.bar_l0, model.bar_ea, model.bar_mass,
                            model.materials.zeta, model.hinge_nodes, model.hinge_k,
-                           model.rest_angles, model.energy_consistent, f, phi, phi, False)
-    if v is not None and node_damping:
-        kernels.add_node_damping(x, vd, f, model.bar_nodes, model.bar_ea, model.mass,
-                                 model.materials.zeta, model.nbr_ptr, model.nbr_idx,
-                                 np.empty(model.n_nodes))
+                           model.rest_angles, model.energy_consistent, f, phi, phi, False, ks_sum)
+    if node_damping:
+        kernels.add_node_damping(vd, f, model.mass, model.materials.zeta, model.nbr_ptr,
+                                 model.nbr_idx, ks_sum)
     return f
 
 
@@ -166,7 +167,7 @@ class FixedStepIntegrator:
             raise ParameterError('backend', backend, "'numba' or 'numpy'")
         if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) \
                 or substeps < 1 or substeps % 2 == 0:
-            raise ParameterError('simulation.substeps', substeps, 'an odd integer >= 1 or auto')
+            raise ParameterError('simulation.substeps', substeps, 'an odd integer >= 1')
         if not np.isfinite(strain_limit) or strain_limit <= 0:
             raise ParameterError('strain_limit', strain_limit, '> 0')
         if not np.isfinite(wrap_margin) or not 0 <= wrap_margin < np.pi:
@@ -196,13 +197,12 @@ class FixedStepIntegrator:
         if self.backend == 'numpy':
             status = kernels.STATUS_OK
             for k in range(self.substeps):
-                self._step_numpy(state, sample=k == self.substeps // 2)
+                reaction = self._step_numpy(state, sample=k == self.substeps // 2)
                 strain, wrap, ok = self._stats_numpy(state.x)
                 status = (kernels.STATUS_NONFINITE if not ok else
                           kernels.STATUS_STRAIN if strain > self.strain_limit else
                           kernels.STATUS_WRAP if wrap < self.wrap_margin else
-                          kernels.STATUS_LIFTOFF if len(m.push_dofs) and np.min(
-                              support_reactions(m, state.x, state.v)) < 0 else kernels.STATUS_OK)
+                          kernels.STATUS_LIFTOFF if reaction < 0.0 else kernels.STATUS_OK)
                 if status != kernels.STATUS_OK:
                     break
         else:
@@ -216,7 +216,9 @@ class FixedStepIntegrator:
             raise SimulationDiverged(state.step, state.t, divergence_cause(
                 m, state, status, self.strain_limit, self.wrap_margin))
 
-    def _step_numpy(self, state: State, sample: bool = True) -> None:
+    def _step_numpy(self, state: State, sample: bool = True) -> float:
+        """One DKD step on the numpy forces; returns the smallest push-only reaction at the
+        midpoint (where the compiled step checks it; +inf without such supports)."""
         m = self.model
         dt = self.dt / self.substeps
         h = 0.5 * dt
@@ -232,6 +234,7 @@ class FixedStepIntegrator:
         state.acc[:] = f * self.args[0]
         state.v += dt * state.acc
         state.x += h * state.v
+        return float(np.min(-f.ravel()[m.push_dofs])) if len(m.push_dofs) else math.inf
 
     def _stats_numpy(self, x: np.ndarray):
         m = self.model

@@ -22,7 +22,7 @@ from numba import njit
 __all__ = [
     'conservative_forces_numpy', 'damping_forces_numpy', 'potential_energy_numpy',
     'hinge_gradients_numpy', 'element_forces', 'dkd_step', 'run_steps',
-    'hinge_angles_rates', 'fold_angle', 'add_node_damping', 'sample_step',
+    'hinge_angles_rates', 'fold_angle', 'add_node_damping', 'sample_step', 'ARG_REST_ANGLES',
     'STATUS_OK', 'STATUS_NONFINITE', 'STATUS_STRAIN', 'STATUS_WRAP', 'STATUS_LIFTOFF',
 ]
 
@@ -31,6 +31,8 @@ STATUS_NONFINITE = 1
 STATUS_STRAIN = 2
 STATUS_WRAP = 3
 STATUS_LIFTOFF = 4
+# position of rest_angles in Model.kernel_args(): the loops write the actuation there
+ARG_REST_ANGLES = 13
 
 TWO_PI = 2.0 * math.pi
 # Fast-math without 'nnan'/'ninf' and without 'reassoc' (with 'nsz' it folds isfinite(x) to
@@ -164,24 +166,31 @@ def fold_angle(s, c):
 
 @njit(cache=True, fastmath=_FASTMATH, error_model='numpy')
 def element_forces(x, vd, damp, mass, gravity, bar_nodes, bar_l0, bar_ea, bar_mass, zeta,
-                   hinge_nodes, hinge_k, rest_angles, energy_consistent, f, phi, rate, with_rates):
+                   hinge_nodes, hinge_k, rest_angles, energy_consistent, f, phi, rate, with_rates,
+                   ks_sum):
     """Fills f (n,3) with bar, hinge and gravity forces at x, plus (if ``damp``) the per-bar
     damping forces at velocities vd, and phi with all fold angles.  If ``with_rates``, rate
     (length k <= n_hinges) gets grad(phi) . vd of the first k hinges, i.e. of the creases.
+    A non-empty ``ks_sum`` (n,) gets the sum of the current bar stiffnesses EA/l at every node
+    (for :func:`add_node_damping`).
     Returns (max |bar strain|, min distance of a fold angle to 0 or 2 pi)."""
     for a in range(x.shape[0]):
         for c in range(3):
             f[a, c] = mass[a] * gravity[c]
     return add_element_forces(x, vd, damp, bar_nodes, bar_l0, bar_ea, bar_mass, zeta,
                               hinge_nodes, hinge_k, rest_angles, energy_consistent, f, phi, rate,
-                              with_rates)
+                              with_rates, ks_sum)
 
 
 @njit(cache=True, fastmath=_FASTMATH, error_model='numpy')
 def add_element_forces(x, vd, damp, bar_nodes, bar_l0, bar_ea, bar_mass, zeta, hinge_nodes,
-                       hinge_k, rest_angles, energy_consistent, f, phi, rate, with_rates):
+                       hinge_k, rest_angles, energy_consistent, f, phi, rate, with_rates, ks_sum):
     """element_forces without the gravity initialisation: adds to f."""
     max_strain = 0.0
+    node_ks = ks_sum.shape[0] > 0
+    if node_ks:
+        for a in range(ks_sum.shape[0]):
+            ks_sum[a] = 0.0
     for b in range(bar_nodes.shape[0]):
         i = bar_nodes[b, 0]
         j = bar_nodes[b, 1]
@@ -195,6 +204,9 @@ def add_element_forces(x, vd, damp, bar_nodes, bar_l0, bar_ea, bar_mass, zeta, h
         strain = abs(stretch) / bar_l0[b]
         if strain > max_strain:
             max_strain = strain
+        if node_ks:
+            ks_sum[i] += ks
+            ks_sum[j] += ks
         s = -ks * stretch * inv_len
         f[i, 0] += s * d0
         f[i, 1] += s * d1
@@ -334,22 +346,11 @@ def hinge_angles_rates(x, v, hinge_nodes, ids, phi_out, rate_out, with_rates):
 
 
 @njit(cache=True, fastmath=_FASTMATH, error_model='numpy')
-def add_node_damping(x, vd, f, bar_nodes, bar_ea, mass, zeta, nbr_ptr, nbr_idx, ks_sum):
+def add_node_damping(vd, f, mass, zeta, nbr_ptr, nbr_idx, ks_sum):
     """The paper's damping: node p gets -c_p (v_p - v_avg,p), v_avg,p the mean velocity of its
-    bar neighbours, c_p = 2 zeta sqrt(K_s,p m_p) with K_s,p the mean current EA/l of its bars.
-    ks_sum (n,): scratch."""
-    n = x.shape[0]
-    for a in range(n):
-        ks_sum[a] = 0.0
-    for b in range(bar_nodes.shape[0]):
-        i = bar_nodes[b, 0]
-        j = bar_nodes[b, 1]
-        d0 = x[i, 0] - x[j, 0]
-        d1 = x[i, 1] - x[j, 1]
-        d2 = x[i, 2] - x[j, 2]
-        ks = bar_ea[b] / math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        ks_sum[i] += ks
-        ks_sum[j] += ks
+    bar neighbours, c_p = 2 zeta sqrt(K_s,p m_p) with K_s,p the mean current EA/l of its bars
+    (``ks_sum``: their sum, as add_element_forces leaves it)."""
+    n = vd.shape[0]
     for a in range(n):
         lo = nbr_ptr[a]
         hi = nbr_ptr[a + 1]
@@ -389,11 +390,12 @@ def dkd_step(x, v, acc, dt, args, f, vm, scratch, phi, rate, with_rates):
             x[a, c] += h * v[a, c]
             vm[a, c] = v[a, c] + h * acc[a, c]
             f[a, c] = mass[a] * gravity[c]
-    stats = add_element_forces(x, vm, damping_mode == 0, bar_nodes, bar_l0, bar_ea, bar_mass,
+    node_damping = damping_mode == 1
+    stats = add_element_forces(x, vm, not node_damping, bar_nodes, bar_l0, bar_ea, bar_mass,
                                zeta, hinge_nodes, hinge_k, rest_angles, energy_consistent, f,
-                               phi, rate, with_rates)
-    if damping_mode == 1:
-        add_node_damping(x, vm, f, bar_nodes, bar_ea, mass, zeta, nbr_ptr, nbr_idx, scratch)
+                               phi, rate, with_rates, scratch if node_damping else scratch[:0])
+    if node_damping:
+        add_node_damping(vm, f, mass, zeta, nbr_ptr, nbr_idx, scratch)
     # a push-only support (the table) holds its coordinate with the reaction -f, which must
     # not pull: a negative reaction means the node would lift off
     reaction = math.inf
@@ -457,7 +459,7 @@ def run_steps(x, v, acc, n_steps, dt, substeps, args, act_ids, act_base, act_off
     angle act_base + act_offsets[s] during sample s.  Records the sensor angles (and rates)
     at the midpoint of sample s into rec_phi[s] (rec_rate[s]) and, every rec_x_every samples,
     the positions at the end of the sample into rec_x.  Returns (status, samples done)."""
-    rest_angles = args[13]
+    rest_angles = args[ARG_REST_ANGLES]
     n = x.shape[0]
     f = np.empty((n, 3))
     vm = np.empty((n, 3))

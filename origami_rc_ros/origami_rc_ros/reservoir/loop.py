@@ -70,7 +70,7 @@ def _weighted_tanh(w, columns, z, out):
 def _closed_loop(x, v, acc, n_steps, dt, substeps, args, in_ids, in_base, in_offsets, fb_ids,
                  fb_base, fb_w, fb_group, weights, sensor_ids, z_prev, fail, rec_phi, rec_z,
                  strain_limit, wrap_margin):
-    rest_angles = args[13]
+    rest_angles = args[kernels.ARG_REST_ANGLES]
     n = x.shape[0]
     f = np.empty((n, 3))
     vm = np.empty((n, 3))
