@@ -175,7 +175,7 @@ def cmd_modes(args: argparse.Namespace) -> dict[str, Any]:
     at = 'rest shape'
     x = model.sheet.nodes
     eq = None
-    if args.at == 'equilibrium' and not args.free and cfg.materials.gravity > 0:
+    if args.at == 'equilibrium' and cfg.materials.gravity > 0 and model.supported:
         eq = static_equilibrium(model)
         x, at = eq.x, 'static equilibrium under gravity'
     modes = modal_analysis(model, x, free_free=args.free, k=args.k)

@@ -176,8 +176,11 @@ def settled_state(model: Model) -> State:
 
 def omega_max(model: Model, x: np.ndarray | None = None) -> float:
     """Highest natural angular frequency [rad/s] of the held model around ``x`` (rest shape)."""
-    modes = modal_analysis(model, x)
-    return float(2 * np.pi * np.max(np.abs(modes.frequencies_hz)))
+    x = model.sheet.nodes if x is None else x
+    dofs = model.free_dofs
+    scale = 1.0 / np.sqrt(np.repeat(model.mass, 3)[dofs])
+    w2 = scipy.linalg.eigvalsh(stiffness_matrix(model, x, dofs) * scale[:, None] * scale[None, :])
+    return float(np.sqrt(np.max(np.abs(w2))))      # only the eigenvalues, not the shapes
 
 
 def choose_substeps(model: Model, dt: float, x: np.ndarray | None = None,

@@ -168,12 +168,9 @@ class BoundaryCondition:
         """(n m, 3) bool: held coordinates whose support can only push in +direction (the
         table's z); the rest of the held coordinates are bilateral."""
         out = np.zeros((n * m, 3), dtype=bool)
-        if self.preset == 'table':
-            _, jj = np.meshgrid(np.arange(n), np.arange(m), indexing='xy')
-            out[jj.ravel() % 2 == 0, 2] = True
-            out &= self.fixed_dofs(n, m)
-            for k in self.extra_fixed:
-                out[int(k), :] = False
+        if self.preset == 'table':          # the plane's z; the pins and extra_fixed hold both ways
+            out[:, 2] = self.fixed_dofs(n, m)[:, 2]
+            out[[int(k) for k in self.extra_fixed], :] = False
         return out
 
     def fixed_nodes(self, n: int, m: int) -> np.ndarray:

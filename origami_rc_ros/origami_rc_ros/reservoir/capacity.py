@@ -46,6 +46,7 @@ import numpy as np
 
 from ..config import DesignConfig
 from ..physics.errors import ParameterError
+from .tasks import _jsonable, default_settings, make_reservoir
 
 __all__ = ['CapacitySettings', 'CapacityResult', 'StateBasis', 'legendre', 'monomials',
            'layer', 'target', 'describe', 'null_capacities', 'information_processing_capacity',
@@ -375,7 +376,6 @@ def drive_sheet(design: DesignConfig, settings: CapacitySettings) -> tuple[np.nd
     """Drives the sheet from its settled state with i.i.d. uniform input samples held for
     ``hold`` s on the input creases.  Returns (states (washout + samples, N_s): the sensor fold
     angles in the last step of each hold, with the state noise added; u; info)."""
-    from .tasks import default_settings, make_reservoir
     s = settings
     dt = float(design.simulation.dt)
     s.validate(dt)
@@ -427,14 +427,3 @@ def measure_capacity(design: DesignConfig | None = None,
     result.settings = _jsonable(asdict(s))
     result.info['design'] = design.to_dict()
     return result
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
-

@@ -40,7 +40,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ..config import DesignConfig
-from ..physics.analysis import modal_analysis
+from ..physics.analysis import omega_max
 from ..physics.errors import EquilibriumError, OrigamiError, ParameterError, SimulationDiverged
 from ..physics.geometry import Imperfection, build_sheet
 from ..physics.model import build_model
@@ -197,8 +197,7 @@ def _run_case(case: SweepCase, quick: bool) -> dict[str, Any]:
     try:
         model = build_model(build_sheet(design.geometry, design.imperfection), design.materials,
                             design.boundary)
-        out['dt_omega_max'] = float(2 * math.pi * modal_analysis(model).frequencies_hz[-1]
-                                    * design.simulation.dt)
+        out['dt_omega_max'] = omega_max(model) * design.simulation.dt
     except OrigamiError:
         out['dt_omega_max'] = None
     try:
