@@ -60,7 +60,7 @@ from origami_rc_ros.physics import kernels  # noqa: E402
 from origami_rc_ros.physics.geometry import MiuraDesign, build_sheet  # noqa: E402
 from origami_rc_ros.physics.integrate import (FixedStepIntegrator, forces, rest_state,  # noqa: E402
                                               simulate_adaptive)
-from origami_rc_ros.physics.model import build_model  # noqa: E402
+from origami_rc_ros.physics.model import BoundaryCondition, build_model  # noqa: E402
 
 DT = 1e-3
 SIZES = (7, 9)
@@ -82,7 +82,8 @@ def signal(t):
 
 
 class Case:
-    """One sheet size: model (default clamp_x_edges, Table 1 materials), actuated creases."""
+    """One sheet size: model (clamp_x_edges, the support the documented figures were measured
+    on; Table 1 materials), actuated creases."""
 
     def __init__(self, n: int):
         self.n = n
@@ -91,10 +92,11 @@ class Case:
         rng = np.random.default_rng(0)
         self.act = np.sort(rng.choice(n_cr, int(round(ACTUATED_FRACTION * n_cr)), replace=False))
         # The actuated creases get the actuated-crease stiffness k_c^a (Table 1).
-        self.model = build_model(sheet, actuated=self.act)
+        self.model = build_model(sheet, boundary=BoundaryCondition('clamp_x_edges'),
+                                 actuated=self.act)
         self.sensors = np.arange(n_cr)
         m = self.model
-        self.sizes = {'nodes': int(m.n_nodes), 'free_nodes': int(m.free.sum()),
+        self.sizes = {'nodes': int(m.n_nodes), 'free_nodes': int(np.any(m.free == 1.0, axis=1).sum()),
                       'bars': int(len(m.bar_l0)), 'hinges': int(len(m.hinge_k)),
                       'creases': int(n_cr), 'actuated': int(len(self.act))}
         self._offsets = {}
@@ -124,7 +126,7 @@ def _njit_force_loop(n_calls, x, vd, damp, mass, gravity, bar_nodes, bar_l0, bar
     for _ in range(n_calls):
         s, w = kernels.element_forces(x, vd, damp, mass, gravity, bar_nodes, bar_l0, bar_ea,
                                       bar_mass, zeta, hinge_nodes, hinge_k, rest_angles,
-                                      energy_consistent, f, phi, rate, with_rates)
+                                      energy_consistent, f, phi, rate, with_rates, rate[:0])
         acc += s + w + f[0, 0]
     return acc
 

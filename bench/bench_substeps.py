@@ -26,11 +26,12 @@ WORKER = r'''
 import json, sys, time
 import numpy as np
 from origami_rc_ros.physics import FixedStepIntegrator, build_model, build_sheet, static_equilibrium
+from origami_rc_ros.physics.integrate import rest_state
 from origami_rc_ros.physics.model import BoundaryCondition, Materials
 from origami_rc_ros.signals import emulation_input
 opts = json.loads(sys.argv[1])
 sheet = build_sheet()
-act = list(range(0, 112, 7))[:17]
+act = sorted(np.random.default_rng(0).choice(112, 17, replace=False).tolist())
 kw = {} if opts['damping'] == 'bar' else {'damping': opts['damping']}
 model = build_model(sheet, Materials(**kw), BoundaryCondition('clamp_x_edges'), actuated=act)
 x_eq = static_equilibrium(model).x
@@ -38,8 +39,6 @@ n = int(opts['seconds'] * 1000)
 offsets = 0.5 * np.tanh(emulation_input((np.arange(n) + 0.5) * 1e-3))[:, None] * np.ones(len(act))
 sub = {} if opts['substeps'] is None else {'substeps': opts['substeps']}
 integ = FixedStepIntegrator(model, 1e-3, **sub)
-state = type('S', (), {})
-from origami_rc_ros.physics.integrate import rest_state
 s = rest_state(model); s.x = x_eq.copy()
 integ.run(s, 200, act, offsets[:200])             # compile / warm up
 rates = []

@@ -16,11 +16,11 @@ import json
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from resumable import run_jobs     # bench/resumable.py (this script's folder)
 
 # name: (boundary preset, gravity, damping)
 CONFIGS = {
@@ -110,30 +110,15 @@ def main(argv=None) -> int:
             ap.error(f'--configs: {c!r} not one of {", ".join(CONFIGS)}')
     jobs = [(c, p, int(s), int(n), overrides) for c in configs for p in args.patterns.split(',')
             for s in args.layout_seeds.split(',') for n in args.noise_seeds.split(',')]
-    rows_path = Path(args.rows)
-    rows_path.parent.mkdir(parents=True, exist_ok=True)
-    done = []
-    if rows_path.exists():
-        done = [json.loads(line) for line in rows_path.read_text().splitlines() if line.strip()]
-    key = lambda c, p, s, n, o: (c, p, s, n, json.dumps(o, sort_keys=True))   # noqa: E731
-    have = {key(r['config'], r['pattern'], r['seed'], r['noise_seed'], r['overrides']) for r in done}
-    todo = [j for j in jobs if key(*j) not in have]
-    print(f'{len(jobs)} runs, {len(jobs) - len(todo)} already in {rows_path}', flush=True)
-    t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=args.workers) as pool, rows_path.open('a') as fh:
-        futures = [pool.submit(run_one, *j) for j in todo]
-        for k, fut in enumerate(as_completed(futures), 1):
-            row = fut.result()
-            fh.write(json.dumps(row) + '\n')
-            fh.flush()
-            done.append(row)
-            el = time.perf_counter() - t0
-            print(f"[{k}/{len(todo)} {el:.0f} s, ETA {el / k * (len(todo) - k):.0f} s] "
-                  f"{row['config']} {row['pattern']} layout {row['seed']} noise {row['noise_seed']}: "
-                  f"{row['mse'] if row['mse'] is not None else row['error'][:80]}", flush=True)
-    wanted = {key(*j) for j in jobs}
-    rows = [r for r in done if key(r['config'], r['pattern'], r['seed'], r['noise_seed'],
-                                   r['overrides']) in wanted]
+    def key(c, p, s, n, o):
+        return c, p, s, n, json.dumps(o, sort_keys=True)
+
+    rows = run_jobs(run_one, jobs, lambda j: key(*j),
+                    lambda r: key(r['config'], r['pattern'], r['seed'], r['noise_seed'],
+                                  r['overrides']), args.rows, args.workers,
+                    lambda r: f"{r['config']} {r['pattern']} layout {r['seed']} noise "
+                              f"{r['noise_seed']}: "
+                              f"{r['mse'] if r['mse'] is not None else r['error'][:80]}")
     summary = summarise(rows)
     payload = {'command': 'python bench/boundary_presets.py ' + ' '.join(argv or sys.argv[1:]),
                'configs': {c: dict(zip(('preset', 'gravity', 'damping'), CONFIGS[c])) for c in configs},

@@ -49,7 +49,7 @@ def energy_drift(hinge_model: str, dt: float, t_end: float = 2.0) -> float:
                                BoundaryCondition('clamp_x_edges'))
     rng = np.random.default_rng(3)
     state = rest_state(model)
-    state.x += 1e-4 * rng.standard_normal(state.x.shape) * model.free[:, None]
+    state.x += 1e-4 * rng.standard_normal(state.x.shape) * model.free
     e0 = potential_energy_numpy(energy_model, state.x)
     FixedStepIntegrator(model, dt).run(state, int(round(t_end / dt)), sensors=[])
     e1 = kinetic_energy(model, state.v) + potential_energy_numpy(energy_model, state.x)

@@ -21,7 +21,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'origami_rc_ros'))
 
-from origami_rc_ros.physics import (FixedStepIntegrator, MiuraDesign, build_model,  # noqa: E402
+from origami_rc_ros.physics import (BoundaryCondition, FixedStepIntegrator, MiuraDesign, build_model,  # noqa: E402
                                     build_sheet, rest_state, simulate_adaptive, static_equilibrium)
 from origami_rc_ros.signals import emulation_input  # noqa: E402
 
@@ -38,7 +38,7 @@ def main() -> None:
     n_creases = sheet.n_creases
     act = np.sort(np.random.default_rng(0).choice(n_creases, int(round(0.15 * n_creases)),
                                                   replace=False))
-    model = build_model(sheet, actuated=act)
+    model = build_model(sheet, boundary=BoundaryCondition('clamp_x_edges'), actuated=act)
     x_eq = static_equilibrium(model).x
     results = {'size': args.size, 'duration_s': args.duration, 'input_creases': act.tolist()}
     ref_dt = 1e-3

@@ -20,10 +20,10 @@ import json
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
+from resumable import run_jobs     # bench/resumable.py (this script's folder)
 
 PATTERNS = ('quadratic', 'van_der_pol', 'lissajous')
 
@@ -103,30 +103,15 @@ def main(argv=None) -> int:
             for p, tn, sn, ls, ns in itertools.product(
                 args.patterns.split(','), args.teacher.split(','), args.state.split(','),
                 args.layout_seeds.split(','), args.noise_seeds.split(','))]
-    rows_path = Path(args.rows)
-    rows_path.parent.mkdir(parents=True, exist_ok=True)
-    done = [json.loads(x) for x in rows_path.read_text().splitlines() if x.strip()] \
-        if rows_path.exists() else []
-    key = lambda r: (r[0], r[1], r[2], r[3], r[4], r[6])   # noqa: E731
-    have = {(r['pattern'], r['teacher_noise'], r['state_noise'], r['seed'], r['noise_seed'],
-             r['boundary']) for r in done}
-    todo = [g for g in grid if key(g) not in have]
-    print(f'{len(grid)} runs, {len(grid) - len(todo)} done before', flush=True)
-    t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=args.workers) as pool, rows_path.open('a') as fh:
-        for k, fut in enumerate(as_completed([pool.submit(run_one, *g) for g in todo]), 1):
-            row = fut.result()
-            fh.write(json.dumps(row) + '\n')
-            fh.flush()
-            done.append(row)
-            el = time.perf_counter() - t0
-            print(f"[{k}/{len(todo)} {el:.0f} s ETA {el / k * (len(todo) - k):.0f} s] {row['pattern']} "
-                  f"tn {row['teacher_noise']} sn {row['state_noise']} layout {row['seed']} "
-                  f"noise {row['noise_seed']}: val {row.get('validation_mse')} scored "
-                  f"{row.get('scored_mse')}", flush=True)
-    wanted = {key(g) for g in grid}
-    rows = [r for r in done if (r['pattern'], r['teacher_noise'], r['state_noise'], r['seed'],
-                                r['noise_seed'], r['boundary']) in wanted]
+    def key(p, tn, sn, ls, ns, boundary):
+        return p, tn, sn, ls, ns, boundary
+
+    rows = run_jobs(run_one, grid, lambda g: key(*g[:5], g[6]),
+                    lambda r: key(r['pattern'], r['teacher_noise'], r['state_noise'], r['seed'],
+                                  r['noise_seed'], r['boundary']), args.rows, args.workers,
+                    lambda r: f"{r['pattern']} tn {r['teacher_noise']} sn {r['state_noise']} "
+                              f"layout {r['seed']} noise {r['noise_seed']}: val "
+                              f"{r.get('validation_mse')} scored {r.get('scored_mse')}")
     summary: dict = {}
     for p in args.patterns.split(','):
         table = []
