@@ -15,7 +15,7 @@ from ..signals import emulation_input
 
 __all__ = [
     'quadratic_limit_cycle', 'van_der_pol', 'lissajous', 'peristaltic', 'PERISTALTIC_PERIOD',
-    'emulation_targets', 'quadratic_family',
+    'emulation_targets', 'quadratic_family', 'quadratic_field',
     'LISSAJOUS_OMEGA', 'limit_cycle_period', 'PATTERNS',
 ]
 
@@ -58,22 +58,23 @@ def quadratic_limit_cycle(t: np.ndarray, epsilon=1.0, burn_in: float = 50.0,
 
 
 @njit(cache=True)
+def quadratic_field(a, b, e):
+    """The quadratic limit cycle's vector field (x1', x2') at (a, b) with epsilon e (numbers or
+    arrays alike)."""
+    r2 = a * a + b * b
+    return a + b - e * a * r2, -2.0 * a + b - b * r2
+
+
+@njit(cache=True)
 def _quadratic_rk4(x0, h, e0, e_half, out):
     for k in range(x0.shape[0]):
         a, b = x0[k, 0], x0[k, 1]
         out[0, k, 0], out[0, k, 1] = a, b
         for i in range(e0.shape[0] - 1):
-            r2 = a * a + b * b
-            k1a, k1b = a + b - e0[i] * a * r2, -2.0 * a + b - b * r2
-            p, q = a + 0.5 * h * k1a, b + 0.5 * h * k1b
-            r2 = p * p + q * q
-            k2a, k2b = p + q - e_half[i] * p * r2, -2.0 * p + q - q * r2
-            p, q = a + 0.5 * h * k2a, b + 0.5 * h * k2b
-            r2 = p * p + q * q
-            k3a, k3b = p + q - e_half[i] * p * r2, -2.0 * p + q - q * r2
-            p, q = a + h * k3a, b + h * k3b
-            r2 = p * p + q * q
-            k4a, k4b = p + q - e0[i + 1] * p * r2, -2.0 * p + q - q * r2
+            k1a, k1b = quadratic_field(a, b, e0[i])
+            k2a, k2b = quadratic_field(a + 0.5 * h * k1a, b + 0.5 * h * k1b, e_half[i])
+            k3a, k3b = quadratic_field(a + 0.5 * h * k2a, b + 0.5 * h * k2b, e_half[i])
+            k4a, k4b = quadratic_field(a + h * k3a, b + h * k3b, e0[i + 1])
             a = a + h / 6.0 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a)
             b = b + h / 6.0 * (k1b + 2.0 * k2b + 2.0 * k3b + k4b)
             out[i + 1, k, 0], out[i + 1, k, 1] = a, b

@@ -544,7 +544,7 @@ def modulated_cycle_fit(z: np.ndarray, epsilon, t0: float, dt: float, start: int
     ``stride`` dt, cubic Hermite in between).  Returns (that solution at the m sample times,
     theta)."""
     from scipy.interpolate import CubicHermiteSpline
-    from .targets import quadratic_family
+    from .targets import quadratic_family, quadratic_field
     z = np.asarray(z, dtype=float)
     m = len(z)
     h = stride * dt
@@ -571,9 +571,7 @@ def modulated_cycle_fit(z: np.ndarray, epsilon, t0: float, dt: float, start: int
     tc = t0 + h * np.arange(len(coarse))
     eps_c = (np.asarray(epsilon(tc), dtype=float).reshape(-1) if callable(epsilon)
              else np.full(len(tc), float(epsilon)))
-    a, b = coarse[:, 0], coarse[:, 1]
-    r2 = a * a + b * b
-    deriv = np.column_stack([a + b - eps_c * a * r2, -2.0 * a + b - b * r2])
+    deriv = np.column_stack(quadratic_field(coarse[:, 0].copy(), coarse[:, 1].copy(), eps_c))
     return CubicHermiteSpline(tc, coarse, deriv, axis=0)(t0 + dt * np.arange(m)), best % (2 * np.pi)
 
 
