@@ -132,10 +132,13 @@ def test_node_damping_is_the_paper_form_and_lighter_on_soft_modes(base_sheet):
     ks = np.mean(model.bar_ea[bars] / model.bar_l0[bars])
     c = 2 * 0.2 * np.sqrt(ks * model.mass[40])
     np.testing.assert_allclose(f[40], [0, 0, -c], rtol=1e-12)            # -c (v_p - v_avg)
-    np.testing.assert_allclose(f[nbrs], np.tile([0, 0, 0], (len(nbrs), 1)) + f[nbrs])
-    for a in nbrs:                                          # neighbours: -c_a (0 - v_p / deg)
+    for a in nbrs:                                          # neighbours: -c_a (0 - v_p / deg_a)
         deg = model.nbr_ptr[a + 1] - model.nbr_ptr[a]
-        assert f[a, 2] > 0 and f[a, 2] < c / deg * 2
+        bars_a = np.flatnonzero((model.bar_nodes == a).any(axis=1))
+        c_a = 2 * 0.2 * np.sqrt(np.mean(model.bar_ea[bars_a] / model.bar_l0[bars_a]) * model.mass[a])
+        np.testing.assert_allclose(f[a], [0, 0, c_a / deg], rtol=1e-12)
+    others = np.setdiff1d(np.arange(model.n_nodes), np.append(nbrs, 40))
+    assert np.all(f[others] == 0.0)                         # no one else feels node 40
     small = build_sheet(MiuraDesign(5, 7))
     held = build_model(small, Materials(), BoundaryCondition('clamp_x_edges'))
     eq = static_equilibrium(held).x
