@@ -281,13 +281,14 @@ def test_free_running_markers_and_clock(tmp_path):
 
 
 def test_divergence_stops_simulator_with_status(tmp_path):
-    """dt beyond the stability limit: the simulator publishes DIVERGED with the step and cause,
-    and exits with status 3 (no NaN is ever published)."""
+    """dt beyond the stability limit in one step (auto sub-steps would resolve it): the
+    simulator publishes DIVERGED with the step and cause, and exits with status 3 (no NaN is
+    ever published)."""
     from origami_rc_interfaces.msg import SimulatorStatus
     from origami_rc_ros.nodes.common import QOS_STATUS, TOPICS
 
     design = tmp_path / 'small.yaml'
-    design.write_text('geometry: {n: 4, m: 4}\n')
+    design.write_text('geometry: {n: 4, m: 4}\nsimulation: {substeps: 1}\n')
     domain = next_domain()
     sim = node('simulator', None, ros_env(domain), '-p', f'design_file:={design}', '-p', 'mode:=free',
                '-p', 'real_time_factor:=100.0', '-p', 'dt:=0.008')
