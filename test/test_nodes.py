@@ -270,12 +270,21 @@ def test_free_running_markers_and_clock(tmp_path):
         markers = _listen(domain, MarkerArray, TOPICS['markers'], QOS_MARKERS, lambda g: len(g) >= 2)
         m = markers[-1].markers[0]
         assert len(m.points) == 3 * 18          # 4x4 sheet: 9 facets, 18 triangles
-        t0 = time.monotonic()
-        clocks = _listen(domain, Clock, '/clock', QOS_CLOCK, lambda g: time.monotonic() - t0 > 3.0)
+        # 3 s from the first /clock received: the listener's own discovery (a new participant,
+        # best-effort volatile topic) takes a varying part of a window timed from its start
+        first: list[float] = []
+
+        def three_seconds(got) -> bool:
+            if got and not first:
+                first.append(time.monotonic())
+            return bool(first) and time.monotonic() - first[0] > 3.0
+
+        clocks = _listen(domain, Clock, '/clock', QOS_CLOCK, three_seconds)
+        wall = time.monotonic() - first[0]
     finally:
         codes = stop({'simulator': sim})
     sim_t = [c.clock.sec + c.clock.nanosec * 1e-9 for c in clocks]
-    rate = (sim_t[-1] - sim_t[0]) / 3.0
+    rate = (sim_t[-1] - sim_t[0]) / wall
     assert 0.2 < rate < 0.6                       # about 0.5 sim s per wall s (timer jitter)
     assert codes['simulator'] in (0, -2)
 
