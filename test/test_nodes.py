@@ -180,10 +180,55 @@ def test_stability_over_dds_is_bit_identical_to_in_process(tmp_path):
     assert all(code == 0 for code in result['exit_codes'].values()), result['exit_codes']
 
 
+def test_slow_readout_is_waited_for_not_held(tmp_path):
+    """The readout starts 2 s after the simulator began waiting for the first command, and is
+    SIGSTOPped for 2.5 s mid-training: both longer than command_timeout (1 s).  The simulator
+    waits while the readout is alive, so nothing is missed and the score stays bit-identical to
+    the in-process run (before: the first command was missed, the simulator ran on with RUNNING
+    and readout and task never started)."""
+    import json
+    import signal
+    from origami_rc_interfaces.msg import SimulatorStatus
+    from origami_rc_ros.nodes.common import QOS_STATUS, TOPICS
+
+    design = tmp_path / 'small.yaml'
+    design.write_text('geometry: {n: 5, m: 5}\n')
+    spans = {'train': 12.0, 'washout': 2.0, 'fit': 8.0, 'closed_loop': 3.0}
+    params = node_parameters('van_der_pol', str(design), overrides=spans)
+    params['simulator']['ros__parameters']['command_timeout'] = 1.0
+    pfile = write_parameters(tmp_path / 'p.yaml', params)
+    domain = next_domain()
+    env = ros_env(domain)
+    procs = {'simulator': node('simulator', pfile, env)}
+    try:
+        _listen(domain, SimulatorStatus, TOPICS['status'], QOS_STATUS,
+                lambda g: any(m.state == SimulatorStatus.WAITING for m in g), timeout=120)
+        time.sleep(2.0)
+        procs['readout'] = node('readout', pfile, env)
+        procs['task'] = node('task', pfile, env)
+        time.sleep(8.0)                           # start-up, discovery, the first steps
+        procs['readout'].send_signal(signal.SIGSTOP)
+        time.sleep(2.5)
+        procs['readout'].send_signal(signal.SIGCONT)
+        out, _ = procs['task'].communicate(timeout=180)
+    finally:
+        procs.get('readout') and procs['readout'].send_signal(signal.SIGCONT)
+        codes = stop(procs, natural=30.0)
+    score = json.loads([ln for ln in out.splitlines() if ln.startswith('{')][-1])
+    local = pattern_generation('van_der_pol', load_config(design),
+                               task_settings('van_der_pol', overrides=spans))
+    sim_log = procs['simulator'].stdout.read()
+    assert 'no command for step' not in sim_log, sim_log[-2000:]
+    assert score['mse'] == local.metrics['mse']          # bit for bit: nothing was held
+    assert all(c == 0 for c in codes.values()), (codes, sim_log[-2000:])
+
+
 def test_readout_killed_mid_run_simulator_applies_policy(tmp_path):
     """A readout node runs the closed loop from saved weights; it is SIGKILLed mid-run.  The
-    simulator then applies 'zero' after each timeout and reports the missed commands; commands
-    of the wrong length or with NaN are rejected with a warning and never reach the physics."""
+    simulator waits on while the readout is in the DDS graph (a probe's publisher on the same
+    topic is no command source), then, once the dead readout's lease has run out, applies 'zero'
+    after each timeout and reports the missed commands; commands of the wrong length or with
+    NaN are rejected with a warning and never reach the physics."""
     from std_msgs.msg import Float64MultiArray
     from origami_rc_interfaces.msg import SimulatorStatus
     from origami_rc_ros.nodes.common import QOS_LOCKSTEP, QOS_STATUS, TOPICS
@@ -219,7 +264,7 @@ def test_readout_killed_mid_run_simulator_applies_policy(tmp_path):
         readout.wait(timeout=10)
         pub.publish(Float64MultiArray(data=[1.0, 2.0]))
         pub.publish(Float64MultiArray(data=[float('nan')] * len(joints)))
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 90          # the lease (20 s), then 3 timeouts
         while not any(s.missed_commands >= 3 for s in statuses):
             rclpy.spin_once(n, timeout_sec=0.1)
             assert time.monotonic() < deadline, [s.missed_commands for s in statuses[-3:]]
@@ -236,14 +281,18 @@ def test_readout_killed_mid_run_simulator_applies_policy(tmp_path):
     assert codes['simulator'] in (0, -2), out
 
 
-def _listen(domain: int, topic_type, topic: str, qos, until, timeout: float = 60.0):
-    """Collects messages of one topic in this process until ``until(messages)`` holds."""
+def _listen(domain: int, topic_type, topic: str, qos, until, timeout: float = 60.0,
+            start=None):
+    """Collects messages of one topic in this process until ``until(messages)`` holds;
+    ``start()``, if given, runs once the subscription exists (a node that may die at once)."""
     os.environ.update({'ROS_DOMAIN_ID': str(domain), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
     rclpy.init()
     got = []
     try:
         n = rclpy.create_node('listener')
         n.create_subscription(topic_type, topic, got.append, qos)
+        if start is not None:
+            start()
         deadline = time.monotonic() + timeout
         while not until(got):
             rclpy.spin_once(n, timeout_sec=0.1)
@@ -292,17 +341,27 @@ def test_free_running_markers_and_clock(tmp_path):
 def test_divergence_stops_simulator_with_status(tmp_path):
     """dt beyond the stability limit in one step (auto sub-steps would resolve it): the
     simulator publishes DIVERGED with the step and cause, and exits with status 3 (no NaN is
-    ever published)."""
+    ever published).  It diverges within a second of starting, before a new reader can be
+    discovered: the status must still reach the listener (status_linger)."""
     from origami_rc_interfaces.msg import SimulatorStatus
     from origami_rc_ros.nodes.common import QOS_STATUS, TOPICS
 
     design = tmp_path / 'small.yaml'
     design.write_text('geometry: {n: 4, m: 4}\nsimulation: {substeps: 1}\n')
     domain = next_domain()
-    sim = node('simulator', None, ros_env(domain), '-p', f'design_file:={design}', '-p', 'mode:=free',
-               '-p', 'real_time_factor:=100.0', '-p', 'dt:=0.008')
-    status = _listen(domain, SimulatorStatus, TOPICS['status'], QOS_STATUS,
-                     lambda g: any(s.state == SimulatorStatus.DIVERGED for s in g))
+    procs = []
+
+    def start():
+        procs.append(node('simulator', None, ros_env(domain), '-p', f'design_file:={design}',
+                          '-p', 'mode:=free', '-p', 'real_time_factor:=100.0', '-p', 'dt:=0.008'))
+    try:
+        status = _listen(domain, SimulatorStatus, TOPICS['status'], QOS_STATUS,
+                         lambda g: any(s.state == SimulatorStatus.DIVERGED for s in g), start=start)
+    except BaseException:
+        for p in procs:        # no orphan left to load the rest of the suite
+            p.kill()
+        raise
+    sim = procs[0]
     out, _ = sim.communicate(timeout=60)
     diverged = [s for s in status if s.state == SimulatorStatus.DIVERGED][0]
     assert 'diverged at step' in diverged.message and ('strain' in diverged.message

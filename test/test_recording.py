@@ -122,7 +122,8 @@ def test_a_stalled_recorder_slows_the_loop_instead_of_losing_messages(tmp_path):
         assert 'recording' in rec.stdout.readline()
         # no readout: after 0.1 ms without a command each step holds the last one
         sim = node('simulator', None, env, '-p', f'design_file:={design}', '-p', 'max_steps:=6000',
-                   '-p', 'command_timeout:=0.0001', '-p', 'min_subscribers:=1',
+                   '-p', 'command_timeout:=0.0001', '-p', 'start_timeout:=0.0001',
+                   '-p', 'min_subscribers:=1',
                    '-p', 'marker_period:=0.0')
         time.sleep(3.0)                      # discovery, settling, the first steps
         rec.send_signal(signal.SIGSTOP)

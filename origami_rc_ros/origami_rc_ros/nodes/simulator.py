@@ -108,6 +108,14 @@ class SimulatorNode(Node):
                            float_range=(1e-3, 1000.0))
         self.timeout = declare(self, 'command_timeout', 1.0,
                                'lockstep: wall seconds to wait for a command', float_range=(1e-4, 60.0))
+        self.start_timeout = declare(
+            self, 'start_timeout', 120.0, 'lockstep: wall seconds to wait for the first command '
+            '(the readout\'s imports, compilation and discovery on a loaded machine)',
+            float_range=(1e-4, 3600.0))
+        self.command_sources = [s for s in declare(
+            self, 'command_sources', ['readout', 'gait'], 'lockstep: nodes whose command '
+            'publishers, while matched, are waited for beyond command_timeout (a busy readout '
+            'is slow, not gone); [\'\']: never', read_only=True) if s]
         self.policy = declare(self, 'missing_command_policy', 'hold',
                               'hold: keep the last command; zero: rest angles back to phi0',
                               choices=('hold', 'zero'))
@@ -117,6 +125,9 @@ class SimulatorNode(Node):
             self, 'min_subscribers', 0, 'lockstep: wait for this many joint_states subscribers '
             'before step 0 (e.g. a recorder, so that it misses nothing)', read_only=True,
             int_range=(0, 1000))
+        self.status_linger = declare(
+            self, 'status_linger', 10.0, 'after a divergence: wall seconds the node waits for a '
+            'status reader to receive it before exiting', float_range=(0.0, 600.0))
         self.marker_period = declare(self, 'marker_period', 0.1, 'sim seconds between markers (0: off)',
                                      float_range=(0.0, 1e6))
         fault_start = declare(self, 'fault_start_s', 0.0,
@@ -277,6 +288,7 @@ class SimulatorNode(Node):
             self.status_state = SimulatorStatus.DIVERGED
             self.status_message = str(exc)
             self.publish_status()
+            self.hold_status()
             raise
         k = self.state.step - 1
         t_sample = (k + 0.5) * self.dt
@@ -301,9 +313,7 @@ class SimulatorNode(Node):
         self.status_state = SimulatorStatus.WAITING
         self.publish_status()
         while rclpy.ok() and (self.max_steps == 0 or self.state.step < self.max_steps):
-            deadline = time.monotonic() + self.timeout
-            while not self.ready() and time.monotonic() < deadline and rclpy.ok():
-                rclpy.spin_once(self, timeout_sec=max(0.0, min(0.05, deadline - time.monotonic())))
+            self.wait_for_command()
             self.apply_next_command(bool(self.pending))
             if self.crawler is not None:
                 self.apply_anchor_command()
@@ -312,6 +322,33 @@ class SimulatorNode(Node):
                 self.publish_status()
             self.step_and_publish()
         self.finish()
+
+    def wait_for_command(self) -> None:
+        """Spins until step k's command (and anchor command) is in.  Past the timeout (the
+        first command: start_timeout) the missing-command policy applies only once no command
+        source is alive: a readout still solving on a busy machine is waited for, since a held
+        command would silently change the run."""
+        k = self.state.step
+        limit = self.start_timeout if k == 0 else self.timeout
+        start = time.monotonic()
+        while not self.ready() and rclpy.ok():
+            waited = time.monotonic() - start
+            if waited >= limit:
+                alive = self.live_sources()
+                if not alive:
+                    return
+                self.get_logger().warn(f'step {k}: no command for {waited:.0f} s; waiting for '
+                                       f'{", ".join(alive)} (alive)', throttle_duration_sec=10.0)
+            rclpy.spin_once(self, timeout_sec=max(0.0, min(0.05, limit - waited))
+                            if waited < limit else 0.05)
+
+    def live_sources(self) -> list[str]:
+        """The command sources whose publishers are matched on a topic step k still waits for
+        (DDS drops a killed process after its lease, about 20 s with Fast DDS)."""
+        topics = [] if self.pending else [TOPICS['commands']]
+        if self.crawler is not None and not self.pending_anchors:
+            topics.append(TOPICS['anchor_commands'])
+        return sorted({i.node_name for t in topics for i in self.get_publishers_info_by_topic(t) if i.node_name in self.command_sources})
 
     def free_step(self) -> None:
         if self.max_steps and self.state.step >= self.max_steps:
@@ -341,6 +378,17 @@ class SimulatorNode(Node):
                 if not pub.wait_for_all_acked(Duration(seconds=10)):
                     self.get_logger().warn(f'{pub.topic_name}: not every reader acknowledged '
                                            'the last messages within 10 s')
+
+    def hold_status(self) -> None:
+        """The last status outlives a quick death: up to status_linger s for a status reader
+        (a monitor still in discovery) to be matched and to acknowledge it."""
+        deadline = time.monotonic() + self.status_linger
+        while self.pub_status.get_subscription_count() == 0 and time.monotonic() < deadline \
+                and rclpy.ok():
+            time.sleep(0.05)        # discovery runs in DDS threads: no spinning (a callback)
+        left = deadline - time.monotonic()
+        if left > 0 and rclpy.ok():
+            self.pub_status.wait_for_all_acked(Duration(seconds=left))
 
     # -- messages
     def publish_status(self) -> None:
