@@ -83,8 +83,17 @@ def test_sigterm_complete_bag_sigkill_loses_at_most_the_last_second(tmp_path):
     rec_term = node('recorder', None, env, '-p', f'path:={term_bag}')
     rec_kill = node('recorder', None, env, '-p', f'path:={kill_bag}')
     try:
-        t0 = time.monotonic()
-        clocks = _listen(domain, Clock, '/clock', QOS_CLOCK, lambda g: time.monotonic() - t0 > 4.0)
+        for rec in (rec_term, rec_kill):
+            assert 'recording' in rec.stdout.readline()
+        # 4 s of samples from the first /clock this listener hears: its own discovery takes a
+        # varying part of a window timed from its start (on a loaded machine all of it)
+        first: list[float] = []
+
+        def four_seconds(got) -> bool:
+            if got and not first:
+                first.append(time.monotonic())
+            return bool(first) and time.monotonic() - first[0] > 4.0
+        clocks = _listen(domain, Clock, '/clock', QOS_CLOCK, four_seconds)
         rec_kill.kill()                                  # SIGKILL: no goodbye
         t_kill = clocks[-1].clock.sec + clocks[-1].clock.nanosec * 1e-9
         rec_term.send_signal(signal.SIGTERM)
