@@ -8,40 +8,40 @@ simulator:
     missing_command_policy: hold
     max_steps: 170000
     command_joints:
-    - crease_080
-    - crease_065
-    - crease_048
     - crease_096
-    - crease_020
-    - crease_019
-    - crease_006
-    - crease_022
-    - crease_095
-    - crease_045
-    - crease_110
-    - crease_024
-    - crease_043
-    - crease_100
-    - crease_063
-    - crease_034
-    - crease_005
-    - crease_060
-    - crease_109
-    - crease_008
-    - crease_073
-    - crease_013
-    - crease_052
-    - crease_017
-    - crease_055
-    - crease_092
-    - crease_016
-    - crease_044
-    - crease_088
-    - crease_070
-    - crease_056
+    - crease_093
+    - crease_023
     - crease_081
+    - crease_015
+    - crease_030
+    - crease_106
+    - crease_060
+    - crease_019
+    - crease_026
+    - crease_046
+    - crease_043
+    - crease_040
+    - crease_070
+    - crease_066
+    - crease_069
+    - crease_011
+    - crease_045
+    - crease_031
+    - crease_048
+    - crease_053
+    - crease_027
+    - crease_021
+    - crease_092
+    - crease_032
+    - crease_016
+    - crease_105
     - crease_083
-    - crease_014
+    - crease_028
+    - crease_103
+    - crease_020
+    - crease_087
+    - crease_034
+    - crease_109
     marker_period: 0.1
     fault_start_s: 120.0
     fault_duration_s: 10.0
@@ -49,52 +49,52 @@ readout:
   ros__parameters:
     design_file: ''
     n_outputs: 2
-    layout_seed: 1
+    layout_seed: 17
     feedback_fraction: 0.3
     input_fraction: 0.0
     sensors: all
     w_fb: 0.5
     w_in: 0.5
     feedback_scale: 3.0
-    state_noise: 1.0e-05
-    teacher_noise: 0.001
+    state_noise: 1.0e-07
+    teacher_noise: 0.0001
     noise_seed: 1
     train_steps: 100000
     command_joints:
-    - crease_080
-    - crease_065
-    - crease_048
     - crease_096
-    - crease_020
-    - crease_019
-    - crease_006
-    - crease_022
-    - crease_095
-    - crease_045
-    - crease_110
-    - crease_024
-    - crease_043
-    - crease_100
-    - crease_063
-    - crease_034
-    - crease_005
-    - crease_060
-    - crease_109
-    - crease_008
-    - crease_073
-    - crease_013
-    - crease_052
-    - crease_017
-    - crease_055
-    - crease_092
-    - crease_016
-    - crease_044
-    - crease_088
-    - crease_070
-    - crease_056
+    - crease_093
+    - crease_023
     - crease_081
+    - crease_015
+    - crease_030
+    - crease_106
+    - crease_060
+    - crease_019
+    - crease_026
+    - crease_046
+    - crease_043
+    - crease_040
+    - crease_070
+    - crease_066
+    - crease_069
+    - crease_011
+    - crease_045
+    - crease_031
+    - crease_048
+    - crease_053
+    - crease_027
+    - crease_021
+    - crease_092
+    - crease_032
+    - crease_016
+    - crease_105
     - crease_083
-    - crease_014
+    - crease_028
+    - crease_103
+    - crease_020
+    - crease_087
+    - crease_034
+    - crease_109
     weights_file: ''
     use_teacher: true
 task:
@@ -106,7 +106,7 @@ task:
     fit_s: 51.0
     closed_loop_s: 70.0
     ridge: 0.0
-    state_noise: 1.0e-05
+    state_noise: 1.0e-07
     pattern: van_der_pol
     fault_start_s: 120.0
     fault_duration_s: 10.0

@@ -71,13 +71,15 @@ class TaskSettings:
 # Per-task defaults.  Spans are the paper's; the reservoir options are explained in
 # docs/RESERVOIR.md.  Crease-layout seeds: the paper took its base design as the best of 72
 # random feedback distributions; the Lissajous seed and scale are the best of those tried.
-# On the rollers support (issue 11) the layout seeds and the quadratic noise pair are chosen on a
-# validation closed loop from t = 80 s of the training run, never on the scored window
-# (bench/noise_grid.py; docs/noise_grid.json, docs/layout_validation.json).
+# On the rollers support (issue 11) the layout seeds and noise pairs are chosen on validation
+# closed loops inside the training run (quadratic: from t = 80 s; Lissajous and Van der Pol:
+# the worst of the starts 70, 80 and 88 s), never on the scored window (bench/noise_grid.py;
+# docs/noise_grid.json, docs/layout_validation.json, docs/noise_grid_lissajous.json,
+# docs/noise_grid_van_der_pol.json).
 _DEFAULTS: dict[str, dict[str, Any]] = {
     'quadratic': {'teacher_noise': 3e-4, 'state_noise': 1e-6},
-    'van_der_pol': {'seed': 1, 'teacher_noise': 1e-3},
-    'lissajous': {'feedback_scale': 2.0, 'seed': 1, 'teacher_noise': 1e-3},
+    'van_der_pol': {'seed': 17, 'teacher_noise': 1e-4, 'state_noise': 1e-7},
+    'lissajous': {'feedback_scale': 2.0, 'seed': 11, 'teacher_noise': 3e-4, 'state_noise': 1e-6},
     'emulation': {'train': 100.0, 'washout': 50.0, 'fit': 45.0, 'feedback_fraction': 0.0,
                   'input_fraction': 0.15, 'teacher_noise': 0.0},
     'modulation': {'train': 500.0, 'washout': 15.0, 'fit': 400.0, 'input_fraction': 0.15},
