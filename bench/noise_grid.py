@@ -31,7 +31,7 @@ PATTERNS = ('quadratic', 'van_der_pol', 'lissajous')
 
 def run_one(pattern: str, teacher: float, state_noise: float, seed: int, noise_seed: int,
             validate_at: tuple[float, ...], boundary: str, validate_span: float = 10.0,
-            sensors: str = 'all') -> dict:
+            sensors: str = 'all', feedback_scale: float | None = None) -> dict:
     from dataclasses import replace
 
     from threadpoolctl import threadpool_limits
@@ -45,6 +45,8 @@ def run_one(pattern: str, teacher: float, state_noise: float, seed: int, noise_s
     design = DesignConfig().with_overrides(boundary={'preset': boundary})
     s = replace(default_settings(pattern), teacher_noise=teacher, state_noise=state_noise,
                 seed=seed, noise_seed=noise_seed, sensors=sensors)
+    if feedback_scale is not None:
+        s = replace(s, feedback_scale=feedback_scale)
     row = {'pattern': pattern, 'teacher_noise': teacher, 'state_noise': state_noise,
            'seed': seed, 'noise_seed': noise_seed, 'boundary': boundary}
     t0 = time.perf_counter()
@@ -111,6 +113,8 @@ def main(argv=None) -> int:
     ap.add_argument('--sensors', default='all', choices=('all', 'actuated'),
                     help="sensor creases: all (N_s = N) or actuated (the feedback creases, "
                          "N_s = N_a); use its own --rows file")
+    ap.add_argument('--feedback-scale', type=float,
+                    help="s of W_fb tanh(z / s) (default: the task's); use its own --rows file")
     ap.add_argument('--boundary', default='rollers')
     ap.add_argument('--workers', type=int, default=2)
     ap.add_argument('--rows', default='out/bench/noise_grid.jsonl')
@@ -118,7 +122,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     starts = tuple(float(v) for v in args.validate_at.split(','))
     grid = [(p, float(tn), float(sn), int(ls), int(ns), starts, args.boundary, args.validate_span,
-             args.sensors)
+             args.sensors, args.feedback_scale)
             for p, tn, sn, ls, ns in itertools.product(
                 args.patterns.split(','), args.teacher.split(','), args.state.split(','),
                 args.layout_seeds.split(','), args.noise_seeds.split(','))]

@@ -303,6 +303,21 @@ def _listen(domain: int, topic_type, topic: str, qos, until, timeout: float = 60
     return got
 
 
+def seconds_after_first(seconds: float):
+    """A ``_listen`` condition: ``seconds`` s from the first message heard.  The listener's own
+    discovery (a new participant, a best-effort volatile topic) takes a varying part of a
+    window timed from its start, on a loaded machine all of it.  ``.first`` holds the time
+    of the first message."""
+    first: list[float] = []
+
+    def until(got) -> bool:
+        if got and not first:
+            first.append(time.monotonic())
+        return bool(first) and time.monotonic() - first[0] > seconds
+    until.first = first
+    return until
+
+
 def test_free_running_markers_and_clock(tmp_path):
     """Free running at a real-time factor publishes /clock at that rate and the sheet markers."""
     from rosgraph_msgs.msg import Clock
@@ -319,17 +334,9 @@ def test_free_running_markers_and_clock(tmp_path):
         markers = _listen(domain, MarkerArray, TOPICS['markers'], QOS_MARKERS, lambda g: len(g) >= 2)
         m = markers[-1].markers[0]
         assert len(m.points) == 3 * 18          # 4x4 sheet: 9 facets, 18 triangles
-        # 3 s from the first /clock received: the listener's own discovery (a new participant,
-        # best-effort volatile topic) takes a varying part of a window timed from its start
-        first: list[float] = []
-
-        def three_seconds(got) -> bool:
-            if got and not first:
-                first.append(time.monotonic())
-            return bool(first) and time.monotonic() - first[0] > 3.0
-
+        three_seconds = seconds_after_first(3.0)
         clocks = _listen(domain, Clock, '/clock', QOS_CLOCK, three_seconds)
-        wall = time.monotonic() - first[0]
+        wall = time.monotonic() - three_seconds.first[0]
     finally:
         codes = stop({'simulator': sim})
     sim_t = [c.clock.sec + c.clock.nanosec * 1e-9 for c in clocks]

@@ -20,7 +20,7 @@ from rosbags.highlevel import AnyReader  # noqa: E402
 
 from origami_rc_ros.bag import BagIncompleteError, BagReader, recover_bag  # noqa: E402
 from origami_rc_ros.nodes.bringup import bringup, ros_env, stop  # noqa: E402
-from test_nodes import _listen, next_domain, node  # noqa: E402
+from test_nodes import _listen, next_domain, node, seconds_after_first  # noqa: E402
 
 SPANS = {'train': 12.0, 'washout': 2.0, 'fit': 8.0, 'closed_loop': 3.0}
 
@@ -85,15 +85,7 @@ def test_sigterm_complete_bag_sigkill_loses_at_most_the_last_second(tmp_path):
     try:
         for rec in (rec_term, rec_kill):
             assert 'recording' in rec.stdout.readline()
-        # 4 s of samples from the first /clock this listener hears: its own discovery takes a
-        # varying part of a window timed from its start (on a loaded machine all of it)
-        first: list[float] = []
-
-        def four_seconds(got) -> bool:
-            if got and not first:
-                first.append(time.monotonic())
-            return bool(first) and time.monotonic() - first[0] > 4.0
-        clocks = _listen(domain, Clock, '/clock', QOS_CLOCK, four_seconds)
+        clocks = _listen(domain, Clock, '/clock', QOS_CLOCK, seconds_after_first(4.0))
         rec_kill.kill()                                  # SIGKILL: no goodbye
         t_kill = clocks[-1].clock.sec + clocks[-1].clock.nanosec * 1e-9
         rec_term.send_signal(signal.SIGTERM)
