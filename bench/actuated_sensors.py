@@ -45,7 +45,8 @@ def main(argv=None) -> int:
     target = PATTERNS[args.pattern]((np.arange(n) + 0.5) * dt)
     z = target / s.feedback_scale
     phi = res.teacher_forced(res.settled_state(), z, n)               # (n, N) all creases
-    z_prev = np.vstack([np.zeros((1, 2)), z[:-1]])                     # what drives step k
+    # step k is driven by the teacher of step k - 1, as in Reservoir.teacher_forced
+    z_prev = np.vstack([np.zeros((1, z.shape[1])), z[:-1]])
     cmd = res.feedback_commands(z_prev)                                # (n, N_a)
     sensors = list(res.sensor_ids)
     fb = list(res.feedback_ids)

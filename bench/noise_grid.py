@@ -5,9 +5,9 @@ is trained as the task does (teacher forcing for ``train`` s, fit over [washout,
 fit]).  The choice is made on **validation** closed loops that start from the teacher-forced
 state at the ``--validate-at`` times (inside the training run, after the fit window, so
 neither fitted nor scored) and run 10 s against the target there; with several starts the
-worst one counts (a readout that fails from one phase of the cycle is not chosen).  The task's own scored window (the first
-10 s of closed loop after the training run) is computed too and reported, but never used to
-choose.  Rows stream into JSONL; the summary ranks the pairs by the median validation MSE
+worst one counts (a readout that fails from one phase of the cycle is not chosen).  The
+task's own scored window (the first 10 s of closed loop after the training run) is computed
+too and reported, but never used to choose.  Rows stream into JSONL; the summary ranks the pairs by the median validation MSE
 (failures count as infinitely bad) per pattern, and the layout seeds under the chosen pair.
 
     python bench/noise_grid.py --out docs/noise_grid.json
@@ -48,7 +48,9 @@ def run_one(pattern: str, teacher: float, state_noise: float, seed: int, noise_s
     if feedback_scale is not None:
         s = replace(s, feedback_scale=feedback_scale)
     row = {'pattern': pattern, 'teacher_noise': teacher, 'state_noise': state_noise,
-           'seed': seed, 'noise_seed': noise_seed, 'boundary': boundary}
+           'seed': seed, 'noise_seed': noise_seed, 'boundary': boundary,
+           'validate_at': list(validate_at), 'validate_span': validate_span, 'sensors': sensors,
+           'feedback_scale': feedback_scale}
     t0 = time.perf_counter()
     dt = s.dt
     n, m = int(round(s.train / dt)), int(round(s.closed_loop / dt))
@@ -98,6 +100,28 @@ def run_one(pattern: str, teacher: float, state_noise: float, seed: int, noise_s
     return row
 
 
+def row_job(r: dict) -> tuple:
+    """The job tuple a stored row answers, so that a re-run reuses only rows made with the
+    same settings.  Rows written before a setting was recorded had its default then: one
+    validation start at 80 s unless the row names others (validation_mse_<start>), 10 s loops,
+    every crease sensed, the task's feedback scale."""
+    starts = r.get('validate_at') or sorted(
+        float(k.rsplit('_', 1)[1]) for k in r if k.startswith('validation_mse_')) or [80.0]
+    return (r['pattern'], r['teacher_noise'], r['state_noise'], r['seed'], r['noise_seed'],
+            tuple(float(v) for v in starts), r['boundary'], r.get('validate_span', 10.0),
+            r.get('sensors', 'all'), r.get('feedback_scale'))
+
+
+def medians(sel) -> dict:
+    """Median validation and scored MSE of some rows (a failed run counts as infinitely bad)."""
+    sel = list(sel)
+    val = [r['validation_mse'] if r.get('validation_mse') is not None else np.inf for r in sel]
+    sc = [r['scored_mse'] if r.get('scored_mse') is not None else np.inf for r in sel]
+    return {'runs': len(sel), 'validation_median': float(np.median(val)),
+            'scored_median': float(np.median(sc)), 'scored_min': float(np.min(sc)),
+            'scored_max': float(np.max(sc))}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--teacher', default='0.0003,0.001,0.003,0.01')
@@ -109,12 +133,12 @@ def main(argv=None) -> int:
                     help='validation closed-loop starts [s], comma-separated (the worst counts)')
     ap.add_argument('--validate-span', type=float, default=10.0,
                     help='length of each validation closed loop [s] (a longer one sees a slow '
-                         'period error; use its own --rows file)')
+                         'period error)')
     ap.add_argument('--sensors', default='all', choices=('all', 'actuated'),
                     help="sensor creases: all (N_s = N) or actuated (the feedback creases, "
-                         "N_s = N_a); use its own --rows file")
+                         "N_s = N_a)")
     ap.add_argument('--feedback-scale', type=float,
-                    help="s of W_fb tanh(z / s) (default: the task's); use its own --rows file")
+                    help="s of W_fb tanh(z / s) (default: the task's)")
     ap.add_argument('--boundary', default='rollers')
     ap.add_argument('--workers', type=int, default=2)
     ap.add_argument('--rows', default='out/bench/noise_grid.jsonl')
@@ -126,12 +150,7 @@ def main(argv=None) -> int:
             for p, tn, sn, ls, ns in itertools.product(
                 args.patterns.split(','), args.teacher.split(','), args.state.split(','),
                 args.layout_seeds.split(','), args.noise_seeds.split(','))]
-    def key(p, tn, sn, ls, ns, boundary):
-        return p, tn, sn, ls, ns, boundary
-
-    rows = run_jobs(run_one, grid, lambda g: key(*g[:5], g[6]),
-                    lambda r: key(r['pattern'], r['teacher_noise'], r['state_noise'], r['seed'],
-                                  r['noise_seed'], r['boundary']), args.rows, args.workers,
+    rows = run_jobs(run_one, grid, lambda g: g, row_job, args.rows, args.workers,
                     lambda r: f"{r['pattern']} tn {r['teacher_noise']} sn {r['state_noise']} "
                               f"layout {r['seed']} noise {r['noise_seed']}: val "
                               f"{r.get('validation_mse')} scored {r.get('scored_mse')}")
@@ -140,40 +159,27 @@ def main(argv=None) -> int:
         table = []
         for tn, sn in itertools.product(map(float, args.teacher.split(',')),
                                         map(float, args.state.split(','))):
-            sel = [r for r in rows if r['pattern'] == p and r['teacher_noise'] == tn
-                   and r['state_noise'] == sn]
-            val = [r['validation_mse'] if r.get('validation_mse') is not None else np.inf for r in sel]
-            sc = [r['scored_mse'] if r.get('scored_mse') is not None else np.inf for r in sel]
-            table.append({'teacher_noise': tn, 'state_noise': sn, 'runs': len(sel),
-                          'validation_median': float(np.median(val)),
-                          'scored_median': float(np.median(sc)),
-                          'scored_min': float(np.min(sc)), 'scored_max': float(np.max(sc))})
+            table.append({'teacher_noise': tn, 'state_noise': sn,
+                          **medians(r for r in rows if r['pattern'] == p and r['teacher_noise'] == tn
+                                    and r['state_noise'] == sn)})
         table.sort(key=lambda e: e['validation_median'])
         c = table[0]
         # the layout seeds under the chosen pair, best validation first (the paper took its
         # base design as the best of 72 feedback distributions)
         layouts = []
         for ls in map(int, args.layout_seeds.split(',')):
-            sel = [r for r in rows if r['pattern'] == p and r['seed'] == ls
-                   and r['teacher_noise'] == c['teacher_noise'] and r['state_noise'] == c['state_noise']]
-            val = [r['validation_mse'] if r.get('validation_mse') is not None else np.inf for r in sel]
-            sc = [r['scored_mse'] if r.get('scored_mse') is not None else np.inf for r in sel]
-            layouts.append({'layout_seed': ls, 'runs': len(sel),
-                            'validation_median': float(np.median(val)),
-                            'scored_median': float(np.median(sc))})
+            layouts.append({'layout_seed': ls, **medians(
+                r for r in rows if r['pattern'] == p and r['seed'] == ls
+                and r['teacher_noise'] == c['teacher_noise'] and r['state_noise'] == c['state_noise'])})
         layouts.sort(key=lambda e: e['validation_median'])
         # the joint choice: (pair, layout seed) by the median validation over the noise seeds
         joint = []
         for tn, sn, ls in itertools.product(map(float, args.teacher.split(',')),
                                             map(float, args.state.split(',')),
                                             map(int, args.layout_seeds.split(','))):
-            sel = [r for r in rows if r['pattern'] == p and r['seed'] == ls
-                   and r['teacher_noise'] == tn and r['state_noise'] == sn]
-            val = [r['validation_mse'] if r.get('validation_mse') is not None else np.inf for r in sel]
-            sc = [r['scored_mse'] if r.get('scored_mse') is not None else np.inf for r in sel]
-            joint.append({'teacher_noise': tn, 'state_noise': sn, 'layout_seed': ls,
-                          'runs': len(sel), 'validation_median': float(np.median(val)),
-                          'scored_median': float(np.median(sc)), 'scored_max': float(np.max(sc))})
+            joint.append({'teacher_noise': tn, 'state_noise': sn, 'layout_seed': ls, **medians(
+                r for r in rows if r['pattern'] == p and r['seed'] == ls
+                and r['teacher_noise'] == tn and r['state_noise'] == sn)})
         joint.sort(key=lambda e: e['validation_median'])
         summary[p] = {'chosen': c, 'table': table, 'layouts': layouts, 'chosen_design': joint[0],
                       'designs': joint[:10]}

@@ -212,7 +212,8 @@ def test_slow_readout_is_waited_for_not_held(tmp_path):
         procs['readout'].send_signal(signal.SIGCONT)
         out, _ = procs['task'].communicate(timeout=180)
     finally:
-        procs.get('readout') and procs['readout'].send_signal(signal.SIGCONT)
+        if 'readout' in procs:
+            procs['readout'].send_signal(signal.SIGCONT)
         codes = stop(procs, natural=30.0)
     score = json.loads([ln for ln in out.splitlines() if ln.startswith('{')][-1])
     local = pattern_generation('van_der_pol', load_config(design),

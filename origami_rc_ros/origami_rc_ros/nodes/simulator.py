@@ -339,8 +339,7 @@ class SimulatorNode(Node):
                     return
                 self.get_logger().warn(f'step {k}: no command for {waited:.0f} s; waiting for '
                                        f'{", ".join(alive)} (alive)', throttle_duration_sec=10.0)
-            rclpy.spin_once(self, timeout_sec=max(0.0, min(0.05, limit - waited))
-                            if waited < limit else 0.05)
+            rclpy.spin_once(self, timeout_sec=min(0.05, limit - waited) if waited < limit else 0.05)
 
     def live_sources(self) -> list[str]:
         """The command sources whose publishers are matched on a topic step k still waits for
@@ -348,7 +347,8 @@ class SimulatorNode(Node):
         topics = [] if self.pending else [TOPICS['commands']]
         if self.crawler is not None and not self.pending_anchors:
             topics.append(TOPICS['anchor_commands'])
-        return sorted({i.node_name for t in topics for i in self.get_publishers_info_by_topic(t) if i.node_name in self.command_sources})
+        return sorted({i.node_name for t in topics for i in self.get_publishers_info_by_topic(t)
+                       if i.node_name in self.command_sources})
 
     def free_step(self) -> None:
         if self.max_steps and self.state.step >= self.max_steps:
