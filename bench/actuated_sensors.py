@@ -8,6 +8,7 @@ passive creases are regressed the same way on the command of the nearest feedbac
 (by crease midpoint), for comparison.
 
     python bench/actuated_sensors.py --out docs/actuated_sensors.json
+    python bench/actuated_sensors.py --design feedback --out docs/actuated_sensors_feedback_design.json
 """
 
 from __future__ import annotations
@@ -35,9 +36,14 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--pattern', default='van_der_pol')
+    ap.add_argument('--design', choices=('all', 'feedback'), default='all',
+                    help="the task's default design for N_s = N (all) or the one chosen for "
+                         "N_s = N_a (feedback: W_fb 1.0 rad, its own layout); every crease is "
+                         "sensed here either way")
     ap.add_argument('--out', default='docs/actuated_sensors.json')
     args = ap.parse_args(argv)
-    s = replace(default_settings(args.pattern), sensors='all')
+    design = 'actuated' if args.design == 'feedback' else 'all'
+    s = replace(default_settings(args.pattern, sensors=design), sensors='all')
     res = make_reservoir(DesignConfig(), s, n_outputs=2)
     dt = s.dt
     n = int(round(s.train / dt))
@@ -61,7 +67,7 @@ def main(argv=None) -> int:
         near = int(np.argmin(np.linalg.norm(mid[fb] - mid[c], axis=1)))
         passive.append(r2(phi[w0:w1, sensors.index(c)], cmd[w0:w1, near]))
     out = {'command': 'python bench/actuated_sensors.py ' + ' '.join(argv or sys.argv[1:]),
-           'pattern': args.pattern, 'layout_seed': s.seed, 'fit_window_s': [s.washout, s.washout + s.fit],
+           'pattern': args.pattern, 'design': args.design, 'layout_seed': s.seed, 'w_fb': s.w_fb, 'fit_window_s': [s.washout, s.washout + s.fit],
            'feedback_creases': len(fb),
            'r2_own_command': {'median': float(np.median(own)), 'min': float(np.min(own)),
                               'max': float(np.max(own))},

@@ -31,7 +31,8 @@ PATTERNS = ('quadratic', 'van_der_pol', 'lissajous')
 
 def run_one(pattern: str, teacher: float, state_noise: float, seed: int, noise_seed: int,
             validate_at: tuple[float, ...], boundary: str, validate_span: float = 10.0,
-            sensors: str = 'all', feedback_scale: float | None = None) -> dict:
+            sensors: str = 'all', feedback_scale: float | None = None,
+            w_fb: float | None = None) -> dict:
     from dataclasses import replace
 
     from threadpoolctl import threadpool_limits
@@ -47,10 +48,12 @@ def run_one(pattern: str, teacher: float, state_noise: float, seed: int, noise_s
                 seed=seed, noise_seed=noise_seed, sensors=sensors)
     if feedback_scale is not None:
         s = replace(s, feedback_scale=feedback_scale)
+    if w_fb is not None:
+        s = replace(s, w_fb=w_fb)
     row = {'pattern': pattern, 'teacher_noise': teacher, 'state_noise': state_noise,
            'seed': seed, 'noise_seed': noise_seed, 'boundary': boundary,
            'validate_at': list(validate_at), 'validate_span': validate_span, 'sensors': sensors,
-           'feedback_scale': feedback_scale}
+           'feedback_scale': feedback_scale, 'w_fb': w_fb}
     t0 = time.perf_counter()
     dt = s.dt
     n, m = int(round(s.train / dt)), int(round(s.closed_loop / dt))
@@ -104,12 +107,12 @@ def row_job(r: dict) -> tuple:
     """The job tuple a stored row answers, so that a re-run reuses only rows made with the
     same settings.  Rows written before a setting was recorded had its default then: one
     validation start at 80 s unless the row names others (validation_mse_<start>), 10 s loops,
-    every crease sensed, the task's feedback scale."""
+    every crease sensed, the task's feedback scale and feedback weight scale."""
     starts = r.get('validate_at') or sorted(
         float(k.rsplit('_', 1)[1]) for k in r if k.startswith('validation_mse_')) or [80.0]
     return (r['pattern'], r['teacher_noise'], r['state_noise'], r['seed'], r['noise_seed'],
             tuple(float(v) for v in starts), r['boundary'], r.get('validate_span', 10.0),
-            r.get('sensors', 'all'), r.get('feedback_scale'))
+            r.get('sensors', 'all'), r.get('feedback_scale'), r.get('w_fb'))
 
 
 def medians(sel) -> dict:
@@ -139,6 +142,8 @@ def main(argv=None) -> int:
                          "N_s = N_a)")
     ap.add_argument('--feedback-scale', type=float,
                     help="s of W_fb tanh(z / s) (default: the task's)")
+    ap.add_argument('--w-fb', type=float,
+                    help="scale of the feedback weights [rad] (default: the task's)")
     ap.add_argument('--boundary', default='rollers')
     ap.add_argument('--workers', type=int, default=2)
     ap.add_argument('--rows', default='out/bench/noise_grid.jsonl')
@@ -146,7 +151,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     starts = tuple(float(v) for v in args.validate_at.split(','))
     grid = [(p, float(tn), float(sn), int(ls), int(ns), starts, args.boundary, args.validate_span,
-             args.sensors, args.feedback_scale)
+             args.sensors, args.feedback_scale, args.w_fb)
             for p, tn, sn, ls, ns in itertools.product(
                 args.patterns.split(','), args.teacher.split(','), args.state.split(','),
                 args.layout_seeds.split(','), args.noise_seeds.split(','))]

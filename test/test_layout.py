@@ -57,6 +57,19 @@ def test_shipped_task_config_is_what_bringup_runs(task):
     assert shipped == node_parameters(task)
 
 
+def test_bringup_with_only_feedback_sensors_runs_the_design_chosen_for_them():
+    """`origami-rc bringup failure_recovery --sensor-set feedback` runs what
+    `origami-rc task failure_recovery --sensor-set feedback` runs: the N_s = N_a design."""
+    from origami_rc_ros.nodes.bringup import node_parameters, task_settings
+    from origami_rc_ros.reservoir.tasks import default_settings
+    s = default_settings('van_der_pol', sensors='actuated')
+    assert task_settings('van_der_pol', overrides={'sensors': 'actuated'}) == s
+    readout = node_parameters('failure_recovery', overrides={'sensors': 'actuated'})
+    readout = readout['readout']['ros__parameters']
+    assert (readout['sensors'], readout['w_fb'], readout['layout_seed']) == ('actuated', s.w_fb, s.seed)
+    assert node_parameters('failure_recovery')['readout']['ros__parameters']['w_fb'] == 0.5
+
+
 def test_launch_file_names_installed_executables_and_configs():
     """The launch file cannot run here (no launch wheels); check what it refers to statically."""
     import ast

@@ -114,7 +114,7 @@ def test_quadratic_limit_cycle_base_design(quadratic9):
 
 def test_van_der_pol_base_design_and_stability(vdp_stability9):
     m = vdp_stability9.metrics
-    # closed-loop MSE of the training run, measured 4.0e-4 (paper 2.03e-5)
+    # closed-loop MSE of the training run, measured 4.98e-7 (paper 2.03e-5)
     assert m['training_mse'] < 4e-3
     # recovers from rest within 100 s and stays on the cycle (measured: from 10 s on, worst
     # phase-aligned NMSE from then 1.0e-4)
@@ -190,9 +190,27 @@ def test_failure_recovery_base_design_all_sensors():
     m = r.metrics
     assert m['n_sensors'] == 112 and m['outage_s'] == 10.0
     assert m['recovered'] is True
-    assert 0 <= m['recovery_time_s'] < 20.0          # measured 7.0 s
+    assert 0 <= m['recovery_time_s'] < 20.0          # measured 0.5 s
     fail = r.arrays['fail']
     assert fail.any() and not fail[0] and not fail[-1]
+
+
+def test_failure_recovery_with_only_the_feedback_creases_as_sensors():
+    """N_s = N_a (paper Fig. 4(e)): the design chosen for it (W_fb 1.0 rad, its own layout
+    and noise) generates the cycle before the outage and is back on it right after, while the
+    base design's W_fb = 0.5 rad generates no cycle with these sensors at all."""
+    s = default_settings('van_der_pol', sensors='actuated')
+    assert (s.sensors, s.w_fb) == ('actuated', 1.0)
+    assert default_settings('van_der_pol').w_fb == 0.5          # N_s = N keeps the base design
+    r = failure_recovery(sensors='actuated')
+    m = r.metrics
+    assert m['n_sensors'] == 34 and r.settings['w_fb'] == 1.0
+    assert m['recovered'] is True and m['recovery_time_s'] <= 1.0   # measured 0.0 s
+    t, z = r.arrays['t'], r.arrays['output']
+    before = (t > 10.0) & (t < 20.0)                 # on the cycle before the outage too
+    assert CycleTemplate('van_der_pol').aligned_nmse(z[before][::2][:667])[0] < 0.05
+    base = failure_recovery(settings=default_settings('van_der_pol'), sensors='actuated')
+    assert base.metrics['recovered'] is False
 
 
 # ----------------------------------------------------------------------------- emulation
@@ -421,3 +439,18 @@ def test_default_design_reaches_the_papers_pattern_mse(pattern):
     res = pattern_generation(pattern, DesignConfig(), default_settings(pattern))
     assert res.metrics['M'] == 10000
     assert res.metrics['mse_combined'] <= PAPER[pattern], res.metrics['mse_combined']
+
+
+@pytest.mark.parametrize('pattern', ['quadratic', 'lissajous'])
+def test_default_design_is_stable_from_rest(pattern):
+    """Issue 11: from total rest the trained loop is on the target cycle within 100 s and stays
+    there, with the curve's own period (Van der Pol: test_van_der_pol_base_design_and_stability).
+    200 s here; `origami-rc task stability --pattern P` runs the paper's 1000 s (measured for
+    Lissajous: on the cycle from 0 s on, worst window NMSE 1.2e-3, period 12.574 s vs 12.566 s)."""
+    from origami_rc_ros.reservoir.tasks import PERIOD_TOLERANCE
+
+    m = stability(pattern, duration=200.0).metrics
+    assert m['pass'] is True, m['windows']
+    after = [w['aligned_nmse'] for w in m['windows'] if w['t_start'] >= m['recovered_by_s']]
+    assert len(after) >= 10 and max(after) < m['threshold_nmse']
+    assert m['period_matches'] is True and m['period_rel_error'] <= PERIOD_TOLERANCE

@@ -53,11 +53,11 @@ readout:
     feedback_fraction: 0.3
     input_fraction: 0.0
     sensors: all
-    w_fb: 0.5
+    w_fb: 1.0
     w_in: 0.5
     feedback_scale: 2.0
-    state_noise: 1.0e-06
-    teacher_noise: 0.0003
+    state_noise: 1.0e-07
+    teacher_noise: 0.0001
     noise_seed: 1
     train_steps: 100000
     command_joints:
@@ -106,7 +106,7 @@ task:
     fit_s: 51.0
     closed_loop_s: 10.0
     ridge: 0.0
-    state_noise: 1.0e-06
+    state_noise: 1.0e-07
     pattern: van_der_pol
     fault_start_s: 0.0
     fault_duration_s: 0.0

@@ -25,9 +25,10 @@ def _settings(args: argparse.Namespace, task: str):
     from ..reservoir.tasks import default_settings
     key = task if task not in ('stability', 'failure_recovery') else (
         args.pattern if task == 'stability' and args.pattern else 'van_der_pol')
-    base = default_settings(key, quick=getattr(args, 'quick', False))
-    if task == 'emulation_input_sensors':
-        base = replace(base, sensors='actuated')
+    feedback_only = task == 'emulation_input_sensors' or (
+        task == 'failure_recovery' and getattr(args, 'sensor_set', 'all') == 'feedback')
+    base = default_settings(key, quick=getattr(args, 'quick', False),
+                            sensors='actuated' if feedback_only else 'all')
     over = {k: getattr(args, k) for k in ('train', 'washout', 'fit', 'closed_loop', 'state_noise',
                                           'teacher_noise', 'ridge', 'feedback_scale', 'w_fb',
                                           'w_in', 'seed', 'noise_seed', 'feedback_fraction',

@@ -89,8 +89,11 @@ NODES = ('simulator', 'readout', 'task')
 
 
 def task_settings(task: str, quick: bool = False, overrides: dict[str, Any] | None = None):
-    """The TaskSettings a bringup runs with: the in-process defaults plus overrides."""
-    return replace(default_settings(task, quick=quick), **(overrides or {}))
+    """The TaskSettings a bringup runs with: the in-process defaults (of its sensor set)
+    plus overrides."""
+    overrides = overrides or {}
+    return replace(default_settings(task, quick=quick, sensors=overrides.get('sensors', 'all')),
+                   **overrides)
 
 
 def node_parameters(task: str, design_file: str = '', quick: bool = False,

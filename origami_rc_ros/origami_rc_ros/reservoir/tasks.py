@@ -73,16 +73,30 @@ class TaskSettings:
 # random feedback distributions; the Lissajous seed and scale are the best of those tried.
 # On the rollers support (issue 11) the layout seeds and noise pairs are chosen on validation
 # closed loops inside the training run (quadratic: from t = 80 s; Lissajous and Van der Pol:
-# the worst of the starts 70, 80 and 88 s), never on the scored window (bench/noise_grid.py;
-# docs/noise_grid.json, docs/layout_validation.json, docs/noise_grid_lissajous.json,
+# the worst of the starts 70, 80 and 88 s; Lissajous: 30 s loops from 66 and 70 s, which see
+# a period error), never on the scored window (bench/noise_grid.py; docs/noise_grid.json,
+# docs/layout_validation.json, docs/noise_grid_lissajous_span30_wfb1*.json,
 # docs/noise_grid_van_der_pol.json).
 _DEFAULTS: dict[str, dict[str, Any]] = {
     'quadratic': {'teacher_noise': 3e-4, 'state_noise': 1e-6},
     'van_der_pol': {'seed': 17, 'teacher_noise': 1e-4, 'state_noise': 1e-7},
-    'lissajous': {'feedback_scale': 2.0, 'seed': 11, 'teacher_noise': 3e-4, 'state_noise': 1e-6},
+    # W_fb = 1.0 rad: with 0.5 rad even the best layout on the 30 s validation loops drifted
+    # off the curve (9.1e-3 over 30 s) and from rest settled 6 % off its period
+    'lissajous': {'feedback_scale': 2.0, 'w_fb': 1.0, 'seed': 11, 'teacher_noise': 1e-4,
+                  'state_noise': 1e-7},
     'emulation': {'train': 100.0, 'washout': 50.0, 'fit': 45.0, 'feedback_fraction': 0.0,
                   'input_fraction': 0.15, 'teacher_noise': 0.0},
     'modulation': {'train': 500.0, 'washout': 15.0, 'fit': 400.0, 'input_fraction': 0.15},
+}
+# Only the feedback creases as sensors (N_s = N_a, paper Fig. 4(e) and Fig. 8): the base
+# design's W_fb = 0.5 rad gives no Van der Pol cycle with any of 24 layouts, because a
+# feedback crease's fold angle is then 99 % its own command (bench/actuated_sensors.py).  With
+# W_fb = 1.0 rad the sheet's response carries enough of the rest; layout, teacher and state
+# noise chosen on the validation loops (worst of the starts 70, 80 and 88 s) over 12 layout
+# seeds (bench/noise_grid.py --sensors actuated --w-fb 1.0;
+# docs/noise_grid_van_der_pol_actuated_wfb1.json).
+_ACTUATED_SENSORS: dict[str, dict[str, Any]] = {
+    'van_der_pol': {'w_fb': 1.0, 'seed': 8, 'teacher_noise': 1e-3, 'state_noise': 1e-7},
 }
 _QUICK: dict[str, dict[str, Any]] = {
     'emulation': {'train': 40.0, 'washout': 20.0, 'fit': 15.0},
@@ -90,12 +104,17 @@ _QUICK: dict[str, dict[str, Any]] = {
 }
 
 
-def default_settings(task: str, quick: bool = False) -> TaskSettings:
-    """The settings a task runs with unless told otherwise (``quick``: shorter spans)."""
+def default_settings(task: str, quick: bool = False, sensors: Any = 'all') -> TaskSettings:
+    """The settings a task runs with unless told otherwise (``quick``: shorter spans;
+    ``sensors='actuated'``: the design chosen for N_s = N_a where the task has one)."""
     key = 'emulation' if task.startswith('emulation') else task
     if key not in _DEFAULTS:
         raise ParameterError('task', task, f'one of {sorted(_DEFAULTS)}')
     values = dict(_DEFAULTS[key])
+    if isinstance(sensors, str) and sensors == 'actuated':
+        values.update(_ACTUATED_SENSORS.get(key, {}))
+    if not (isinstance(sensors, str) and sensors == 'all'):
+        values['sensors'] = sensors
     if quick:
         values.update(_QUICK.get(key, {'train': 50.0, 'washout': 10.0, 'fit': 30.0}))
     return TaskSettings(**values)
@@ -461,7 +480,7 @@ def failure_recovery(design: DesignConfig | None = None, settings: TaskSettings 
     restored.  Time to recover: from the end of the outage to the start of the first one-period
     window (tried every 0.5 s) whose phase-aligned NMSE is below ``threshold``."""
     design = design or DesignConfig()
-    s = replace(settings or default_settings('van_der_pol'), sensors=sensors)
+    s = replace(settings or default_settings('van_der_pol', sensors=sensors), sensors=sensors)
     s.validate()
     t0 = time.perf_counter()
     res = make_reservoir(design, s, n_outputs=2)
