@@ -79,6 +79,7 @@ def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int,
         time.sleep(2.0)
     os.environ.update({'ROS_DOMAIN_ID': str(domain), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
     import rclpy
+    from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
     from origami_rc_ros.nodes.common import QOS_LOCKSTEP, TOPICS
     arrivals: list[float] = []
@@ -87,10 +88,14 @@ def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int,
         node = rclpy.create_node('bench_probe')
         node.create_subscription(JointState, TOPICS['joint_states'],
                                  lambda m: arrivals.append(time.perf_counter()), QOS_LOCKSTEP)
+        # one executor for the run (rclpy.spin_once(node) rebuilds the global one's wait set
+        # on every call: the probe itself would take a core from the loop it measures)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
         t_end = None
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
-            rclpy.spin_once(node, timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.05)
             if arrivals and t_end is None:
                 t_end = time.monotonic() + 2.0 + seconds     # 2 s warm-up
             if t_end is not None and time.monotonic() > t_end:

@@ -12,6 +12,7 @@ import rclpy
 from builtin_interfaces.msg import Time
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -19,12 +20,21 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from ..physics.errors import OrigamiError, ParameterError
 
 __all__ = ['TOPICS', 'QOS_LOCKSTEP', 'QOS_STATUS', 'QOS_CLOCK', 'QOS_MARKERS', 'declare',
-           'crease_name', 'crease_id', 'run_node', 'RunFinished', 'ParameterError', 'stamp',
+           'crease_name', 'crease_id', 'run_node', 'spin_until_finished', 'ParameterError', 'stamp',
            'wait_for_subscribers', 'start_when_matched', 'AckGate', 'ACK_EVERY']
 
 
-class RunFinished(Exception):
-    """Raised from a callback when the node has done its job: ends the spin with exit 0."""
+def spin_until_finished(node: Node) -> None:
+    """Runs the node's callbacks until it sets ``node.finished`` (its job is done: exit 0) or
+    the context shuts down.  On rclpy's events executor: the default executor rebuilds its wait
+    set in Python on every wake-up (docs/BENCHMARKS.md, "Executors").  spin_once in a loop,
+    since EventsExecutor.spin() runs no timers in this rclpy (Jazzy wheels).  An exception
+    from a callback ends the spin with it."""
+    executor = EventsExecutor(context=node.context)
+    executor.add_node(node)
+    while rclpy.ok(context=node.context) and not getattr(node, 'finished', False):
+        executor.spin_once(timeout_sec=0.1)
+
 
 # Hardware-facing topics follow ros2_control: joint_state_broadcaster publishes `joint_states`,
 # a forward_command_controller named crease_position_controller takes `~/commands`.
@@ -67,15 +77,19 @@ def stamp(t: float) -> Time:
     return Time(sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
 
 
-def wait_for_subscribers(node: Node, pub, n: int, timeout: float = 60.0) -> None:
-    """Spins until ``pub`` has ``n`` matched subscriptions (discovery can take seconds): for
-    nodes that run their own loop."""
+def wait_for_subscribers(node: Node, pub, n: int, timeout: float = 60.0,
+                         executor=None) -> None:
+    """Spins (on ``executor``, default the global one) until ``pub`` has ``n`` matched
+    subscriptions (discovery can take seconds): for nodes that run their own loop."""
     deadline = time.monotonic() + timeout
     while pub.get_subscription_count() < n and rclpy.ok():
         if time.monotonic() > deadline:
             raise OrigamiError(f'{node.get_name()}: {pub.get_subscription_count()} of {n} '
                                f'subscribers of {pub.topic_name} after {timeout:g} s')
-        rclpy.spin_once(node, timeout_sec=0.05)
+        if executor is None:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        else:
+            executor.spin_once(timeout_sec=0.05)
 
 
 # a lockstep publisher waits for its readers' acknowledgements this often: half the history
@@ -202,7 +216,7 @@ def run_node(factory: Callable[[], Node], spin: Callable[[Node], None] | None = 
     try:
         node = factory()
         if spin is None:
-            rclpy.spin(node)
+            spin_until_finished(node)
         else:
             spin(node)
     except ParameterError as exc:
@@ -211,7 +225,7 @@ def run_node(factory: Callable[[], Node], spin: Callable[[Node], None] | None = 
     except OrigamiError as exc:
         _log(node, str(exc))
         code = 3
-    except (KeyboardInterrupt, ExternalShutdownException, RunFinished):
+    except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if node is not None:

@@ -30,7 +30,7 @@ from ..crawler.gait import GAIT_PERIOD, turn_grip
 from ..crawler.robot import CrawlerDesign, build_crawler
 from ..crawler.state import BodyTracker, CrawlerStateSample
 from ..physics.errors import ParameterError
-from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, RunFinished, crease_id,
+from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_id,
                      crease_name, declare, run_node, stamp, start_when_matched)
 from .readout import msg_step
 
@@ -77,6 +77,7 @@ class GaitNode(Node):
         self.next_command = 0
         self.last_k = -1
         self.started = False
+        self.finished = False          # set when the run is done: the spin loop ends
         self.armed = False
 
         self.pub_anchor = self.create_publisher(AnchorState, TOPICS['anchor_commands'], QOS_LOCKSTEP)
@@ -109,7 +110,7 @@ class GaitNode(Node):
                 write_result(self.result_file, self.first, self.last, int(self.last_k) + 1)
             for pub in (self.pub_anchor, self.pub_state):
                 pub.wait_for_all_acked(Duration(seconds=10))
-            raise RunFinished()
+            self.finished = True
 
     def on_state(self, msg: JointState) -> None:
         if self.index is None:

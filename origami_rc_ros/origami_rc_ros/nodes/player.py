@@ -20,6 +20,7 @@ import json
 import time
 
 import rclpy
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -141,11 +142,16 @@ class PlayerNode(Node):
                 what = 'command' if self.commands <= self.samples else 'anchor command'
                 raise OrigamiError(f'player: no {what} for sample {self.samples} within '
                                    f'{self.timeout:g} s')
-            rclpy.spin_once(self, timeout_sec=0.01)
+            self.loop_executor.spin_once(timeout_sec=0.01)
 
     def play(self) -> None:
+        # one events executor for the run (as the simulator's lockstep loop: rclpy.spin_once
+        # rebuilds the global executor's wait set on every call)
+        self.loop_executor = EventsExecutor(context=self.context)
+        self.loop_executor.add_node(self)
         if TOPICS['joint_states'] in self.pubs:
-            wait_for_subscribers(self, self.pubs[TOPICS['joint_states']], self.min_subscribers)
+            wait_for_subscribers(self, self.pubs[TOPICS['joint_states']], self.min_subscribers,
+                                 executor=self.loop_executor)
         if self.lockstep:
             self.publish_status(SimulatorStatus.WAITING, 0)
         t0_bag = None
@@ -163,7 +169,7 @@ class PlayerNode(Node):
             elif not self.lockstep and self.rate > 0:
                 due = t0_wall + (t_ns - t0_bag) * 1e-9 / self.rate
                 while (now := time.monotonic()) < due:
-                    rclpy.spin_once(self, timeout_sec=min(0.01, due - now))
+                    self.loop_executor.spin_once(timeout_sec=min(0.01, due - now))
             self.gate.publish(self.pubs[conn.topic], data)   # the recorded CDR bytes, unchanged
             last_t = t_ns
             self.published += 1
@@ -175,7 +181,7 @@ class PlayerNode(Node):
         if self.lockstep and self.samples:      # the loop's answer to the last sample
             deadline = time.monotonic() + min(self.timeout, 5.0)
             while not self.answered() and time.monotonic() < deadline:
-                rclpy.spin_once(self, timeout_sec=0.01)
+                self.loop_executor.spin_once(timeout_sec=0.01)
         if self.lockstep:
             self.publish_status(SimulatorStatus.DONE, self.samples, last_t * 1e-9)
             self.pubs[TOPICS['status']] = self.pub_status

@@ -33,7 +33,7 @@ from ..physics.model import build_model
 from ..reservoir.layout import draw_layout
 from ..reservoir.loop import Reservoir
 from ..reservoir.readout import Readout, fit_readout, mse
-from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, RunFinished, crease_name, declare,
+from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_name, declare,
                      run_node, stamp, start_when_matched)
 
 __all__ = ['ReadoutNode', 'main']
@@ -128,6 +128,7 @@ class ReadoutNode(Node):
         self.z_last = np.zeros(n_out)
         self.next_command = 0
         self.started = False
+        self.finished = False          # set when the run is done: the spin loop ends
         self.start_armed = False
 
         self.pub_cmd = self.create_publisher(Float64MultiArray, TOPICS['commands'], QOS_LOCKSTEP)
@@ -159,7 +160,7 @@ class ReadoutNode(Node):
         if msg.final:
             for pub in (self.pub_cmd, self.pub_out):
                 pub.wait_for_all_acked(Duration(seconds=10))
-            raise RunFinished()
+            self.finished = True
 
     def on_teacher(self, msg: TeacherSignal) -> None:
         self.teacher[int(msg.step)] = msg

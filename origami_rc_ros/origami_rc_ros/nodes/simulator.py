@@ -36,6 +36,7 @@ from collections import deque
 import numpy as np
 import rclpy
 from rclpy.duration import Duration
+from rclpy.experimental import EventsExecutor
 from geometry_msgs.msg import Point, PoseStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -52,7 +53,7 @@ from ..physics.geometry import build_sheet
 from ..physics.integrate import FixedStepIntegrator, State
 from ..physics.model import build_model
 from .common import (ACK_EVERY, AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS,
-                     RunFinished, crease_id, crease_name, declare, run_node, stamp,
+                     crease_id, crease_name, declare, run_node, spin_until_finished, stamp,
                      wait_for_subscribers)
 
 __all__ = ['SimulatorNode', 'main', 'check_command', 'check_anchor_command', 'fault_window']
@@ -177,6 +178,7 @@ class SimulatorNode(Node):
         self.pending_anchors: deque = deque()
         self.missed = 0
         self.rejected = 0
+        self.finished = False          # free running: set after max_steps, ends the spin
         self.last_warning: dict[str, float] = {}
         self.status_state = SimulatorStatus.WAITING
         self.status_message = ''
@@ -309,7 +311,13 @@ class SimulatorNode(Node):
             self.pub_markers.publish(self.markers())
 
     def run_lockstep(self) -> None:
-        wait_for_subscribers(self, self.pub_states, self.min_subscribers)
+        # one executor for the whole run: rclpy.spin_once(node) adds the node to the global
+        # executor and removes it again on every call, which rebuilds the wait set each time
+        # and halved the lockstep rate (docs/BENCHMARKS.md, "Executors")
+        self.loop_executor = EventsExecutor(context=self.context)
+        self.loop_executor.add_node(self)
+        wait_for_subscribers(self, self.pub_states, self.min_subscribers,
+                             executor=self.loop_executor)
         self.status_state = SimulatorStatus.WAITING
         self.publish_status()
         while rclpy.ok() and (self.max_steps == 0 or self.state.step < self.max_steps):
@@ -339,7 +347,8 @@ class SimulatorNode(Node):
                     return
                 self.get_logger().warn(f'step {k}: no command for {waited:.0f} s; waiting for '
                                        f'{", ".join(alive)} (alive)', throttle_duration_sec=10.0)
-            rclpy.spin_once(self, timeout_sec=min(0.05, limit - waited) if waited < limit else 0.05)
+            self.loop_executor.spin_once(
+                timeout_sec=min(0.05, limit - waited) if waited < limit else 0.05)
 
     def live_sources(self) -> list[str]:
         """The command sources whose publishers are matched on a topic step k still waits for
@@ -353,7 +362,8 @@ class SimulatorNode(Node):
     def free_step(self) -> None:
         if self.max_steps and self.state.step >= self.max_steps:
             self.finish()
-            raise RunFinished()
+            self.finished = True
+            return
         while len(self.pending) > 1:        # newest command wins in free running
             self.pending.popleft()
         if not self.update_fault() and self.pending:
@@ -430,7 +440,7 @@ class SimulatorNode(Node):
 
 def main(args=None) -> int:
     def spin(node: SimulatorNode) -> None:
-        node.run_lockstep() if node.mode == 'lockstep' else rclpy.spin(node)
+        node.run_lockstep() if node.mode == 'lockstep' else spin_until_finished(node)
 
     return run_node(SimulatorNode, spin, args)
 

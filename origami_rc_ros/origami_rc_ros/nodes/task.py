@@ -22,7 +22,7 @@ from ..physics.errors import OrigamiError, ParameterError
 from ..reservoir.readout import combined_mse, mse
 from ..reservoir.targets import PATTERNS, emulation_targets, quadratic_limit_cycle
 from ..reservoir.tasks import ModulationInput, recovery_time, stability_windows
-from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, RunFinished, declare, run_node,
+from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, declare, run_node,
                      stamp, start_when_matched)
 from .readout import msg_step
 
@@ -119,6 +119,7 @@ class TaskNode(Node):
         self.solver = self.create_client(SolveReadout, TOPICS['solve'])
         self.sent0 = False
         self.done_timer = None
+        self.finished = False          # set when the run is done: the spin loop ends
         self.next_signal = 0
 
     # -- callbacks
@@ -228,7 +229,7 @@ class TaskNode(Node):
                           'steps_scored': len(steps), **extra}), flush=True)
         for pub in (self.pub_score, self.pub_teacher):   # delivered before the process ends
             pub.wait_for_all_acked(Duration(seconds=10))
-        raise RunFinished()
+        self.finished = True
 
     def scenario_score(self, z: np.ndarray) -> dict:
         """Recovery figures of the failure and stability scenarios (pure functions of the
