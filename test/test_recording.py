@@ -70,7 +70,27 @@ def test_replayed_run_reproduces_weights_and_outputs(tmp_path):
     assert second['score']['mse'] == first['score']['mse']
 
 
+def _wait_until_unchanged(path: Path, quiet: float, timeout: float = 60.0) -> None:
+    """Returns once the files under ``path`` have not changed size for ``quiet`` s."""
+    def size() -> int:
+        return sum(p.stat().st_size for p in Path(path).rglob('*') if p.is_file())
+    deadline = time.monotonic() + timeout
+    last, since = size(), time.monotonic()
+    while time.monotonic() - since < quiet:
+        assert time.monotonic() < deadline, f'{path} still growing after {timeout:g} s'
+        time.sleep(0.1)
+        now = size()
+        if now != last:
+            last, since = now, time.monotonic()
+
+
 def test_sigterm_complete_bag_sigkill_loses_at_most_the_last_second(tmp_path):
+    """Two recorders of a free-running simulator.  The simulator is stopped first and the
+    recorder to be killed is given until its bag stops growing to take what DDS still holds
+    for it (at nice 10 on a busy machine it lags the simulator by seconds: measured 2.1 s once
+    in CI), so that what is tested is the bag, not the recorder's backlog: SIGTERM closes a
+    complete bag with every sample, SIGKILL leaves an incomplete one that `recover` reads up
+    to the last flush, at most flush_period_s (1 s) before the end."""
     from rosgraph_msgs.msg import Clock
     from origami_rc_ros.nodes.common import QOS_CLOCK
     design = tmp_path / 'small.yaml'
@@ -86,8 +106,11 @@ def test_sigterm_complete_bag_sigkill_loses_at_most_the_last_second(tmp_path):
         for rec in (rec_term, rec_kill):
             assert 'recording' in rec.stdout.readline()
         clocks = _listen(domain, Clock, '/clock', QOS_CLOCK, seconds_after_first(4.0))
+        sim.send_signal(signal.SIGINT)
+        sim.wait(timeout=30)
+        _wait_until_unchanged(kill_bag, 2.0)             # the recorder has drained its queue
         rec_kill.kill()                                  # SIGKILL: no goodbye
-        t_kill = clocks[-1].clock.sec + clocks[-1].clock.nanosec * 1e-9
+        t_kill = clocks[-1].clock.sec + clocks[-1].clock.nanosec * 1e-9   # <= the last sample
         rec_term.send_signal(signal.SIGTERM)
         out, _ = rec_term.communicate(timeout=60)
         rec_kill.wait(timeout=10)
