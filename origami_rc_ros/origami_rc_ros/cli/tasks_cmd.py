@@ -63,8 +63,7 @@ def run_named_task(task: str, args: argparse.Namespace, design):
                 raise ParameterError('weights.task', readout.task, f"'pattern:{args.pattern}'")
         return T.stability(args.pattern, design, s, duration=duration, readout=readout)
     if task == 'failure_recovery':
-        sensors = {'all': 'all', 'feedback': 'actuated'}[args.sensor_set]
-        return T.failure_recovery(design, s, sensors=sensors)
+        return T.failure_recovery(design, s, sensors=s.sensors)     # _settings chose them
     raise ParameterError('task', task, f'one of {TASK_NAMES}')
 
 

@@ -13,6 +13,7 @@ from builtin_interfaces.msg import Time
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -77,19 +78,15 @@ def stamp(t: float) -> Time:
     return Time(sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
 
 
-def wait_for_subscribers(node: Node, pub, n: int, timeout: float = 60.0,
-                         executor=None) -> None:
-    """Spins (on ``executor``, default the global one) until ``pub`` has ``n`` matched
+def wait_for_subscribers(node: Node, pub, n: int, executor, timeout: float = 60.0) -> None:
+    """Spins ``executor`` (the node's own loop executor) until ``pub`` has ``n`` matched
     subscriptions (discovery can take seconds): for nodes that run their own loop."""
     deadline = time.monotonic() + timeout
     while pub.get_subscription_count() < n and rclpy.ok():
         if time.monotonic() > deadline:
             raise OrigamiError(f'{node.get_name()}: {pub.get_subscription_count()} of {n} '
                                f'subscribers of {pub.topic_name} after {timeout:g} s')
-        if executor is None:
-            rclpy.spin_once(node, timeout_sec=0.05)
-        else:
-            executor.spin_once(timeout_sec=0.05)
+        executor.spin_once(timeout_sec=0.05)
 
 
 # a lockstep publisher waits for its readers' acknowledgements this often: half the history
@@ -227,6 +224,11 @@ def run_node(factory: Callable[[], Node], spin: Callable[[Node], None] | None = 
         code = 3
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _rclpy.RCLError:
+        # Ctrl-C or SIGTERM between a check of the context and a publish: rclpy refuses the
+        # call on the shut-down context, which is the requested end, not a failure
+        if node is None or node.context.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -137,7 +137,7 @@ class PlayerNode(Node):
 
     def wait_for_command(self) -> None:
         deadline = time.monotonic() + self.timeout
-        while not self.answered():
+        while not self.answered() and rclpy.ok():
             if time.monotonic() > deadline:
                 what = 'command' if self.commands <= self.samples else 'anchor command'
                 raise OrigamiError(f'player: no {what} for sample {self.samples} within '
@@ -151,7 +151,7 @@ class PlayerNode(Node):
         self.loop_executor.add_node(self)
         if TOPICS['joint_states'] in self.pubs:
             wait_for_subscribers(self, self.pubs[TOPICS['joint_states']], self.min_subscribers,
-                                 executor=self.loop_executor)
+                                 self.loop_executor)
         if self.lockstep:
             self.publish_status(SimulatorStatus.WAITING, 0)
         t0_bag = None
@@ -170,18 +170,20 @@ class PlayerNode(Node):
                 due = t0_wall + (t_ns - t0_bag) * 1e-9 / self.rate
                 while (now := time.monotonic()) < due:
                     self.loop_executor.spin_once(timeout_sec=min(0.01, due - now))
+            if not rclpy.ok():      # Ctrl-C while waiting: the events executor just returns
+                return
             self.gate.publish(self.pubs[conn.topic], data)   # the recorded CDR bytes, unchanged
             last_t = t_ns
             self.published += 1
             if self.make_clock and t_ns > last_clock:
                 self.pub_clock.publish(Clock(clock=stamp(t_ns * 1e-9)))
                 last_clock = t_ns
-            if not rclpy.ok():
-                return
         if self.lockstep and self.samples:      # the loop's answer to the last sample
             deadline = time.monotonic() + min(self.timeout, 5.0)
-            while not self.answered() and time.monotonic() < deadline:
+            while not self.answered() and time.monotonic() < deadline and rclpy.ok():
                 self.loop_executor.spin_once(timeout_sec=0.01)
+        if not rclpy.ok():
+            return
         if self.lockstep:
             self.publish_status(SimulatorStatus.DONE, self.samples, last_t * 1e-9)
             self.pubs[TOPICS['status']] = self.pub_status

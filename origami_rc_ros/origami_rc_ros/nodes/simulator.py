@@ -317,11 +317,13 @@ class SimulatorNode(Node):
         self.loop_executor = EventsExecutor(context=self.context)
         self.loop_executor.add_node(self)
         wait_for_subscribers(self, self.pub_states, self.min_subscribers,
-                             executor=self.loop_executor)
+                             self.loop_executor)
         self.status_state = SimulatorStatus.WAITING
         self.publish_status()
         while rclpy.ok() and (self.max_steps == 0 or self.state.step < self.max_steps):
             self.wait_for_command()
+            if not rclpy.ok():      # Ctrl-C while waiting: the events executor just returns
+                break
             self.apply_next_command(bool(self.pending))
             if self.crawler is not None:
                 self.apply_anchor_command()
