@@ -67,7 +67,8 @@ def main(argv=None) -> int:
         near = int(np.argmin(np.linalg.norm(mid[fb] - mid[c], axis=1)))
         passive.append(r2(phi[w0:w1, sensors.index(c)], cmd[w0:w1, near]))
     out = {'command': 'python bench/actuated_sensors.py ' + ' '.join(argv or sys.argv[1:]),
-           'pattern': args.pattern, 'design': args.design, 'layout_seed': s.seed, 'w_fb': s.w_fb, 'fit_window_s': [s.washout, s.washout + s.fit],
+           'pattern': args.pattern, 'design': args.design, 'layout_seed': s.seed, 'w_fb': s.w_fb,
+           'fit_window_s': [s.washout, s.washout + s.fit],
            'feedback_creases': len(fb),
            'r2_own_command': {'median': float(np.median(own)), 'min': float(np.min(own)),
                               'max': float(np.max(own))},
