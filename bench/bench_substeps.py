@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -86,14 +87,21 @@ def main(argv=None) -> int:
                            capture_output=True)
     best = {k: max(v) for k, v in rates.items()}
     base = best['old (one step)']
+    # each round runs every variant back to back: the ratio within a round sees one load
+    old_rounds = [max(rates['old (one step)'][2 * r:2 * r + 2]) for r in range(args.rounds)]
+    per_round = {k: [max(v[2 * r:2 * r + 2]) / old_rounds[r] for r in range(args.rounds)]
+                 for k, v in rates.items()}
     payload = {'command': 'python bench/bench_substeps.py ' + ' '.join(argv or sys.argv[1:]),
                'workload': '9x9 base design, clamp_x_edges, 17 input creases, 112 sensors, '
                            f'{args.seconds:g} s per run, best of {2 * args.rounds}',
                'real_time_factor': rates, 'best': best,
-               'ratio_to_old': {k: v / base for k, v in best.items()}}
+               'ratio_to_old': {k: v / base for k, v in best.items()},
+               'ratio_to_old_per_round': per_round,
+               'median_ratio_per_round': {k: statistics.median(v) for k, v in per_round.items()}}
     Path(args.out).write_text(json.dumps(payload, indent=1))
     for k, v in best.items():
-        print(f'{k:30s} {v:7.1f}x real time  ({v / base:.3f} of the old integrator)')
+        print(f'{k:30s} {v:7.1f}x real time  ({v / base:.3f} of the old integrator; median '
+              f'of the rounds {statistics.median(per_round[k]):.3f})')
     print(f'wrote {args.out}')
     return 0
 

@@ -13,7 +13,7 @@ import origami_rc_ros
 from origami_rc_ros.config import DesignConfig
 from origami_rc_ros.physics.errors import ParameterError
 from origami_rc_ros.physics.geometry import build_sheet
-from origami_rc_ros.physics.model import build_model
+from origami_rc_ros.physics.model import BoundaryCondition, build_model
 from origami_rc_ros.reservoir.layout import ReservoirLayout, draw_layout, weight_margin
 from origami_rc_ros.reservoir.loop import Reservoir
 from origami_rc_ros.reservoir.readout import (READOUT_FORMAT, Readout, combined_mse,
@@ -418,6 +418,29 @@ def test_closed_loop_constant_output_sets_rest_angles():
                                rtol=0, atol=1e-15)
     # sensors of the closed loop are real fold angles
     assert np.all((phi > 0) & (phi < 2 * np.pi))
+
+
+@pytest.mark.parametrize('substeps', [1, 3])
+def test_closed_loop_holds_supports_given_a_velocity(substeps):
+    """The compiled loops zero the velocity of held coordinates once on entry (no test per
+    step): a state that enters with a velocity everywhere keeps its supports where they are,
+    in the one-step path and the sub-stepped one."""
+    sheet = build_sheet(SMALL.geometry)
+    lay = draw_layout(sheet.rest_angles[:sheet.n_creases], input_fraction=0.15, seed=3)
+    model = build_model(sheet, SMALL.materials, BoundaryCondition('clamp_x_edges'),
+                        actuated=lay.actuated_ids)
+    res = Reservoir(model, lay, 1e-3, substeps=substeps)
+    state = res.settled_state()
+    held = model.free == 0.0
+    assert held.any() and not held.all()
+    x0 = state.x.copy()
+    state.v[:] = 0.02
+    w = np.zeros((1 + len(lay.sensor_ids), 2))
+    w[0] = [0.3, -0.2]
+    res.closed_loop(state, w, 50)
+    np.testing.assert_array_equal(state.x[held], x0[held])
+    assert np.all(state.v[held] == 0.0)
+    assert np.max(np.abs(state.x[~held] - x0[~held])) > 1e-4      # the rest did move
 
 
 def test_closed_loop_fail_mask_zeroes_feedback_and_sensors():

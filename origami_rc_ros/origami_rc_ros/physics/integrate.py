@@ -206,6 +206,7 @@ class FixedStepIntegrator:
                 if status != kernels.STATUS_OK:
                     break
         else:
+            kernels.hold_coordinates(state.v, self.args[0])
             status = kernels.sample_step(
                 state.x, state.v, state.acc, self.dt, self.substeps, self.args, self._f,
                 self._vm, self._scratch, self._phi_work, self.phi, self._rate_work,

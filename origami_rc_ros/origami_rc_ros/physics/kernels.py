@@ -22,7 +22,8 @@ from numba import njit
 __all__ = [
     'conservative_forces_numpy', 'damping_forces_numpy', 'potential_energy_numpy',
     'hinge_gradients_numpy', 'element_forces', 'dkd_step', 'run_steps',
-    'hinge_angles_rates', 'fold_angle', 'add_node_damping', 'sample_step', 'ARG_REST_ANGLES',
+    'hinge_angles_rates', 'fold_angle', 'add_node_damping', 'sample_step', 'hold_coordinates',
+    'step_status', 'ARG_REST_ANGLES',
     'STATUS_OK', 'STATUS_NONFINITE', 'STATUS_STRAIN', 'STATUS_WRAP', 'STATUS_LIFTOFF',
 ]
 
@@ -366,6 +367,17 @@ def add_node_damping(vd, f, mass, zeta, nbr_ptr, nbr_idx, ks_sum):
 
 
 @njit(cache=True, fastmath=_FASTMATH, error_model='numpy')
+def hold_coordinates(v, inv_mass_free):
+    """Zeroes the velocity of the held coordinates (inv_mass_free 0).  Every entry point of
+    the step calls it once: the kicks then keep it zero (their acceleration there is f * 0),
+    so dkd_step needs no test per coordinate."""
+    for a in range(v.shape[0]):
+        for c in range(3):
+            if inv_mass_free[a, c] == 0.0:
+                v[a, c] = 0.0
+
+
+@njit(cache=True, fastmath=_FASTMATH, error_model='numpy')
 def dkd_step(x, v, acc, dt, args, f, vm, scratch, phi, rate, with_rates):
     """One drift-kick-drift (position Verlet) step, in place on x, v and acc.  ``args`` is
     :meth:`Model.kernel_args` (the model's arrays).
@@ -376,7 +388,8 @@ def dkd_step(x, v, acc, dt, args, f, vm, scratch, phi, rate, with_rates):
     Forces are evaluated once, at the half-step position.  Damping, linear in velocity, needs
     the midpoint velocity; it is predicted as v + dt/2 * acc with acc the previous step's
     acceleration (second order, no extra force pass).  Entries of inv_mass_free are 0 for held
-    coordinates, so their velocity stays 0.  Returns (max |bar strain|, min fold-angle distance
+    coordinates, so a velocity that enters as 0 there (:func:`hold_coordinates`, which every
+    caller runs first) stays 0.  Returns (max |bar strain|, min fold-angle distance
     to 0/2 pi, all finite, min reaction of the push-only supports [N], +inf without any).
     """
     (inv_mass_free, mass, gravity, bar_nodes, bar_l0, bar_ea, bar_mass, zeta, damping_mode,
@@ -385,8 +398,6 @@ def dkd_step(x, v, acc, dt, args, f, vm, scratch, phi, rate, with_rates):
     h = 0.5 * dt
     for a in range(n):
         for c in range(3):
-            if inv_mass_free[a, c] == 0.0:  # held coordinate: stays whatever v it was given
-                v[a, c] = 0.0
             x[a, c] += h * v[a, c]
             vm[a, c] = v[a, c] + h * acc[a, c]
             f[a, c] = mass[a] * gravity[c]
@@ -435,19 +446,28 @@ def sample_step(x, v, acc, dt, substeps, args, f, vm, scratch, phi_work, phi, ra
     mid = substeps // 2
     for k in range(substeps):
         if k == mid:
-            strain, wrap, ok, reaction = dkd_step(x, v, acc, h, args, f, vm, scratch, phi, rate,
-                                                  with_rates)
+            status = step_status(dkd_step(x, v, acc, h, args, f, vm, scratch, phi, rate,
+                                       with_rates), strain_limit, wrap_margin)
         else:
-            strain, wrap, ok, reaction = dkd_step(x, v, acc, h, args, f, vm, scratch, phi_work,
-                                                  rate_work, False)
-        if not ok:
-            return STATUS_NONFINITE
-        if strain > strain_limit:
-            return STATUS_STRAIN
-        if wrap < wrap_margin:
-            return STATUS_WRAP
-        if reaction < 0.0:
-            return STATUS_LIFTOFF
+            status = step_status(dkd_step(x, v, acc, h, args, f, vm, scratch, phi_work,
+                                       rate_work, False), strain_limit, wrap_margin)
+        if status != STATUS_OK:
+            return status
+    return STATUS_OK
+
+
+@njit(cache=True, fastmath=_FASTMATH, error_model='numpy', inline='always')
+def step_status(stats, strain_limit, wrap_margin):
+    """The kernel status of one dkd_step's (strain, wrap, finite, reaction)."""
+    strain, wrap, ok, reaction = stats
+    if not ok:
+        return STATUS_NONFINITE
+    if strain > strain_limit:
+        return STATUS_STRAIN
+    if wrap < wrap_margin:
+        return STATUS_WRAP
+    if reaction < 0.0:
+        return STATUS_LIFTOFF
     return STATUS_OK
 
 
@@ -470,11 +490,16 @@ def run_steps(x, v, acc, n_steps, dt, substeps, args, act_ids, act_base, act_off
     rate = np.empty(sensor_ids.max() + 1 if n_sens > 0 and with_rates else 0)
     rate_work = np.empty(0)
     n_act = act_ids.shape[0]
+    hold_coordinates(v, args[0])
     for s in range(n_steps):
         for k in range(n_act):
             rest_angles[act_ids[k]] = act_base[k] + act_offsets[s, k]
-        status = sample_step(x, v, acc, dt, substeps, args, f, vm, scratch, phi_work, phi,
-                             rate_work, rate, with_rates, strain_limit, wrap_margin)
+        if substeps == 1:   # the default: a direct call is measurably faster (BENCHMARKS.md)
+            status = step_status(dkd_step(x, v, acc, dt, args, f, vm, scratch, phi, rate,
+                                       with_rates), strain_limit, wrap_margin)
+        else:
+            status = sample_step(x, v, acc, dt, substeps, args, f, vm, scratch, phi_work, phi,
+                                 rate_work, rate, with_rates, strain_limit, wrap_margin)
         if status != STATUS_OK:
             return status, s
         for k in range(n_sens):
