@@ -22,8 +22,10 @@ demo-vdp: setup
 demo-engine: setup
 	$(BIN)/origami-rc simulate --duration 10 --input emulation --out-dir out/demo-engine --json out/demo-engine/simulate.json
 
+# Two pytest-xdist workers: every DDS test on one of them, one after another (test/conftest.py),
+# the pure-logic tests on the other.
 test: setup
-	$(BIN)/python -m pytest -q test
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup test
 
 bench: setup
 	$(BIN)/python bench/bench_engine.py --out docs/bench_engine.json

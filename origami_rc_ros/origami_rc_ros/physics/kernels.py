@@ -494,12 +494,11 @@ def run_steps(x, v, acc, n_steps, dt, substeps, args, act_ids, act_base, act_off
     for s in range(n_steps):
         for k in range(n_act):
             rest_angles[act_ids[k]] = act_base[k] + act_offsets[s, k]
-        if substeps == 1:   # the default: a direct call is measurably faster (BENCHMARKS.md)
-            status = step_status(dkd_step(x, v, acc, dt, args, f, vm, scratch, phi, rate,
-                                       with_rates), strain_limit, wrap_margin)
-        else:
-            status = sample_step(x, v, acc, dt, substeps, args, f, vm, scratch, phi_work, phi,
-                                 rate_work, rate, with_rates, strain_limit, wrap_margin)
+        # always through sample_step, as the closed loop and FixedStepIntegrator.step: calling
+        # dkd_step directly here was faster but not bit-identical to those paths (LLVM fuses
+        # multiply-adds differently where it inlines the step; docs/BENCHMARKS.md)
+        status = sample_step(x, v, acc, dt, substeps, args, f, vm, scratch, phi_work, phi,
+                             rate_work, rate, with_rates, strain_limit, wrap_margin)
         if status != STATUS_OK:
             return status, s
         for k in range(n_sens):

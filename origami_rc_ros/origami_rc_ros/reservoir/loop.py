@@ -89,13 +89,8 @@ def _closed_loop(x, v, acc, n_steps, dt, substeps, args, in_ids, in_base, in_off
         feedback_rest_angles(fb_base, fb_w, fb_group, zero if fail[s] else z_prev, fb_rest)
         for k in range(fb_ids.shape[0]):
             rest_angles[fb_ids[k]] = fb_rest[k]
-        if substeps == 1:   # a direct call is measurably faster (docs/BENCHMARKS.md)
-            status = kernels.step_status(kernels.dkd_step(
-                x, v, acc, dt, args, f, vm, scratch, phi, rate, False), strain_limit, wrap_margin)
-        else:
-            status = kernels.sample_step(x, v, acc, dt, substeps, args, f, vm, scratch,
-                                         phi_work, phi, rate, rate, False, strain_limit,
-                                         wrap_margin)
+        status = kernels.sample_step(x, v, acc, dt, substeps, args, f, vm, scratch, phi_work,
+                                     phi, rate, rate, False, strain_limit, wrap_margin)
         if status != kernels.STATUS_OK:
             return status, s
         for i in range(n_s):
