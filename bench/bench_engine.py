@@ -49,8 +49,8 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT / 'origami_rc_ros') not in sys.path:
-    sys.path.insert(0, str(ROOT / 'origami_rc_ros'))
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
 
 import numba  # noqa: E402
 import scipy  # noqa: E402
@@ -333,7 +333,7 @@ def git_state() -> dict:
     try:
         git['commit'] = subprocess.run(['git', '-C', str(ROOT), 'rev-parse', 'HEAD'], capture_output=True,
                                        text=True, check=True).stdout.strip()
-        out = subprocess.run(['git', '-C', str(ROOT), 'status', '--porcelain', 'origami_rc_ros/origami_rc_ros/physics'],
+        out = subprocess.run(['git', '-C', str(ROOT), 'status', '--porcelain', 'origami_rc_ros/physics'],
                              capture_output=True, text=True, check=True).stdout
         git['dirty_physics'] = [line for line in out.split('\n') if line]
     except (OSError, subprocess.CalledProcessError):

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / 'origami_rc_ros'))
+sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 

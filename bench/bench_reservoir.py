@@ -24,7 +24,7 @@ os.sched_setaffinity(0, {CPU})
 for var in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS', 'NUMBA_NUM_THREADS'):
     os.environ[var] = '1'
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / 'origami_rc_ros'))
+sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 

@@ -53,7 +53,9 @@ print(json.dumps(rates))
 
 
 def run(path: Path, opts: dict) -> list[float]:
-    env = dict(os.environ, PYTHONPATH=str(path / 'origami_rc_ros'), OPENBLAS_NUM_THREADS='1',
+    # the package sits at the root since 0.2.0, in origami_rc_ros/ of an older checkout before
+    src = path / 'origami_rc_ros' if (path / 'origami_rc_ros' / 'origami_rc_ros').is_dir() else path
+    env = dict(os.environ, PYTHONPATH=str(src), OPENBLAS_NUM_THREADS='1',
                NUMBA_NUM_THREADS='1')
     out = subprocess.run([sys.executable, '-c', WORKER, json.dumps(opts)], env=env, check=True,
                          capture_output=True, text=True, cwd=str(path))

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'origami_rc_ros'))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from origami_rc_ros.physics import (BoundaryCondition, FixedStepIntegrator, Materials,  # noqa: E402
                                     build_model, build_sheet, kinetic_energy, rest_state,

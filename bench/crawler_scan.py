@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / 'origami_rc_ros'))
+sys.path.insert(0, str(ROOT))
 
 from origami_rc_ros.crawler.gait import CrawlerReservoir, GaitSettings, run_gait, train_gait  # noqa: E402
 from origami_rc_ros.crawler.robot import CrawlerDesign  # noqa: E402

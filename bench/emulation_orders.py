@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'origami_rc_ros'))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from origami_rc_ros.config import DesignConfig  # noqa: E402
 from origami_rc_ros.reservoir.readout import fit_readout, mse  # noqa: E402

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'origami_rc_ros'))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from origami_rc_ros.physics import (BoundaryCondition, FixedStepIntegrator, MiuraDesign, build_model,  # noqa: E402
                                     build_sheet, rest_state, simulate_adaptive, static_equilibrium)

@@ -43,18 +43,18 @@ def joint_state(k: int, dt: float = 1e-3) -> bytes:
 
 
 def output(k: int, z, closed=True, dt: float = 1e-3) -> bytes:
-    RO = STORE.types['origami_rc_interfaces/msg/ReadoutOutput']
+    RO = STORE.types['origami_rc_ros/msg/ReadoutOutput']
     Header = STORE.types['std_msgs/msg/Header']
     msg = RO(header=Header(stamp=_stamp((k + 0.5) * dt), frame_id=''), step=k,
              output=np.asarray(z, dtype=np.float64), reference=np.array([], dtype=np.float64),
              phase=float('nan'), closed_loop=closed)
-    return bytes(STORE.serialize_cdr(msg, 'origami_rc_interfaces/msg/ReadoutOutput'))
+    return bytes(STORE.serialize_cdr(msg, 'origami_rc_ros/msg/ReadoutOutput'))
 
 
 def write_run(path: Path, n: int = 200) -> Path:
     with BagWriter(path) as bag:
         bag.add_topic('joint_states', 'sensor_msgs/msg/JointState', [RELIABLE])
-        bag.add_topic('origami/readout_output', 'origami_rc_interfaces/msg/ReadoutOutput', [RELIABLE])
+        bag.add_topic('origami/readout_output', 'origami_rc_ros/msg/ReadoutOutput', [RELIABLE])
         for k in range(n):
             bag.write('joint_states', header_stamp_ns('sensor_msgs/msg/JointState', joint_state(k)),
                       joint_state(k))
@@ -99,7 +99,7 @@ def test_bag_types_hash_like_rosidl():
     share = interface_msg_dir()
     for f in sorted(share.glob('*.json')):
         want = json.loads(f.read_text())['type_hashes'][0]['hash_string']
-        assert STORE.hash_rihs01(f'origami_rc_interfaces/msg/{f.stem}') == want, f.stem
+        assert STORE.hash_rihs01(f'origami_rc_ros/msg/{f.stem}') == want, f.stem
 
 
 def test_bad_paths_give_clear_errors(tmp_path, cli):

@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_base_design_yaml_is_the_paper_default():
-    assert load_config(ROOT / 'origami_rc_ros' / 'config' / 'base_design.yaml') == DesignConfig()
+    assert load_config(ROOT / 'config' / 'base_design.yaml') == DesignConfig()
     cfg = DesignConfig()
     assert (cfg.geometry.n, cfg.geometry.m, cfg.geometry.a, cfg.geometry.b) == (9, 9, 0.016, 0.010)
     assert (cfg.geometry.gamma_deg, cfg.geometry.theta_deg) == (48.0, 60.0)

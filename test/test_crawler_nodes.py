@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
-pytest.importorskip('origami_rc_interfaces.msg')
+pytest.importorskip('origami_rc_ros.msg')
 
-from origami_rc_interfaces.msg import AnchorState  # noqa: E402
+from origami_rc_ros.msg import AnchorState  # noqa: E402
 
 from origami_rc_ros.bag import BagReader  # noqa: E402
 from origami_rc_ros.bag.export import bag_arrays, export_bag  # noqa: E402
@@ -139,7 +139,7 @@ def test_gait_node_turn_changed_while_running():
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Header
 
-    from origami_rc_interfaces.msg import SimulatorStatus
+    from origami_rc_ros.msg import SimulatorStatus
     from origami_rc_ros.nodes.common import QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_name, stamp
     from origami_rc_ros.nodes.bringup import stop
 

@@ -1,4 +1,4 @@
-"""origami_rc_interfaces: the rosidl-generated message and service types.
+"""origami_rc_ros.msg and .srv: the rosidl-generated message and service types.
 
 The types are built by the real rosidl pipeline (tools/build_interfaces.sh on the pip default,
 colcon in a ROS 2 workspace). These tests import them, check the generated fields against the
@@ -18,14 +18,14 @@ import pytest
 import rclpy
 from rclpy.serialization import deserialize_message, serialize_message
 
-from origami_rc_interfaces.msg import (AnchorState, CrawlerState, ReadoutOutput, SimulatorStatus,
-                                       TaskScore, TeacherSignal)
-from origami_rc_interfaces.srv import SolveReadout
+from origami_rc_ros.msg import (AnchorState, CrawlerState, ReadoutOutput, SimulatorStatus,
+                                TaskScore, TeacherSignal)
+from origami_rc_ros.srv import SolveReadout
 
 # lark (used by rosidl when the type support is first imported) warns on Python 3.11
 pytestmark = pytest.mark.filterwarnings('ignore:module .sre_:DeprecationWarning')
 
-SRC = Path(__file__).resolve().parent.parent / 'origami_rc_interfaces'
+SRC = Path(__file__).resolve().parent.parent        # msg/ and srv/ at the root
 
 EXPECTED_FIELDS = {
     ReadoutOutput: {'header': 'std_msgs/Header', 'step': 'uint64', 'output': 'sequence<double>',
@@ -168,11 +168,11 @@ def test_defaults_and_validation():
 def test_installed_definitions_are_the_sources():
     from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
     try:
-        share = Path(get_package_share_directory('origami_rc_interfaces'))
+        share = Path(get_package_share_directory('origami_rc_ros'))
     except (PackageNotFoundError, OSError):   # OSError: AMENT_PREFIX_PATH not set
-        share = Path(sys.prefix) / 'share' / 'origami_rc_interfaces'
-    if not share.is_dir():
-        pytest.skip('origami_rc_interfaces share directory not found')
+        share = Path(sys.prefix) / 'share' / 'origami_rc_ros'
+    assert share.is_dir(), f'{share} missing: run tools/build_interfaces.sh'
+    assert sorted(SRC.glob('msg/*.msg')) and sorted(SRC.glob('srv/*.srv'))
     for src in sorted(SRC.glob('msg/*.msg')) + sorted(SRC.glob('srv/*.srv')):
         installed = share / src.parent.name / src.name
         assert installed.read_text() == src.read_text(), \
@@ -219,7 +219,7 @@ def test_service_call_in_process(ros_env):
 PUBLISHER = textwrap.dedent('''
     import sys, time
     import rclpy
-    from origami_rc_interfaces.msg import ReadoutOutput
+    from origami_rc_ros.msg import ReadoutOutput
     rclpy.init()
     try:
         node = rclpy.create_node('test_readout_publisher')

@@ -1,59 +1,124 @@
-"""Repository layout: two ROS 2 packages side by side, so `colcon build` in a workspace finds both.
+"""Repository layout: the root is the one ament_cmake package origami_rc_ros (messages,
+Python package, nodes, launch and config files), as the design card names it.
 
-colcon stops descending at the first folder it identifies as a package (package.xml for ROS
-packages, setup.py for plain Python ones), so the repository root must be neither.
-"""
+The colcon build of the clone into a workspace, and what lands where in its install space,
+is checked by test_colcon_install.py."""
 
 from __future__ import annotations
 
+import ast
+import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+PKG = ROOT / 'origami_rc_ros'
+NODES = ('simulator', 'readout', 'task', 'recorder', 'player', 'gait')
 
 
-def _manifest(folder: str) -> ET.Element:
-    return ET.parse(ROOT / folder / 'package.xml').getroot()
+def _manifest() -> ET.Element:
+    return ET.parse(ROOT / 'package.xml').getroot()
 
 
-def test_root_is_not_a_package():
-    for marker in ('package.xml', 'setup.py', 'setup.cfg', 'CMakeLists.txt', 'COLCON_IGNORE'):
-        assert not (ROOT / marker).exists(), f'{marker} at the repository root hides the packages from colcon'
-
-
-@pytest.mark.parametrize('folder, build_type', [('origami_rc_ros', 'ament_python'),
-                                                ('origami_rc_interfaces', 'ament_cmake')])
-def test_packages_side_by_side(folder, build_type):
-    root = _manifest(folder)
+def test_root_is_the_package():
+    for item in ('package.xml', 'CMakeLists.txt', 'setup.py', 'origami_rc_ros', 'config', 'msg',
+                 'srv', 'launch', 'test', 'README.md'):
+        assert (ROOT / item).exists(), item
+    root = _manifest()
     assert root.get('format') == '3'
-    assert root.findtext('name') == folder
-    assert root.find('export').findtext('build_type') == build_type
+    assert root.findtext('name') == 'origami_rc_ros'
+    assert root.find('export').findtext('build_type') == 'ament_cmake'
+    assert 'rosidl_interface_packages' in {e.text for e in root.iter('member_of_group')}
+    # no second package below the root (colcon would find two)
+    nested = [p for p in ROOT.rglob('package.xml') if p.parent != ROOT
+              and not {'.venv', 'build', 'install', 'out', 'log'} & set(p.relative_to(ROOT).parts)]
+    assert not nested, nested
 
 
-def test_node_package_depends_on_its_messages():
-    deps = {e.text for e in _manifest('origami_rc_ros').iter('exec_depend')}
-    assert 'origami_rc_interfaces' in deps
-    iface = _manifest('origami_rc_interfaces')
-    assert 'rosidl_interface_packages' in {e.text for e in iface.iter('member_of_group')}
+def test_every_interface_file_is_generated():
+    cmake = (ROOT / 'CMakeLists.txt').read_text()
+    files = sorted(str(p.relative_to(ROOT)) for d in ('msg', 'srv') for p in (ROOT / d).iterdir())
+    assert files and all(re.fullmatch(r'(msg/\w+\.msg|srv/\w+\.srv)', f) for f in files), files
+    listed = re.findall(r'"((?:msg|srv)/\w+\.(?:msg|srv))"', cmake)
+    assert sorted(listed) == files
 
 
-def test_ament_python_files_installed_where_ros2_run_looks():
-    cfg = (ROOT / 'origami_rc_ros' / 'setup.cfg').read_text()
-    assert 'install_scripts=$base/lib/origami_rc_ros' in cfg
-    assert (ROOT / 'origami_rc_ros' / 'resource' / 'origami_rc_ros').is_file()
-    assert (ROOT / 'origami_rc_ros' / 'origami_rc_ros' / '__init__.py').is_file()
+def test_every_python_folder_is_a_package():
+    """A folder of modules without __init__.py is a namespace package: importable from the
+    source tree, but find_packages() leaves it out of an install (the crawler was missing from
+    colcon installs so)."""
+    from setuptools import find_packages
+    folders = {p.parent for p in PKG.rglob('*.py') if '__pycache__' not in p.parts}
+    missing = sorted(str(f.relative_to(ROOT)) for f in folders if not (f / '__init__.py').is_file())
+    assert not missing, missing
+    found = set(find_packages(str(ROOT), include=['origami_rc_ros', 'origami_rc_ros.*']))
+    expected = {'.'.join(f.relative_to(ROOT).parts) for f in folders}
+    assert found == expected
+
+
+def test_node_executables_agree_everywhere():
+    """The nodes that CMakeLists.txt installs into lib/origami_rc_ros (where `ros2 run` looks),
+    the console scripts of the pip install and the modules are the same six."""
+    cmake = (ROOT / 'CMakeLists.txt').read_text()
+    assert re.search(r'set\(_nodes ([\w ]+)\)', cmake).group(1).split() == list(NODES)
+    assert 'DESTINATION lib/${PROJECT_NAME}' in cmake
+    setup = (ROOT / 'setup.py').read_text()
+    for exe in NODES:
+        assert f"'{exe} = origami_rc_ros.nodes.{exe}:main'" in setup
+        tree = ast.parse((PKG / 'nodes' / f'{exe}.py').read_text())
+        assert any(isinstance(n, ast.FunctionDef) and n.name == 'main' for n in tree.body), exe
+    assert "'origami-rc = origami_rc_ros.cli.main:main'" in setup
+
+
+# third-party imports of the package -> the package.xml key that provides them
+_IMPORT_KEYS = {
+    'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'numba': 'python3-numba',
+    'yaml': 'python3-yaml', 'matplotlib': 'python3-matplotlib',
+    'threadpoolctl': 'python3-threadpoolctl', 'mcap': 'python3-mcap-pip',
+    'mcap_ros2': 'python3-mcap-ros2-support-pip', 'rosbags': 'python3-rosbags-pip',
+    'rclpy': 'rclpy', 'std_msgs': 'std_msgs', 'sensor_msgs': 'sensor_msgs',
+    'geometry_msgs': 'geometry_msgs', 'rosgraph_msgs': 'rosgraph_msgs',
+    'builtin_interfaces': 'builtin_interfaces', 'rcl_interfaces': 'rcl_interfaces',
+    'visualization_msgs': 'visualization_msgs', 'ament_index_python': 'ament_index_python',
+    'launch': 'launch', 'launch_ros': 'launch_ros',
+}
+
+
+def test_package_xml_lists_every_runtime_dependency():
+    import sys
+    imported = set()
+    for f in list(PKG.rglob('*.py')) + list((ROOT / 'launch').glob('*.py')):
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.Import):
+                imported |= {a.name.split('.')[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                imported.add(node.module.split('.')[0])
+    third_party = {m for m in imported if m not in sys.stdlib_module_names
+                   and m not in ('origami_rc_ros', '__future__')}
+    unknown = third_party - set(_IMPORT_KEYS)
+    assert not unknown, f'imports without a package.xml key in this test: {sorted(unknown)}'
+    deps = {e.text for tag in ('depend', 'exec_depend') for e in _manifest().iter(tag)}
+    missing = sorted(_IMPORT_KEYS[m] for m in third_party if _IMPORT_KEYS[m] not in deps)
+    assert not missing, missing
+
+
+def test_version_lives_in_package_xml_only():
+    import origami_rc_ros
+    assert origami_rc_ros.__version__ == _manifest().findtext('version')
+    assert re.search(r"version\s*=\s*['\"]", (ROOT / 'setup.py').read_text()) is None
+    assert re.search(r"__version__\s*=\s*['\"]", (PKG / '__init__.py').read_text()) is None
 
 
 @pytest.mark.parametrize('task', ['quadratic', 'van_der_pol', 'lissajous', 'modulation',
                                   'emulation', 'failure_recovery', 'crawl_training'])
 def test_shipped_task_config_is_what_bringup_runs(task):
     """config/<task>.yaml (the launch file's parameters) is the bringup's parameter set:
-    regenerate with `origami-rc bringup TASK --write-config origami_rc_ros/config/TASK.yaml`."""
+    regenerate with `origami-rc bringup TASK --write-config config/TASK.yaml`."""
     import yaml
     from origami_rc_ros.nodes.bringup import node_parameters
-    shipped = yaml.safe_load((ROOT / 'origami_rc_ros' / 'config' / f'{task}.yaml').read_text())
+    shipped = yaml.safe_load((ROOT / 'config' / f'{task}.yaml').read_text())
     assert shipped == node_parameters(task)
 
 
@@ -72,26 +137,19 @@ def test_bringup_with_only_feedback_sensors_runs_the_design_chosen_for_them():
 
 def test_launch_file_names_installed_executables_and_configs():
     """The launch file cannot run here (no launch wheels); check what it refers to statically."""
-    import ast
-    src = (ROOT / 'origami_rc_ros' / 'launch' / 'task.launch.py').read_text()
+    src = (ROOT / 'launch' / 'task.launch.py').read_text()
     tree = ast.parse(src)
     executables = {kw.value.value for n in ast.walk(tree) if isinstance(n, ast.Call)
                    for kw in n.keywords if kw.arg == 'executable'}
-    setup = (ROOT / 'origami_rc_ros' / 'setup.py').read_text()
-    assert executables == {'simulator', 'readout', 'task'}
-    for exe in executables:
-        assert f"'{exe} = origami_rc_ros.nodes.{exe}:main'" in setup
+    assert executables == {'simulator', 'readout', 'task'} and executables <= set(NODES)
     choices = [kw.value.value for n in ast.walk(tree) if isinstance(n, ast.Call)
                for kw in n.keywords if kw.arg == 'description'][0]
     for task in (c.strip() for c in choices.split('|')):
-        assert (ROOT / 'origami_rc_ros' / 'config' / f'{task}.yaml').is_file(), task
+        assert (ROOT / 'config' / f'{task}.yaml').is_file(), task
 
 
 def test_crawl_launch_file_names_installed_executables_and_config():
-    src = (ROOT / 'origami_rc_ros' / 'launch' / 'crawl.launch.py').read_text()
+    src = (ROOT / 'launch' / 'crawl.launch.py').read_text()
     assert "for exe in ('simulator', 'readout', 'task', 'gait')" in src
     assert "'crawl_training.yaml'" in src
-    setup = (ROOT / 'origami_rc_ros' / 'setup.py').read_text()
-    for exe in ('simulator', 'readout', 'task', 'gait'):
-        assert f"'{exe} = origami_rc_ros.nodes.{exe}:main'" in setup
-    assert (ROOT / 'origami_rc_ros' / 'config' / 'crawl_training.yaml').is_file()
+    assert (ROOT / 'config' / 'crawl_training.yaml').is_file()

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
-pytest.importorskip('origami_rc_interfaces.msg')
+pytest.importorskip('origami_rc_ros.msg')
 
 from origami_rc_ros.config import load_config  # noqa: E402
 from origami_rc_ros.nodes.bringup import (bringup, node_parameters, ros_env, stop,  # noqa: E402
@@ -188,7 +188,7 @@ def test_slow_readout_is_waited_for_not_held(tmp_path):
     and readout and task never started)."""
     import json
     import signal
-    from origami_rc_interfaces.msg import SimulatorStatus
+    from origami_rc_ros.msg import SimulatorStatus
     from origami_rc_ros.nodes.common import QOS_STATUS, TOPICS
 
     design = tmp_path / 'small.yaml'
@@ -231,7 +231,7 @@ def test_readout_killed_mid_run_simulator_applies_policy(tmp_path):
     after each timeout and reports the missed commands; commands of the wrong length or with
     NaN are rejected with a warning and never reach the physics."""
     from std_msgs.msg import Float64MultiArray
-    from origami_rc_interfaces.msg import SimulatorStatus
+    from origami_rc_ros.msg import SimulatorStatus
     from origami_rc_ros.nodes.common import QOS_LOCKSTEP, QOS_STATUS, TOPICS
 
     trained = pattern_generation('quadratic', settings=default_settings('quadratic', quick=True))
@@ -351,7 +351,7 @@ def test_divergence_stops_simulator_with_status(tmp_path):
     simulator publishes DIVERGED with the step and cause, and exits with status 3 (no NaN is
     ever published).  It diverges within a second of starting, before a new reader can be
     discovered: the status must still reach the listener (status_linger)."""
-    from origami_rc_interfaces.msg import SimulatorStatus
+    from origami_rc_ros.msg import SimulatorStatus
     from origami_rc_ros.nodes.common import QOS_STATUS, TOPICS
 
     design = tmp_path / 'small.yaml'

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
-pytest.importorskip('origami_rc_interfaces.msg')
+pytest.importorskip('origami_rc_ros.msg')
 
 from mcap.reader import make_reader  # noqa: E402
 from mcap_ros2.decoder import DecoderFactory  # noqa: E402

@@ -1,17 +1,17 @@
 #!/usr/bin/env bash
 # One bootstrap for everything: creates .venv (Python 3.11), installs the pinned
-# requirements plus the ament_python package origami_rc_ros/ (editable), then builds the
-# message package origami_rc_interfaces/ into .venv (tools/build_interfaces.sh). Re-running with
+# requirements plus the Python package origami_rc_ros/ (editable, setup.py), then builds the
+# package's messages (msg/, srv/) into .venv (tools/build_interfaces.sh). Re-running with
 # nothing changed only compares two hashes and exits in well under a second.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=.venv
 STAMP="$VENV/.bootstrap-hash"
 IFACE_STAMP="$VENV/.interfaces-hash"
-want=$(cat requirements.txt origami_rc_ros/setup.py origami_rc_ros/setup.cfg origami_rc_ros/package.xml tools/bootstrap.sh | sha256sum | cut -d' ' -f1)
-# The interfaces build depends on the pip environment (want) and on every file under origami_rc_interfaces/.
-want_iface=$( { echo "$want"; cat tools/build_interfaces.sh;
-                find origami_rc_interfaces -type f -print0 | LC_ALL=C sort -z | xargs -0 sha256sum; } \
+want=$(cat requirements.txt setup.py package.xml tools/bootstrap.sh | sha256sum | cut -d' ' -f1)
+# The interfaces build depends on the pip environment (want), CMakeLists.txt and every file under msg/ and srv/.
+want_iface=$( { echo "$want"; cat tools/build_interfaces.sh CMakeLists.txt;
+                find msg srv -type f -print0 | LC_ALL=C sort -z | xargs -0 sha256sum; } \
               | sha256sum | cut -d' ' -f1)
 pip_ok=0
 if [[ -f "$STAMP" && "$(cat "$STAMP")" == "$want" && -x "$VENV/bin/python" ]]; then
@@ -21,7 +21,7 @@ if [[ -f "$STAMP" && "$(cat "$STAMP")" == "$want" && -x "$VENV/bin/python" ]]; t
   fi
 fi
 if [[ $pip_ok == 1 ]]; then
-  echo "bootstrap: origami_rc_interfaces/ changed, rebuilding origami_rc_interfaces"
+  echo "bootstrap: msg/, srv/ or CMakeLists.txt changed, rebuilding the interfaces"
   tools/build_interfaces.sh
   echo "$want_iface" > "$IFACE_STAMP"
   echo "bootstrap: done"
@@ -47,7 +47,7 @@ fi
 echo "bootstrap: installing pinned requirements"
 "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -r requirements.txt 2>&1 \
   | { grep -v "^WARNING: Location .* is ignored" || true; }
-"$VENV/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation --config-settings editable_mode=compat -e ./origami_rc_ros
+"$VENV/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation --config-settings editable_mode=compat -e .
 rm -f "$IFACE_STAMP"
 echo "$want" > "$STAMP"
 tools/build_interfaces.sh

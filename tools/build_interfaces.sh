@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# Builds origami_rc_interfaces/ (the project's .msg/.srv types) with the real rosidl
-# pipeline against the ROS 2 Jazzy wheel prefix in .venv, and installs it into that same prefix
-# (the venv root), exactly where the wheels put their own message packages:
-#   .venv/lib/python3.11/site-packages/origami_rc_interfaces/   Python package (importable as is)
-#   .venv/lib/liborigami_rc_interfaces__*.so                    C/C++ typesupport libraries
-#   .venv/share/origami_rc_interfaces/, .venv/include/origami_rc_interfaces/, ament index entries
+# Builds the package's messages and services (msg/, srv/) with the real rosidl pipeline of
+# CMakeLists.txt against the ROS 2 Jazzy wheel prefix in .venv, and installs the generated
+# interfaces into that same prefix (the venv root), exactly where the wheels put their own
+# message packages (-DORIGAMI_RC_INTERFACES_ONLY=ON: the Python package itself is the editable
+# pip install of the source tree, which reaches these through its __path__):
+#   .venv/lib/python3.11/site-packages/origami_rc_ros/{msg,srv,*.so}   generated Python modules
+#   .venv/lib/liborigami_rc_ros__*.so                                  C/C++ typesupport libraries
+#   .venv/share/origami_rc_ros/, .venv/include/origami_rc_ros/, ament index entries
 # .venv/lib is on LD_LIBRARY_PATH in every venv python (the ros_wheels_bootstrapper .pth sets it
 # and re-executes python), which rmw_fastrtps needs: it dlopens the typesupport libraries by bare
 # name, so an rpath alone is not enough for a separate prefix.
@@ -16,8 +18,8 @@ cd "$(dirname "$0")/.."
 ROOT=$(pwd)
 VENV="$ROOT/.venv"
 PY="$VENV/bin/python"
-PKG=origami_rc_interfaces
-SRC="$ROOT/$PKG"
+PKG=origami_rc_ros
+SRC="$ROOT"
 BUILD="$ROOT/build/interfaces"
 MANIFEST="$VENV/.$PKG-install-manifest.txt"
 
@@ -65,6 +67,16 @@ if [[ -f "$MANIFEST" ]]; then
 fi
 rm -rf "$VENV/share/$PKG" "$VENV/include/$PKG" "$VENV"/lib/python3.*/site-packages/"$PKG" \
        "$VENV"/lib/python3.*/site-packages/"$PKG"-*.egg-info
+# the separate message package of releases before 0.2.0 (origami_rc_interfaces)
+OLD=origami_rc_interfaces
+if [[ -f "$VENV/.$OLD-install-manifest.txt" ]]; then
+  while IFS= read -r f; do
+    [[ "$f" == "$VENV"/* ]] && rm -f -- "$f"
+  done < "$VENV/.$OLD-install-manifest.txt"
+  rm -f "$VENV/.$OLD-install-manifest.txt"
+fi
+rm -rf "$VENV/share/$OLD" "$VENV/include/$OLD" "$VENV"/lib/python3.*/site-packages/"$OLD" \
+       "$VENV"/lib/python3.*/site-packages/"$OLD"-*.egg-info
 
 # 3. Configure, build, install. AMENT_PREFIX_PATH and CMAKE_PREFIX_PATH = the wheel prefix.
 rm -rf "$BUILD"
@@ -78,7 +90,8 @@ if ! {
     -DCMAKE_BUILD_TYPE=Release \
     -DCMAKE_INSTALL_PREFIX="$VENV" \
     -DPython3_EXECUTABLE="$PY" \
-    -DBUILD_TESTING=OFF &&
+    -DBUILD_TESTING=OFF \
+    -DORIGAMI_RC_INTERFACES_ONLY=ON &&
   cmake --build "$BUILD" --parallel "$(nproc 2>/dev/null || echo 2)" &&
   cmake --install "$BUILD"
 } >"$log" 2>&1; then
@@ -88,11 +101,12 @@ if ! {
 fi
 cp "$BUILD/install_manifest.txt" "$MANIFEST"
 
-# 4. Check from a clean environment that the generated types import and have C typesupport.
-env -i HOME="${HOME:-/tmp}" "$PY" -c "
+# 4. Check from a clean environment, outside the source tree, that the generated types import
+#    through the editable package and have C typesupport.
+(cd / && env -i HOME="${HOME:-/tmp}" "$PY" -c "
 from $PKG.msg import ReadoutOutput
 from rclpy.serialization import serialize_message, deserialize_message
 m = ReadoutOutput(step=1, output=[0.5])
 assert deserialize_message(serialize_message(m), ReadoutOutput) == m
-" || { echo "build_interfaces: the installed $PKG does not import or serialize" >&2; exit 1; }
+") || { echo "build_interfaces: the installed $PKG does not import or serialize" >&2; exit 1; }
 echo "build_interfaces: $PKG installed into .venv"

@@ -44,7 +44,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
-from origami_rc_interfaces.msg import AnchorState, SimulatorStatus
+from origami_rc_ros.msg import AnchorState, SimulatorStatus
 
 from ..config import load_config
 from ..physics.analysis import settled_state

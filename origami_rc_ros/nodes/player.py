@@ -26,7 +26,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, Header
 
-from origami_rc_interfaces.msg import AnchorState, SimulatorStatus
+from origami_rc_ros.msg import AnchorState, SimulatorStatus
 
 from ..bag import BagReader
 from ..bag.errors import BagError

@@ -1,4 +1,4 @@
-"""The typestore of the project's bags: ROS 2 Jazzy types plus origami_rc_interfaces.
+"""The typestore of the project's bags: ROS 2 Jazzy types plus origami_rc_ros/msg.
 
 The project's .msg files are read from an installed share directory (the venv prefix on the
 pip default, a colcon install, any AMENT_PREFIX_PATH entry) or from the source tree."""
@@ -17,15 +17,16 @@ from .errors import BagError
 
 __all__ = ['INTERFACES', 'interface_msg_dir', 'project_typestore']
 
-INTERFACES = 'origami_rc_interfaces'
+INTERFACES = 'origami_rc_ros'
 
 
 def interface_msg_dir() -> Path:
-    """Folder holding origami_rc_interfaces' .msg files."""
+    """Folder holding the package's .msg files (installed share/origami_rc_ros/msg, or msg/ of
+    the source tree)."""
     prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
     prefixes.append(sys.prefix)
     candidates = [Path(p) / 'share' / INTERFACES / 'msg' for p in prefixes]
-    candidates.append(Path(__file__).resolve().parents[3] / INTERFACES / 'msg')   # source tree
+    candidates.append(Path(__file__).resolve().parents[2] / 'msg')   # source tree
     for c in candidates:
         if c.is_dir() and any(c.glob('*.msg')):
             return c

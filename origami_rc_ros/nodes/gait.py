@@ -22,8 +22,8 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from origami_rc_interfaces.msg import (AnchorState, CrawlerState, ReadoutOutput, SimulatorStatus,
-                                      TaskScore)
+from origami_rc_ros.msg import (AnchorState, CrawlerState, ReadoutOutput, SimulatorStatus,
+                                TaskScore)
 
 from ..crawler.dynamics import update_anchors
 from ..crawler.gait import GAIT_PERIOD, turn_grip

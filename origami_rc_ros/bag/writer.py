@@ -29,9 +29,9 @@ BAG_VERSION = 8
 # std_msgs/Header): their sim-time stamp is the log time of the message
 _STAMP_FIRST = {
     'rosgraph_msgs/msg/Clock', 'sensor_msgs/msg/JointState', 'std_msgs/msg/Header',
-    'origami_rc_interfaces/msg/ReadoutOutput', 'origami_rc_interfaces/msg/TaskScore',
-    'origami_rc_interfaces/msg/TeacherSignal', 'origami_rc_interfaces/msg/AnchorState',
-    'origami_rc_interfaces/msg/SimulatorStatus',
+    'origami_rc_ros/msg/ReadoutOutput', 'origami_rc_ros/msg/TaskScore',
+    'origami_rc_ros/msg/TeacherSignal', 'origami_rc_ros/msg/AnchorState',
+    'origami_rc_ros/msg/SimulatorStatus',
 }
 
 

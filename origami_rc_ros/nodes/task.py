@@ -15,8 +15,8 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from origami_rc_interfaces.msg import ReadoutOutput, SimulatorStatus, TaskScore, TeacherSignal
-from origami_rc_interfaces.srv import SolveReadout
+from origami_rc_ros.msg import ReadoutOutput, SimulatorStatus, TaskScore, TeacherSignal
+from origami_rc_ros.srv import SolveReadout
 
 from ..physics.errors import OrigamiError, ParameterError
 from ..reservoir.readout import combined_mse, mse

@@ -28,8 +28,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
-from origami_rc_interfaces.msg import (AnchorState, CrawlerState, ReadoutOutput, SimulatorStatus,
-                                      TaskScore, TeacherSignal)
+from origami_rc_ros.msg import (AnchorState, CrawlerState, ReadoutOutput, SimulatorStatus,
+                                TaskScore, TeacherSignal)
 
 from ..bag import BagWriter, header_stamp_ns
 from ..bag.errors import BagError
@@ -45,13 +45,13 @@ RECORDABLE = {
     TOPICS['joint_states']: ('sensor_msgs/msg/JointState', JointState, QOS_LOCKSTEP),
     TOPICS['commands']: ('std_msgs/msg/Float64MultiArray', Float64MultiArray, QOS_LOCKSTEP),
     '/clock': ('rosgraph_msgs/msg/Clock', Clock, QOS_CLOCK),
-    TOPICS['status']: ('origami_rc_interfaces/msg/SimulatorStatus', SimulatorStatus, QOS_STATUS),
+    TOPICS['status']: ('origami_rc_ros/msg/SimulatorStatus', SimulatorStatus, QOS_STATUS),
     TOPICS['markers']: ('visualization_msgs/msg/MarkerArray', MarkerArray, QOS_MARKERS),
-    TOPICS['teacher']: ('origami_rc_interfaces/msg/TeacherSignal', TeacherSignal, QOS_LOCKSTEP),
-    TOPICS['readout']: ('origami_rc_interfaces/msg/ReadoutOutput', ReadoutOutput, QOS_LOCKSTEP),
-    TOPICS['score']: ('origami_rc_interfaces/msg/TaskScore', TaskScore, QOS_STATUS),
-    TOPICS['anchor_commands']: ('origami_rc_interfaces/msg/AnchorState', AnchorState, QOS_LOCKSTEP),
-    TOPICS['crawler_state']: ('origami_rc_interfaces/msg/CrawlerState', CrawlerState, QOS_LOCKSTEP),
+    TOPICS['teacher']: ('origami_rc_ros/msg/TeacherSignal', TeacherSignal, QOS_LOCKSTEP),
+    TOPICS['readout']: ('origami_rc_ros/msg/ReadoutOutput', ReadoutOutput, QOS_LOCKSTEP),
+    TOPICS['score']: ('origami_rc_ros/msg/TaskScore', TaskScore, QOS_STATUS),
+    TOPICS['anchor_commands']: ('origami_rc_ros/msg/AnchorState', AnchorState, QOS_LOCKSTEP),
+    TOPICS['crawler_state']: ('origami_rc_ros/msg/CrawlerState', CrawlerState, QOS_LOCKSTEP),
     TOPICS['body_pose']: ('geometry_msgs/msg/PoseStamped', PoseStamped, QOS_LOCKSTEP),
 }
 

@@ -23,8 +23,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from origami_rc_interfaces.msg import ReadoutOutput, SimulatorStatus, TaskScore, TeacherSignal
-from origami_rc_interfaces.srv import SolveReadout
+from origami_rc_ros.msg import ReadoutOutput, SimulatorStatus, TaskScore, TeacherSignal
+from origami_rc_ros.srv import SolveReadout
 
 from ..config import load_config
 from ..physics.errors import ParameterError

@@ -1,22 +1,21 @@
-from glob import glob
+"""The pip path (make setup): origami_rc_ros as an editable Python package with its console
+scripts.  The messages come from the rosidl build of CMakeLists.txt (tools/build_interfaces.sh);
+in a ROS 2 workspace, colcon builds the package with CMakeLists.txt alone (ament_cmake)."""
+
+import re
+from pathlib import Path
 
 from setuptools import find_packages, setup
 
-package_name = 'origami_rc_ros'
+# the version lives in package.xml only
+_manifest = (Path(__file__).resolve().parent / 'package.xml').read_text()
+_version = re.search(r'<version>([^<]+)</version>', _manifest).group(1)
 
 setup(
-    name=package_name,
-    version='0.1.0',
-    packages=find_packages(exclude=['test', 'test.*', 'bench']),
-    data_files=[
-        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
-        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
-    ],
-    package_data={package_name: ['data/*.yaml']},
-    install_requires=['setuptools'],
-    zip_safe=True,
+    name='origami_rc_ros',
+    version=_version,
+    packages=find_packages(include=['origami_rc_ros', 'origami_rc_ros.*']),
+    zip_safe=False,
     maintainer='origami_rc_ros developers',
     maintainer_email='origami-rc-ros@example.com',
     description='Physical reservoir computing with a simulated Miura-ori sheet over ROS 2.',
