@@ -8,7 +8,8 @@ passive creases are regressed the same way on the command of the nearest feedbac
 (by crease midpoint), for comparison.
 
     python bench/actuated_sensors.py --out docs/actuated_sensors.json
-    python bench/actuated_sensors.py --design feedback --out docs/actuated_sensors_feedback_design.json
+    python bench/actuated_sensors.py --design feedback \
+        --out docs/actuated_sensors_feedback_design.json
 """
 
 from __future__ import annotations

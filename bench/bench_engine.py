@@ -96,7 +96,8 @@ class Case:
                                  actuated=self.act)
         self.sensors = np.arange(n_cr)
         m = self.model
-        self.sizes = {'nodes': int(m.n_nodes), 'free_nodes': int(np.any(m.free == 1.0, axis=1).sum()),
+        self.sizes = {'nodes': int(m.n_nodes),
+                      'free_nodes': int(np.any(m.free == 1.0, axis=1).sum()),
                       'bars': int(len(m.bar_l0)), 'hinges': int(len(m.hinge_k)),
                       'creases': int(n_cr), 'actuated': int(len(self.act))}
         self._offsets = {}
@@ -196,7 +197,8 @@ class Measurement:
     def summary(self) -> dict:
         med = statistics.median(self.times)
         best = min(self.times)
-        out = {'group': self.group, 'label': self.label, 'unit': self.unit, 'work_per_call': self.work,
+        out = {'group': self.group, 'label': self.label, 'unit': self.unit,
+               'work_per_call': self.work,
                'repeats': len(self.times), 'wall_s': self.times, 'cpu_s': self.cpu_times,
                # < 1 when the process was preempted (another job on the pinned core)
                'cpu_over_wall_min': min(c / w for c, w in zip(self.cpu_times, self.times)),
@@ -219,7 +221,8 @@ def fixed_step_measure(case: Case, mode: str, backend: str, t_sim: float) -> Mea
         st = rest_state(model)
         tr = integ.run(st, n_steps, case.act, offsets, sensors=sensors, with_rates=with_rates)
         return {'max_displacement_m': float(np.abs(st.x - model.sheet.nodes).max()),
-                'sensor_phi_range_max_rad': float(np.ptp(tr.phi, axis=0).max()) if tr.phi.size else None,
+                'sensor_phi_range_max_rad': (float(np.ptp(tr.phi, axis=0).max())
+                                             if tr.phi.size else None),
                 # range over the second half only (after the gravity sag transient)
                 'sensor_phi_range_late_rad': (float(np.ptp(tr.phi[n_steps // 2:], axis=0).max())
                                               if tr.phi.size else None)}
@@ -254,7 +257,8 @@ def forces_python_measure(case: Case, n_calls: int) -> Measurement:
         for _ in range(n_calls):
             forces(m, x, v)
 
-    return Measurement(f'forces/python/{case.n}x{case.n}', 'forces', f'{case.n}x{case.n} forces() from Python',
+    return Measurement(f'forces/python/{case.n}x{case.n}', 'forces',
+                       f'{case.n}x{case.n} forces() from Python',
                        fn, n_calls, 'evals/s', {'n': case.n, 'kind': 'python-call'})
 
 
@@ -282,7 +286,8 @@ def forces_numpy_measure(case: Case, n_calls: int) -> Measurement:
         for _ in range(n_calls):
             kernels.conservative_forces_numpy(m, x) + kernels.damping_forces_numpy(m, x, v)
 
-    return Measurement(f'forces/numpy/{case.n}x{case.n}', 'forces', f'{case.n}x{case.n} numpy reference',
+    return Measurement(f'forces/numpy/{case.n}x{case.n}', 'forces',
+                       f'{case.n}x{case.n} numpy reference',
                        fn, n_calls, 'evals/s', {'n': case.n, 'kind': 'numpy'})
 
 
@@ -294,7 +299,8 @@ def atan2_measure(n_hinges: int, n_calls: int, which: str = 'math.atan2') -> Mea
     def fn():
         loop(n_calls, s_, c_)
 
-    return Measurement(f'micro/{which}/{n_hinges}', 'micro', f'{which} in numba ({n_hinges} per pass)',
+    return Measurement(f'micro/{which}/{n_hinges}', 'micro',
+                       f'{which} in numba ({n_hinges} per pass)',
                        fn, n_calls * n_hinges, 'calls/s', {'kind': 'atan2', 'elements': 1})
 
 
@@ -331,9 +337,11 @@ def step_measure(case: Case, n_steps: int, control: bool) -> Measurement:
 def git_state() -> dict:
     git = {}
     try:
-        git['commit'] = subprocess.run(['git', '-C', str(ROOT), 'rev-parse', 'HEAD'], capture_output=True,
-                                       text=True, check=True).stdout.strip()
-        out = subprocess.run(['git', '-C', str(ROOT), 'status', '--porcelain', 'origami_rc_ros/physics'],
+        git['commit'] = subprocess.run(['git', '-C', str(ROOT), 'rev-parse', 'HEAD'],
+                                       capture_output=True, text=True,
+                                       check=True).stdout.strip()
+        out = subprocess.run(['git', '-C', str(ROOT), 'status', '--porcelain',
+                              'origami_rc_ros/physics'],
                              capture_output=True, text=True, check=True).stdout
         git['dirty_physics'] = [line for line in out.split('\n') if line]
     except (OSError, subprocess.CalledProcessError):
@@ -354,7 +362,8 @@ def machine_info() -> dict:
     except OSError:
         pass
     return {'cpu_model': cpu, 'pinned_cpu': _CPU, 'affinity': sorted(os.sched_getaffinity(0)),
-            'os_cpu_count': os.cpu_count(), 'loadavg_at_end': os.getloadavg(), 'platform': platform.platform(),
+            'os_cpu_count': os.cpu_count(), 'loadavg_at_end': os.getloadavg(),
+            'platform': platform.platform(),
             'python': platform.python_version(), 'numpy': np.__version__,
             'numba': numba.__version__, 'scipy': scipy.__version__,
             'numba_threads': numba.config.NUMBA_NUM_THREADS,
@@ -422,7 +431,8 @@ def print_table(rows):
 
 
 def markdown_table(rows) -> str:
-    out = ['| ' + ' | '.join(HEAD) + ' |', '|' + '|'.join(['---'] * 3 + ['---:'] * 2 + ['---'] * 2) + '|']
+    out = ['| ' + ' | '.join(HEAD) + ' |',
+           '|' + '|'.join(['---'] * 3 + ['---:'] * 2 + ['---'] * 2) + '|']
     for r in rows:
         out.append('| ' + ' | '.join(str(c) for c in r) + ' |')
     return '\n'.join(out)
@@ -433,7 +443,8 @@ def markdown_table(rows) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--quick', action='store_true', help='short runs (smoke test)')
-    ap.add_argument('--repeats', type=int, default=None, help='repeats per measurement (5; 3 quick)')
+    ap.add_argument('--repeats', type=int, default=None,
+                    help='repeats per measurement (5; 3 quick)')
     ap.add_argument('--out', type=Path, default=None, help='write the results as JSON here')
     ap.add_argument('--show', type=Path, default=None, metavar='JSON',
                     help='only print the table (and Markdown) of an earlier --out file')
@@ -472,7 +483,8 @@ def main(argv=None) -> int:
         meas.append(forces_numpy_measure(c, int(1000 * scale)))
     meas.append(atan2_measure(cases[9].sizes['hinges'], int(20000 * scale)))
     if _njit_fold_angle_loop is not None:
-        meas.append(atan2_measure(cases[9].sizes['hinges'], int(20000 * scale), 'kernels.fold_angle'))
+        meas.append(atan2_measure(cases[9].sizes['hinges'], int(20000 * scale),
+                                  'kernels.fold_angle'))
     for n in SIZES:
         meas.append(step_measure(cases[n], int(10000 * scale), control=False))
         meas.append(step_measure(cases[n], int(10000 * scale), control=True))
@@ -495,14 +507,16 @@ def main(argv=None) -> int:
         for m in meas:
             m.times.append(m.once())
             m.cpu_times.append(m.last_cpu)
-        print(f'#   repeat {r + 1}/{repeats} done ({time.perf_counter() - t_start:.0f} s)', flush=True)
+        print(f'#   repeat {r + 1}/{repeats} done ({time.perf_counter() - t_start:.0f} s)',
+              flush=True)
 
     summaries = [m.summary() for m in meas]
     cpu_frac = sum(sum(m.cpu_times) for m in meas) / sum(sum(m.times) for m in meas)
     rows = table_rows(summaries)
     info = machine_info()
     print()
-    print(f"# {info['cpu_model']}, cpu {_CPU} pinned, python {info['python']}, numpy {info['numpy']}, "
+    print(f"# {info['cpu_model']}, cpu {_CPU} pinned, python {info['python']}, "
+          f"numpy {info['numpy']}, "
           f"numba {info['numba']}; median and best of {repeats}")
     print_table(rows)
     print()
@@ -524,7 +538,8 @@ def main(argv=None) -> int:
             'actuated_fraction': ACTUATED_FRACTION,
             'signal': '0.3*tanh(0.2*sin(2pi 2.11 t) sin(2pi 3.73 t) sin(2pi 4.33 t)) at (k+0.5)dt',
             'boundary': 'clamp_x_edges', 'materials': 'Table 1 defaults (Materials())'},
-            'sizes': {f'{n}x{n}': dict(c.sizes, actuated_ids=c.act.tolist()) for n, c in cases.items()},
+            'sizes': {f'{n}x{n}': dict(c.sizes, actuated_ids=c.act.tolist())
+                      for n, c in cases.items()},
             'force_check_max_rel_diff': check, 'cpu_over_wall': cpu_frac,
             'loadavg_at_start': load_start, 'warmup_s': t_warm, 'total_s': total,
             'results': {m.key: s for m, s in zip(meas, summaries)},

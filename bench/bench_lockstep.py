@@ -67,8 +67,9 @@ def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int,
         extra['recorder'] = ['-p', f'path:={bag}']
     procs = {}
     for n in names:
-        procs[n] = subprocess.Popen([sys.executable, '-m', f'origami_rc_ros.nodes.{n}', '--ros-args',
-                                     '--params-file', str(pfile)] + extra.get(n, []), env=env,
+        procs[n] = subprocess.Popen([sys.executable, '-m', f'origami_rc_ros.nodes.{n}',
+                                     '--ros-args', '--params-file', str(pfile)]
+                                    + extra.get(n, []), env=env,
                                     cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         if n == 'recorder':
             while not bag.exists():
@@ -127,16 +128,19 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument('--seconds', type=float, default=20.0, help='wall seconds measured per run')
     ap.add_argument('--rounds', type=int, default=2, help='pairs of runs without / with recording')
-    ap.add_argument('--bag-dir', default=None, help='where the recorder writes (default: a temp dir)')
+    ap.add_argument('--bag-dir', default=None,
+                    help='where the recorder writes (default: a temp dir)')
     ap.add_argument('--out', default=None)
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix='bench_lockstep_'))
-    bag_dir = Path(tempfile.mkdtemp(prefix='bench_bags_', dir=args.bag_dir)) if args.bag_dir else None
+    bag_dir = (Path(tempfile.mkdtemp(prefix='bench_bags_', dir=args.bag_dir)) if args.bag_dir
+               else None)
     trained = pattern_generation('quadratic', settings=default_settings('quadratic', quick=True))
     weights = trained.readout.save(tmp / 'w.npz')
     params = node_parameters('quadratic', quick=True)
     params['simulator']['ros__parameters'].update({'max_steps': 0, 'marker_period': 0.0})
-    params['readout']['ros__parameters'].update({'weights_file': str(weights), 'use_teacher': False})
+    params['readout']['ros__parameters'].update({'weights_file': str(weights),
+                                                 'use_teacher': False})
     pfile = write_parameters(tmp / 'p.yaml', params)
     runs = []
     for r in range(args.rounds):        # interleaved, so machine noise hits all alike
@@ -157,9 +161,12 @@ def main() -> None:
            'recording_steps_per_s': med('recording', 'steps_per_s'),
            'recording_round_trip_median_ms': med('recording', 'round_trip_median_ms'),
            'recording_round_trip_p99_ms': med('recording', 'round_trip_p99_ms'),
-           'rate_ratio_listener_over_plain': med('listener', 'steps_per_s') / med('plain', 'steps_per_s'),
-           'rate_ratio_recording_over_plain': med('recording', 'steps_per_s') / med('plain', 'steps_per_s'),
-           'rate_ratio_recording_over_listener': med('recording', 'steps_per_s') / med('listener', 'steps_per_s')}
+           'rate_ratio_listener_over_plain': (med('listener', 'steps_per_s')
+                                              / med('plain', 'steps_per_s')),
+           'rate_ratio_recording_over_plain': (med('recording', 'steps_per_s')
+                                               / med('plain', 'steps_per_s')),
+           'rate_ratio_recording_over_listener': (med('recording', 'steps_per_s')
+                                                  / med('listener', 'steps_per_s'))}
     print(json.dumps({k: v for k, v in out.items() if k != 'runs'}, indent=2))
     if args.out:
         Path(args.out).write_text(json.dumps(out, indent=2) + '\n')

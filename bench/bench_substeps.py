@@ -23,10 +23,12 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-WORKER = r'''
+# one literal in two implicitly concatenated pieces, only to keep the source lines short
+WORKER = (r'''
 import json, sys, time
 import numpy as np
-from origami_rc_ros.physics import FixedStepIntegrator, build_model, build_sheet, static_equilibrium
+from origami_rc_ros.physics import FixedStepIntegrator, build_model, build_sheet, '''
+          r'''static_equilibrium
 from origami_rc_ros.physics.integrate import rest_state
 from origami_rc_ros.physics.model import BoundaryCondition, Materials
 from origami_rc_ros.signals import emulation_input
@@ -49,12 +51,13 @@ for _ in range(opts['repeats']):
     integ.run(s, n, act, offsets)
     rates.append(opts['seconds'] / (time.perf_counter() - t0))
 print(json.dumps(rates))
-'''
+''')
 
 
 def run(path: Path, opts: dict) -> list[float]:
     # the package sits at the root since 0.2.0, in origami_rc_ros/ of an older checkout before
-    src = path / 'origami_rc_ros' if (path / 'origami_rc_ros' / 'origami_rc_ros').is_dir() else path
+    src = (path / 'origami_rc_ros' if (path / 'origami_rc_ros' / 'origami_rc_ros').is_dir()
+           else path)
     env = dict(os.environ, PYTHONPATH=str(src), OPENBLAS_NUM_THREADS='1',
                NUMBA_NUM_THREADS='1')
     out = subprocess.run([sys.executable, '-c', WORKER, json.dumps(opts)], env=env, check=True,
@@ -82,7 +85,8 @@ def main(argv=None) -> int:
                 for name, (path, sub, damping) in variants.items():
                     rates[name] += run(path, {'seconds': args.seconds, 'repeats': 2,
                                               'substeps': sub, 'damping': damping})
-                print(f'round {r + 1}: ' + ', '.join(f'{k} {max(v):.1f}x' for k, v in rates.items()),
+                print(f'round {r + 1}: '
+                      + ', '.join(f'{k} {max(v):.1f}x' for k, v in rates.items()),
                       flush=True)
         finally:
             subprocess.run(['git', 'worktree', 'remove', '--force', str(old)], cwd=ROOT,

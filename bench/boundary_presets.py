@@ -70,7 +70,8 @@ def summarise(rows: list[dict]) -> dict:
             sel = [r for r in rows if r['config'] == config and r['pattern'] == pattern]
             if not sel:
                 continue
-            ok = np.array([r['mse'] for r in sel if r['mse'] is not None and np.isfinite(r['mse'])])
+            ok = np.array([r['mse'] for r in sel
+                           if r['mse'] is not None and np.isfinite(r['mse'])])
             fails = [r.get('error', 'non-finite MSE') for r in sel
                      if r['mse'] is None or not np.isfinite(r['mse'])]
             per_layout = {}
@@ -78,7 +79,8 @@ def summarise(rows: list[dict]) -> dict:
                 v = [r['mse'] for r in sel if r['seed'] == seed and r['mse'] is not None]
                 per_layout[seed] = float(np.median(v)) if v else None
             out[config][pattern] = {
-                'runs': len(sel), 'failed': len(fails), 'first_failure': fails[0] if fails else None,
+                'runs': len(sel), 'failed': len(fails),
+                'first_failure': fails[0] if fails else None,
                 'median': float(np.median(ok)) if len(ok) else None,
                 'min': float(ok.min()) if len(ok) else None,
                 'max': float(ok.max()) if len(ok) else None,
@@ -92,7 +94,8 @@ def summarise(rows: list[dict]) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--configs', default=','.join(CONFIGS), help='comma-separated, of ' + ', '.join(CONFIGS))
+    ap.add_argument('--configs', default=','.join(CONFIGS),
+                    help='comma-separated, of ' + ', '.join(CONFIGS))
     ap.add_argument('--patterns', default=','.join(PATTERNS))
     ap.add_argument('--layout-seeds', default='0,1,2')
     ap.add_argument('--noise-seeds', default='1,2,3,4,5')
@@ -121,7 +124,8 @@ def main(argv=None) -> int:
                               f"{r['mse'] if r['mse'] is not None else r['error'][:80]}")
     summary = summarise(rows)
     payload = {'command': 'python bench/boundary_presets.py ' + ' '.join(argv or sys.argv[1:]),
-               'configs': {c: dict(zip(('preset', 'gravity', 'damping'), CONFIGS[c])) for c in configs},
+               'configs': {c: dict(zip(('preset', 'gravity', 'damping'), CONFIGS[c]))
+                           for c in configs},
                'overrides': overrides, 'layout_seeds': args.layout_seeds,
                'noise_seeds': args.noise_seeds, 'summary': summary, 'rows': rows}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

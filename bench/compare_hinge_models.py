@@ -68,7 +68,8 @@ def main() -> None:
     dphi = np.abs(tr_e.phi - tr_p.phi)
     swing = np.max(np.ptp(tr_e.phi, axis=0))
     out = {
-        'equilibrium_max_position_difference_m': float(np.max(np.linalg.norm(eq_e.x - eq_p.x, axis=1))),
+        'equilibrium_max_position_difference_m':
+            float(np.max(np.linalg.norm(eq_e.x - eq_p.x, axis=1))),
         'equilibrium_max_sag_energy_m': eq_e.max_displacement,
         'run10s_max_fold_angle_difference_rad': float(dphi.max()),
         'run10s_rms_fold_angle_difference_rad': float(np.sqrt(np.mean(dphi ** 2))),

@@ -58,7 +58,8 @@ def main() -> None:
     rows += [row(f'anchor_damping {c:g}', design={'anchor_damping': c}) for c in (10.0, 50.0)]
     rows += [row('kinematic anchors', design={'anchor_damping': 0.0})]
     rows += [row('anchor_engage_time 0.02', design={'anchor_engage_time': 0.02})]
-    rows += [row('friction 0.2', design={'friction': 0.2}), row('friction 0.6', design={'friction': 0.6})]
+    rows += [row('friction 0.2', design={'friction': 0.2}),
+             row('friction 0.6', design={'friction': 0.6})]
     report(rows, 'python bench/crawler_scan.py', t0, args.out)
 
 

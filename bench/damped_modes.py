@@ -26,7 +26,8 @@ def main(argv=None) -> int:
     ap.add_argument('--out', default='docs/damped_modes.json')
     args = ap.parse_args(argv)
     sheet = build_sheet()
-    out = {'command': 'python bench/damped_modes.py ' + ' '.join(argv or sys.argv[1:]), 'cases': []}
+    out = {'command': 'python bench/damped_modes.py ' + ' '.join(argv or sys.argv[1:]),
+           'cases': []}
     for preset in args.supports.split(','):
         for damping in ('bar', 'node'):
             model = build_model(sheet, Materials(damping=damping), BoundaryCondition(preset))

@@ -57,7 +57,8 @@ def main() -> None:
 
     def nmse(features, y, noise=0.0, rng_seed=1):
         y = y.reshape(len(y), -1)
-        w = fit_readout(features[w0:w1], y[w0:w1], noise=noise, rng=np.random.default_rng(rng_seed))
+        w = fit_readout(features[w0:w1], y[w0:w1], noise=noise,
+                        rng=np.random.default_rng(rng_seed))
         return (mse(y[w1:], w[0] + features[w1:] @ w[1:]) / y[w1:].var(axis=0)).tolist()
 
     # ---------------------------------------------------------------- targets alone
@@ -88,7 +89,8 @@ def main() -> None:
         'std_over_mean': (z[w1:].std(axis=0) / z[w1:].mean(axis=0)).tolist(),
         'r2_z1_with_u3': r2(u ** 3, z[:, 0]), 'r2_z1_with_u': r2(u, z[:, 0]),
         'r2_z2_with_u9u': r2(uu9, z[:, 1]), 'r2_z2_with_u2': r2(u ** 2, z[:, 1]),
-        'share_of_variance_linear_in_u': (linear_part[w0:].var(axis=0) / z[w0:].var(axis=0)).tolist(),
+        'share_of_variance_linear_in_u': (linear_part[w0:].var(axis=0)
+                                          / z[w0:].var(axis=0)).tolist(),
         'share_of_variance_rest': (rest[w0:].var(axis=0) / z[w0:].var(axis=0)).tolist(),
         'nmse_volterra_model_linear': nmse(lin, z),
         'nmse_volterra_model_quadratic': nmse(quad, z),
@@ -109,7 +111,8 @@ def main() -> None:
                'nmse_targets': nmse(phi, z, s.state_noise, s.noise_seed),
                'nmse_targets_centred': nmse(phi, z - z[w0:w1].mean(axis=0), s.state_noise,
                                             s.noise_seed),
-               'nmse_pure': {k: nmse(phi, v, s.state_noise, s.noise_seed)[0] for k, v in pure.items()},
+               'nmse_pure': {k: nmse(phi, v, s.state_noise, s.noise_seed)[0]
+                             for k, v in pure.items()},
                'nmse_linear_part': nmse(phi, linear_part, s.state_noise, s.noise_seed),
                'nmse_rest': nmse(phi, rest, s.state_noise, s.noise_seed),
                'wall_s': time.perf_counter() - t0}

@@ -1,6 +1,7 @@
 """Fixed-step DKD Verlet (dt = 1 ms and 0.5 ms) against the adaptive RK45 reference over 10 s.
 
-    python bench/integrator_agreement.py [--size 9] [--duration 10] [--out docs/integrator_agreement.json]
+    python bench/integrator_agreement.py [--size 9] [--duration 10]
+        [--out docs/integrator_agreement.json]
 
 Base design, default boundary (clamp_x_edges), from the static equilibrium under gravity,
 emulation input u(t) of Table 2 on 15 % of the creases as phi0 + 0.5 tanh(u(t)).  The
@@ -21,8 +22,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from origami_rc_ros.physics import (BoundaryCondition, FixedStepIntegrator, MiuraDesign, build_model,  # noqa: E402
-                                    build_sheet, rest_state, simulate_adaptive, static_equilibrium)
+from origami_rc_ros.physics import (BoundaryCondition, FixedStepIntegrator, MiuraDesign,  # noqa: E402
+                                    build_model, build_sheet, rest_state, simulate_adaptive,
+                                    static_equilibrium)
 from origami_rc_ros.signals import emulation_input  # noqa: E402
 
 WEIGHT = 0.5
@@ -48,7 +50,8 @@ def main() -> None:
     state.x = x_eq.copy()
     t0 = time.perf_counter()
     ref, res = simulate_adaptive(model, state, args.duration, t_eval=t_eval, actuated=act,
-                                 offsets_fn=lambda t: WEIGHT * np.tanh(emulation_input(t)) * np.ones(len(act)),
+                                 offsets_fn=lambda t: (WEIGHT * np.tanh(emulation_input(t))
+                                                       * np.ones(len(act))),
                                  rtol=1e-9, atol=1e-12)
     results['rk45'] = {'wall_s': time.perf_counter() - t0, 'nfev': int(res.nfev), 'rtol': 1e-9,
                        'atol': 1e-12}
@@ -63,7 +66,8 @@ def main() -> None:
         t0 = time.perf_counter()
         traj = FixedStepIntegrator(model, dt).run(st, n, act, offsets, with_rates=False)
         wall = time.perf_counter() - t0
-        # samples at the 1 ms grid's midpoints: (k + 1/2) * 1 ms = step index with the same midpoint
+        # samples at the 1 ms grid's midpoints: (k + 1/2) * 1 ms = step index with the same
+        # midpoint
         stride = int(round(ref_dt / dt))
         idx = np.arange(n_ref) * stride + (stride - 1) // 2
         phi = traj.phi[idx]

@@ -7,8 +7,9 @@ state at the ``--validate-at`` times (inside the training run, after the fit win
 neither fitted nor scored) and run 10 s against the target there; with several starts the
 worst one counts (a readout that fails from one phase of the cycle is not chosen).  The
 task's own scored window (the first 10 s of closed loop after the training run) is computed
-too and reported, but never used to choose.  Rows stream into JSONL; the summary ranks the pairs by the median validation MSE
-(failures count as infinitely bad) per pattern, and the layout seeds under the chosen pair.
+too and reported, but never used to choose.  Rows stream into JSONL; the summary ranks the
+pairs by the median validation MSE (failures count as infinitely bad) per pattern, and the
+layout seeds under the chosen pair.
 
     python bench/noise_grid.py --out docs/noise_grid.json
 """
@@ -63,7 +64,8 @@ def run_one(pattern: str, teacher: float, state_noise: float, seed: int, noise_s
     with threadpool_limits(1):
         try:
             if not (w1 <= k_vals[0] and k_vals[-1] <= n - mv):
-                raise ValueError(f'--validate-at {validate_at} s: in [{w1 * dt}, {(n - mv) * dt}] s')
+                raise ValueError(f'--validate-at {validate_at} s: in [{w1 * dt}, '
+                                 f'{(n - mv) * dt}] s')
             res = make_reservoir(design, s, n_outputs=2)
             t = (np.arange(n + m) + 0.5) * dt
             target = TARGETS[pattern](t)
@@ -165,7 +167,8 @@ def main(argv=None) -> int:
         for tn, sn in itertools.product(map(float, args.teacher.split(',')),
                                         map(float, args.state.split(','))):
             table.append({'teacher_noise': tn, 'state_noise': sn,
-                          **medians(r for r in rows if r['pattern'] == p and r['teacher_noise'] == tn
+                          **medians(r for r in rows
+                                    if r['pattern'] == p and r['teacher_noise'] == tn
                                     and r['state_noise'] == sn)})
         table.sort(key=lambda e: e['validation_median'])
         c = table[0]
@@ -175,7 +178,8 @@ def main(argv=None) -> int:
         for ls in map(int, args.layout_seeds.split(',')):
             layouts.append({'layout_seed': ls, **medians(
                 r for r in rows if r['pattern'] == p and r['seed'] == ls
-                and r['teacher_noise'] == c['teacher_noise'] and r['state_noise'] == c['state_noise'])})
+                and r['teacher_noise'] == c['teacher_noise']
+                and r['state_noise'] == c['state_noise'])})
         layouts.sort(key=lambda e: e['validation_median'])
         # the joint choice: (pair, layout seed) by the median validation over the noise seeds
         joint = []
@@ -195,8 +199,9 @@ def main(argv=None) -> int:
         print(f"{p}: best layouts on validation " + ', '.join(
             f"{e['layout_seed']} ({e['validation_median']:.3g}; scored {e['scored_median']:.3g})"
             for e in layouts[:5]))
-        print(f"{p}: chosen teacher {c['teacher_noise']} state {c['state_noise']} (validation median "
-              f"{c['validation_median']:.3g}; scored median {c['scored_median']:.3g})")
+        print(f"{p}: chosen teacher {c['teacher_noise']} state {c['state_noise']} "
+              f"(validation median {c['validation_median']:.3g}; "
+              f"scored median {c['scored_median']:.3g})")
     payload = {'command': 'python bench/noise_grid.py ' + ' '.join(argv or sys.argv[1:]),
                'boundary': args.boundary, 'validate_at_s': list(starts),
                'layout_seeds': args.layout_seeds, 'noise_seeds': args.noise_seeds,

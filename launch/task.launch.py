@@ -34,6 +34,7 @@ def _nodes(context):
 def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument('task', default_value='van_der_pol',
-                              description='quadratic | van_der_pol | lissajous | modulation | emulation | failure_recovery'),
+                              description='quadratic | van_der_pol | lissajous | modulation | '
+                                          'emulation | failure_recovery'),
         OpaqueFunction(function=_nodes),
     ])

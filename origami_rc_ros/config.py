@@ -109,7 +109,8 @@ class DesignConfig:
             allowed = {f.name for f in fields(typ)}
             bad = sorted(set(section) - allowed)
             if bad:
-                raise ParameterError(f'{name}.{bad[0]}', section[bad[0]], f'keys {sorted(allowed)}')
+                raise ParameterError(f'{name}.{bad[0]}', section[bad[0]],
+                                     f'keys {sorted(allowed)}')
             if name == 'boundary' and 'extra_fixed' in section:
                 section = {**section, 'extra_fixed': tuple(section['extra_fixed'] or ())}
             if name == 'imperfection':

@@ -14,7 +14,8 @@ def emulation_input(t: np.ndarray | float) -> np.ndarray:
     """The emulation-task input u(t) of Table 2."""
     t = np.asarray(t, dtype=float)
     f1, f2, f3 = EMULATION_FREQUENCIES_HZ
-    return 0.2 * np.sin(2 * np.pi * f1 * t) * np.sin(2 * np.pi * f2 * t) * np.sin(2 * np.pi * f3 * t)
+    return (0.2 * np.sin(2 * np.pi * f1 * t) * np.sin(2 * np.pi * f2 * t)
+            * np.sin(2 * np.pi * f3 * t))
 
 
 def sine(t: np.ndarray | float, amplitude: float = 1.0, frequency_hz: float = 1.0) -> np.ndarray:

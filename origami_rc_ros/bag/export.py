@@ -150,6 +150,7 @@ def _write_csv(path: Path, name: str, arrays: dict[str, np.ndarray]) -> Path:
         w = csv.writer(fh)
         w.writerow([c for c, _ in cols])
         for i in range(len(cols[0][1]) if cols else 0):
-            w.writerow([repr(float(a[i])) if a.dtype.kind == 'f' else int(a[i]) if a.dtype.kind in 'biu'
+            w.writerow([repr(float(a[i])) if a.dtype.kind == 'f'
+                        else int(a[i]) if a.dtype.kind in 'biu'
                         else a[i] for _, a in cols])
     return path

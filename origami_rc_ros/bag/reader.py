@@ -42,7 +42,8 @@ def check_bag_path(path: str | Path) -> Path:
     if p.is_dir() and not files:
         if (p / 'metadata.yaml').exists():
             raise ForeignFileError(f'bag {p} has no MCAP file (only MCAP storage is supported)')
-        raise ForeignFileError(f'{p} is a folder but not a rosbag2 bag (no metadata.yaml, no .mcap)')
+        raise ForeignFileError(f'{p} is a folder but not a rosbag2 bag '
+                               '(no metadata.yaml, no .mcap)')
     for f in files:
         with f.open('rb') as fh:
             head = fh.read(8)

@@ -3,8 +3,8 @@
 Drives the design's input creases with an i.i.d. input uniform in [-1, 1] (held ``--hold`` s per
 sample), estimates the capacity of every product of Legendre polynomials of delayed inputs up
 to ``--max-degree``, prints memory, per-degree and total capacity against N_s, and writes
-``capacity.png`` (``--png``; and with ``--json`` every number) to ``--out-dir``.  ``--plot A.json B.json``
-only redraws earlier results side by side.
+``capacity.png`` (``--png``; and with ``--json`` every number) to ``--out-dir``.
+``--plot A.json B.json`` only redraws earlier results side by side.
 """
 
 from __future__ import annotations
@@ -21,7 +21,8 @@ __all__ = ['add_capacity_parser', 'cmd_capacity']
 
 # CLI option -> CapacitySettings field
 _OPTIONS = ('hold', 'samples', 'washout', 'max_degree', 'patience', 'p_value', 'threshold_factor',
-            'shuffles', 'state_noise', 'input_fraction', 'w_in', 'seed', 'input_seed', 'noise_seed')
+            'shuffles', 'state_noise', 'input_fraction', 'w_in', 'seed', 'input_seed',
+            'noise_seed')
 
 
 def add_capacity_parser(sub, design_options, json_option) -> None:
@@ -33,14 +34,17 @@ def add_capacity_parser(sub, design_options, json_option) -> None:
     g.add_argument('--hold', type=float, help=f"s each input sample is held (default {d['hold']}, "
                                               'a whole number of time steps)')
     g.add_argument('--samples', type=int, help=f"input samples evaluated (default {d['samples']})")
-    g.add_argument('--washout', type=int, help=f"input samples discarded first (default {d['washout']})")
-    g.add_argument('--max-degree', type=int, help=f"highest total degree (default {d['max_degree']})")
+    g.add_argument('--washout', type=int,
+                   help=f"input samples discarded first (default {d['washout']})")
+    g.add_argument('--max-degree', type=int,
+                   help=f"highest total degree (default {d['max_degree']})")
     g.add_argument('--max-delay', metavar='D1,D2,...',
                    help='oldest delay searched per degree (default '
                         '400,100,40,20,12,...; capped by the washout)')
     g.add_argument('--patience', type=int,
                    help=f"zero layers in a row that end a degree (default {d['patience']})")
-    g.add_argument('--p-value', type=float, help=f"chi^2 threshold probability (default {d['p_value']})")
+    g.add_argument('--p-value', type=float,
+                   help=f"chi^2 threshold probability (default {d['p_value']})")
     g.add_argument('--threshold-factor', type=float,
                    help=f"times the chi^2 threshold (default {d['threshold_factor']})")
     g.add_argument('--shuffles', type=int,
@@ -53,9 +57,12 @@ def add_capacity_parser(sub, design_options, json_option) -> None:
                    help=f"input creases as a fraction of N (default {d['input_fraction']})")
     g.add_argument('--w-in', type=float, help=f"input weight scale [rad] (default {d['w_in']})")
     g.add_argument('--sensors', help="'all' (default), 'actuated' or a fraction of N")
-    g.add_argument('--seed', type=int, help='crease layout seed (default 0, the emulation task\'s)')
-    g.add_argument('--input-seed', type=int, help=f"input sequence seed (default {d['input_seed']})")
-    g.add_argument('--noise-seed', type=int, help=f"noise and shuffle seed (default {d['noise_seed']})")
+    g.add_argument('--seed', type=int,
+                   help='crease layout seed (default 0, the emulation task\'s)')
+    g.add_argument('--input-seed', type=int,
+                   help=f"input sequence seed (default {d['input_seed']})")
+    g.add_argument('--noise-seed', type=int,
+                   help=f"noise and shuffle seed (default {d['noise_seed']})")
     g.add_argument('--plot', nargs='+', metavar='JSON',
                    help='only plot these --json results of earlier runs side by side')
     g.add_argument('--labels', nargs='+', metavar='LABEL', help='with --plot: column titles')
@@ -98,7 +105,8 @@ def cmd_capacity(args: argparse.Namespace, design) -> dict[str, Any]:
                 raise ParameterError('--plot', f, f'a JSON file written by origami-rc capacity '
                                      f'--json ({exc.__class__.__name__})') from None
             if not isinstance(summaries[-1], dict) or 'by_delay' not in summaries[-1]:
-                raise ParameterError('--plot', f, 'a JSON file written by origami-rc capacity --json')
+                raise ParameterError('--plot', f,
+                                     'a JSON file written by origami-rc capacity --json')
         if args.labels and len(args.labels) != len(summaries):
             raise ParameterError('--labels', args.labels, f'one label per file ({len(summaries)})')
         png = plot_capacity(summaries, out / _png(args.png), labels=args.labels)
@@ -148,7 +156,8 @@ def _print(s: dict[str, Any]) -> None:
     print('  memory capacity per delay: ' + ' '.join(f'{c:.2f}' for c in mem[:20])
           + (' ...' if len(mem) > 20 else ''))
     lin_frac = s['linear_fraction']
-    print(f"  total {s['total']:.3f} of N_s = {s['n_states']} ({100 * s['total_over_n_states']:.1f} %): "
+    print(f"  total {s['total']:.3f} of N_s = {s['n_states']} "
+          f"({100 * s['total_over_n_states']:.1f} %): "
           f"linear {s['linear']:.3f}, nonlinear {s['nonlinear']:.3f}"
           + (f" (linear share {100 * lin_frac:.1f} %)" if lin_frac is not None else '')
           + f"  [{info['wall_s']:.1f} s wall]")

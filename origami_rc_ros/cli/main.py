@@ -60,7 +60,8 @@ def _design(args: argparse.Namespace) -> DesignConfig:
         materials={'node_mass': args.node_mass, 'zeta': args.zeta, 'gravity': args.gravity,
                    'hinge_model': args.hinge_model, 'damping': getattr(args, 'damping', None)},
         boundary={'preset': args.preset},
-        simulation={'dt': getattr(args, 'dt', None), 'integrator': getattr(args, 'integrator', None),
+        simulation={'dt': getattr(args, 'dt', None),
+                    'integrator': getattr(args, 'integrator', None),
                     'substeps': getattr(args, 'substeps', None)})
 
 
@@ -227,7 +228,8 @@ def cmd_simulate(args: argparse.Namespace) -> dict[str, Any]:
         if not 0 < args.input_fraction <= 1:
             raise ParameterError('--input-fraction', args.input_fraction, '(0, 1]')
         count = max(1, int(round(args.input_fraction * n_creases)))
-        ids = sorted(np.random.default_rng(args.seed).choice(n_creases, count, replace=False).tolist())
+        ids = sorted(np.random.default_rng(args.seed).choice(n_creases, count,
+                                                             replace=False).tolist())
     ids = [] if args.input == 'none' else base.crease_ids(ids, '--input-creases').tolist()
     model = _model(cfg, actuated=ids)
     act = model.actuated
@@ -287,11 +289,13 @@ def cmd_simulate(args: argparse.Namespace) -> dict[str, Any]:
     result = {
         'design': cfg.to_dict(), 'duration_s': sim_time, 'steps': n_steps, 'dt_s': sim.dt,
         'integrator': sim.integrator, 'start': args.start, 'perturb_m': args.perturb,
-        'input': {'signal': args.input, 'creases': list(map(int, act)), 'weight_rad': args.input_weight},
+        'input': {'signal': args.input, 'creases': list(map(int, act)),
+                  'weight_rad': args.input_weight},
         'wall_s': wall, 'real_time_factor': sim_time / wall,
         'equilibrium_max_displacement_m': None if eq is None else eq.max_displacement,
         'final_max_displacement_from_rest_m': float(disp.max()),
-        'final_max_displacement_from_start_m': float(np.max(np.linalg.norm(state.x - x_start, axis=1))),
+        'final_max_displacement_from_start_m':
+            float(np.max(np.linalg.norm(state.x - x_start, axis=1))),
         'max_abs_fold_change_rad': float(np.max(np.abs(dphi))),
         'tail_fold_std_rad': float(np.max(np.std(traj.phi[tail], axis=0))),
         'energy_start_J': e0,
@@ -434,7 +438,8 @@ def build_parser() -> argparse.ArgumentParser:
                                     'crawl_training'))
     p.add_argument('--config', metavar='YAML', default='', help='design file')
     p.add_argument('--quick', action='store_true', help='shorter training (a smoke run)')
-    p.add_argument('--pattern', default='van_der_pol', choices=('quadratic', 'van_der_pol', 'lissajous'),
+    p.add_argument('--pattern', default='van_der_pol',
+                   choices=('quadratic', 'van_der_pol', 'lissajous'),
                    help='failure_recovery, stability: the target cycle (default van_der_pol)')
     p.add_argument('--weights', metavar='NPZ', default='',
                    help='stability, crawl: trained readout (default: train over DDS first)')

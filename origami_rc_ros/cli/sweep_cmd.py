@@ -139,7 +139,8 @@ def _markdown(summary: dict[str, Any]) -> str:
     for study, s in summary.items():
         for r in s['summary']:
             why = f' ({_failures(r)})' if r['failed'] else ''
-            lines.append(f"| {study} | {r['task']} | {r['group']} | {r['n']} | {r['failed']}{why} | "
+            lines.append(f"| {study} | {r['task']} | {r['group']} | {r['n']} | "
+                         f"{r['failed']}{why} | "
                          f"{_fmt(r['mean'])} | {_fmt(r['std'])} | {_fmt(r['min'])} | "
                          f"{_fmt(r['max'])} |")
     return '\n'.join(lines) + '\n'

@@ -53,7 +53,8 @@ def run_named_task(task: str, args: argparse.Namespace, design):
         return T.modulation(design, s, span=span)
     if task == 'stability':
         if not args.pattern:
-            raise ParameterError('--pattern', None, "one of 'quadratic', 'van_der_pol', 'lissajous'")
+            raise ParameterError('--pattern', None,
+                                 "one of 'quadratic', 'van_der_pol', 'lissajous'")
         duration = args.duration if args.duration is not None else T.stability_duration(args.quick)
         readout = None
         if getattr(args, 'weights', None):
@@ -119,9 +120,11 @@ def _modulation_note(m: dict) -> str:
     """The modulation figures in one line (closed loop over the span, from rest, first 10 s)."""
     w0, w1 = m['window_s']
     return (f"{w1 - w0:g} s window {w0:g}-{w1:g} s with {m['level_changes']} epsilon changes "
-            f"({m['large_level_changes']} by > 0.1): continued MSE {m['mse_modulated_combined']:.2e} "
+            f"({m['large_level_changes']} by > 0.1): "
+            f"continued MSE {m['mse_modulated_combined']:.2e} "
             f"(phase-aligned {m['mse_modulated_aligned_combined']:.2e}), from rest "
-            f"(phase-aligned, started {m['from_rest_start_s']:g} s) {m['mse_from_rest_combined']:.2e}; "
+            f"(phase-aligned, started {m['from_rest_start_s']:g} s) "
+            f"{m['mse_from_rest_combined']:.2e}; "
             f"first {m['first_s']:g} s {m['mse_combined']:.2e}")
 
 
@@ -130,7 +133,8 @@ def _spread_lines(m: dict) -> list[str]:
     if not sp:
         return []
     lines = []
-    for key, what in (('by_layout', f"layout seeds {sp['layout_seeds'][0]}-{sp['layout_seeds'][-1]} "
+    for key, what in (('by_layout', f"layout seeds {sp['layout_seeds'][0]}-"
+                                    f"{sp['layout_seeds'][-1]} "
                                     f"(noise seed {sp['noise_seed']})"),
                       ('by_noise', f"noise seeds {sp['noise_seeds'][0]}-{sp['noise_seeds'][-1]} "
                                    f"(layout seed {sp['layout_seed']})")):
@@ -147,7 +151,8 @@ def _print_result(result) -> None:
     if 'mse_modulated' in m:
         line += _modulation_note(m)
     elif 'mse_combined' in m:
-        line += f"MSE {m['mse_combined']:.3e} (per output {', '.join(f'{x:.3e}' for x in m['mse'])})"
+        line += (f"MSE {m['mse_combined']:.3e} "
+                 f"(per output {', '.join(f'{x:.3e}' for x in m['mse'])})")
         if 'nmse' in m:
             line += f"; NMSE {', '.join(f'{x:.3e}' for x in m['nmse'])}"
     if 'pass' in m:
@@ -175,7 +180,8 @@ def cmd_reproduce(args: argparse.Namespace, design) -> dict[str, Any]:
             ('emulation_input_sensors', {}), ('modulation', {}),
             ('stability', {'pattern': 'quadratic'}), ('stability', {'pattern': 'van_der_pol'}),
             ('stability', {'pattern': 'lissajous'}),
-            ('failure_recovery', {'sensor_set': 'all'}), ('failure_recovery', {'sensor_set': 'feedback'})]
+            ('failure_recovery', {'sensor_set': 'all'}),
+            ('failure_recovery', {'sensor_set': 'feedback'})]
     rows = []
     t0 = time.perf_counter()
     for task, extra in plan:
@@ -222,9 +228,10 @@ def results_markdown(payload: dict) -> str:
             w0, w1 = m['window_s']
             lines.append(f"| {r['task']} ({w1 - w0:g} s, {m['level_changes']} epsilon changes) | "
                          f"MSE {val:.2e}; from rest {m['mse_from_rest_combined']:.2e} | "
-                         f"{paper:.2e} | {ratio} | closed loop {w0:g}-{w1:g} s after the training, "
-                         f"{m['large_level_changes']} of the changes by > 0.1; from rest: started "
-                         f"{m['from_rest_start_s']:g} s, phase-aligned (continued loop phase-aligned "
+                         f"{paper:.2e} | {ratio} | closed loop {w0:g}-{w1:g} s after the "
+                         f"training, {m['large_level_changes']} of the changes by > 0.1; "
+                         f"from rest: started {m['from_rest_start_s']:g} s, phase-aligned "
+                         f"(continued loop phase-aligned "
                          f"{m['mse_modulated_aligned_combined']:.2e}); first {m['first_s']:g} s "
                          f"{m['mse_combined']:.2e} |")
         elif 'mse_combined' in m and not r['task'].startswith('emulation'):
@@ -239,17 +246,21 @@ def results_markdown(payload: dict) -> str:
                          + ', '.join(f'{x:.2e}' for x in m['nmse']) + ' (2nd, 10th, Volterra) |')
         elif 'pass' in m:
             rec = m['recovered_by_s']
-            after = [w['aligned_nmse'] for w in m['windows'] if rec is not None and w['t_start'] >= rec]
+            after = [w['aligned_nmse'] for w in m['windows']
+                     if rec is not None and w['t_start'] >= rec]
             worst = max(after or [min(w['aligned_nmse'] for w in m['windows'])])
             per = m['period_measured_s']
             lines.append(f"| {r['task']} ({m['duration_s']:g} s from rest) | "
                          f"{'PASS' if m['pass'] else 'FAIL'} | passes | | "
                          + (f"on the cycle from {rec:g} s on, worst phase-aligned NMSE {worst:.2e}"
-                            if rec is not None else f"never on the cycle (best window NMSE {worst:.2e})")
+                            if rec is not None
+                            else f"never on the cycle (best window NMSE {worst:.2e})")
                          + f" (threshold {m['threshold_nmse']}); period of the curve "
-                         + (f"{per:.3f} s" if per else 'none') + f" vs {m['period_target_s']:.3f} s"
+                         + (f"{per:.3f} s" if per else 'none')
+                         + f" vs {m['period_target_s']:.3f} s"
                          + (f" ({'matches' if m['period_matches'] else 'does not match'}; "
-                            f"components {', '.join(_fmt_period(p) for p in m['period_components_s'])})"
+                            f"components "
+                            f"{', '.join(_fmt_period(p) for p in m['period_components_s'])})"
                             if 'period_matches' in m else '') + ' |')
         elif 'recovery_time_s' in m:
             rec = f"{m['recovery_time_s']:.1f} s" if m['recovered'] else 'not recovered'
@@ -262,7 +273,8 @@ def results_markdown(payload: dict) -> str:
         lines += ['', f"{r['task']} over seeds (N_s = {r['metrics']['n_sensors']}): mean, std, "
                   'min, max of the NMSE (MSE in results.json)', '',
                   '| seeds | 2nd order | 10th order | Volterra |', '|---|---|---|---|']
-        for key, what in (('by_layout', f"layouts {sp['layout_seeds'][0]}-{sp['layout_seeds'][-1]}"),
+        for key, what in (('by_layout',
+                           f"layouts {sp['layout_seeds'][0]}-{sp['layout_seeds'][-1]}"),
                           ('by_noise', f"noise {sp['noise_seeds'][0]}-{sp['noise_seeds'][-1]}")):
             lines.append(f'| {what} | ' + ' | '.join(
                 f"{v['mean']:.2e} +- {v['std']:.1e} [{v['min']:.2e}, {v['max']:.2e}]"
@@ -289,7 +301,8 @@ def add_task_parsers(sub, design_options, json_option) -> None:
                    help='stability: closed loop from rest [s]; modulation: closed-loop span '
                         'scored after the training [s] (default 125, --quick 100)')
     p.add_argument('--weights', metavar='NPZ',
-                   help='stability: use this trained readout (from `task PATTERN`) instead of training')
+                   help='stability: use this trained readout (from `task PATTERN`) instead of '
+                        'training')
     design_options(p)
     _task_options(p)
     json_option(p)

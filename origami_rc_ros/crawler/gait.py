@@ -124,14 +124,16 @@ class CrawlerReservoir:
         index = {key(cols[k], rows[k]): k for k in range(nc)}
         front = np.flatnonzero(rows.mean(axis=1) > (m - 1) / 2)
         rng = np.random.default_rng(s.seed)
-        chosen = np.sort(rng.permutation(front)[:max(1, int(round(s.feedback_fraction * len(front))))])
+        chosen = np.sort(rng.permutation(front)[
+            :max(1, int(round(s.feedback_fraction * len(front))))])
         mags = s.w_fb * rng.uniform(0.5, 1.0, len(chosen)) * rng.choice([-1.0, 1.0], len(chosen))
         ids, groups, weights = [], [], []
         for k, wk in zip(chosen, mags):
             # the mirror crease: node (i, j) -> (i, m - 1 - j), front half to back half
             mirror = index.get(key(cols[k], m - 1 - rows[k]))
             if mirror is None:
-                raise ParameterError('crawler.strip', 'asymmetric', 'a strip symmetric front to back')
+                raise ParameterError('crawler.strip', 'asymmetric',
+                                     'a strip symmetric front to back')
             for off in (0, nc):                       # left strip, then the same on the right
                 ids += [int(k) + off, int(mirror) + off]
                 groups += [0, 1]
@@ -178,7 +180,8 @@ class CrawlerReservoir:
         return SimulationDiverged(step, t, f'crawler: {cause}')
 
     # -- running
-    def run(self, n_steps: int, z_drive: np.ndarray | None = None, weights: np.ndarray | None = None,
+    def run(self, n_steps: int, z_drive: np.ndarray | None = None,
+            weights: np.ndarray | None = None,
             z_prev: np.ndarray | None = None,
             anchors: bool = True, x_every: int = 0) -> dict[str, np.ndarray]:
         """n_steps from the current state: teacher forcing with z_drive (n_steps, 2), or the
@@ -186,8 +189,10 @@ class CrawlerReservoir:
         m, s = self.crawler.model, self.settings
         d = self.crawler.design
         closed = weights is not None
-        z_drive = np.zeros((n_steps, 2)) if z_drive is None else np.ascontiguousarray(z_drive, dtype=float)
-        w = np.zeros((1 + len(self.sensor_ids), 2)) if weights is None else np.ascontiguousarray(weights, dtype=float)
+        z_drive = (np.zeros((n_steps, 2)) if z_drive is None
+                   else np.ascontiguousarray(z_drive, dtype=float))
+        w = (np.zeros((1 + len(self.sensor_ids), 2)) if weights is None
+             else np.ascontiguousarray(weights, dtype=float))
         zp = np.zeros(2) if z_prev is None else np.array(z_prev, dtype=float)
         rec = {'phi': np.empty((n_steps, len(self.sensor_ids))), 'z': np.zeros((n_steps, 2)),
                'anchored': np.empty((n_steps, self.crawler.n_anchors), dtype=np.bool_),
@@ -203,8 +208,8 @@ class CrawlerReservoir:
             self.feedback_group, z_drive, closed, w, self.sensor_ids, zp,
             self.crawler.anchor_nodes, self.crawler.anchor_creases, self.anchor_ref, d.anchor_band,
             self.anchored, anchors, anchors and self.capture_ref, self.grip, d.anchor_damping,
-            self.grip_scale, d.anchor_engage_time, self.stick, d.ground_stiffness, d.ground_damping, d.friction,
-            d.friction_stiffness, d.friction_damping,
+            self.grip_scale, d.anchor_engage_time, self.stick, d.ground_stiffness,
+            d.ground_damping, d.friction, d.friction_stiffness, d.friction_damping,
             rec['phi'], rec['z'], rec['anchored'], rec['grip'], rec['centroid'], rec['x'], x_every,
             STRAIN_LIMIT, WRAP_MARGIN)
         if status != kernels.STATUS_OK:
@@ -225,7 +230,8 @@ class CrawlerReservoir:
         self.capture_ref = True
 
 
-def train_gait(res: CrawlerReservoir, anchors: bool = True) -> tuple[np.ndarray, dict[str, Any], dict[str, np.ndarray]]:
+def train_gait(res: CrawlerReservoir, anchors: bool = True
+               ) -> tuple[np.ndarray, dict[str, Any], dict[str, np.ndarray]]:
     """Settles, teacher-forces for ``train`` s, fits the readout on the span after the washout,
     then runs ``closed_loop`` s on: returns the weights, the MSE figures and the closed-loop
     outputs against their targets."""
@@ -236,7 +242,8 @@ def train_gait(res: CrawlerReservoir, anchors: bool = True) -> tuple[np.ndarray,
     t = (np.arange(n + m) + 0.5) * s.dt
     target = gait_targets(t)
     rng = np.random.default_rng(s.noise_seed)
-    teacher = target[:n] + (s.teacher_noise * rng.standard_normal((n, 2)) if s.teacher_noise else 0)
+    teacher = target[:n] + (s.teacher_noise * rng.standard_normal((n, 2)) if s.teacher_noise
+                            else 0)
     z_drive = np.vstack([np.zeros((1, 2)), teacher[:-1]])          # one step delay
     rec = res.run(n, z_drive=z_drive, anchors=anchors)
     w0 = int(round(s.washout / s.dt))

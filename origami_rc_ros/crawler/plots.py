@@ -38,7 +38,8 @@ def wave_profile(phi: np.ndarray, ref: np.ndarray, crease_y: np.ndarray,
 def plot_crawl(path: str | Path, t: np.ndarray, z: np.ndarray, target: np.ndarray,
                centroid: np.ndarray, anchored: np.ndarray, phi: np.ndarray, ref: np.ndarray,
                crease_y: np.ndarray, period: float, title: str = '') -> Path:
-    """t (n,), z and target (n, 2), centroid (n, 3), anchored (n, n_anchors), phi (n, n_creases)."""
+    """t (n,), z and target (n, 2), centroid (n, 3), anchored (n, n_anchors),
+    phi (n, n_creases)."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -122,5 +123,5 @@ def plot_crawl_bag(arrays: dict, path: str | Path, title: str = '') -> Path:
     p_row = {int(k): i for i, k in enumerate(np.round(pose['t'] / dt - 0.5).astype(np.int64))}
     centroid = np.array([pose['position'][p_row[int(k)]] for k in steps])
     period = limit_cycle_period(GAIT_PATTERN)
-    return plot_crawl(path, t, z, aligned_targets(t, z), centroid, anchored, phi, phi[0], crawler.crease_y(),
-                      period, title=title)
+    return plot_crawl(path, t, z, aligned_targets(t, z), centroid, anchored, phi, phi[0],
+                      crawler.crease_y(), period, title=title)

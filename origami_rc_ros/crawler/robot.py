@@ -130,7 +130,8 @@ def build_crawler(design: CrawlerDesign | None = None, materials: Materials | No
     left_inner = [design.strip.node_id(n - 1, j) for j in range(m)]
     right_inner = [nn + design.strip.node_id(0, j) for j in range(m)]
     rungs = [(a, b) for a, b in zip(left_inner, right_inner)]
-    zigzag = [(left_inner[j], right_inner[j + 1]) if j % 2 == 0 else (right_inner[j], left_inner[j + 1])
+    zigzag = [(left_inner[j], right_inner[j + 1]) if j % 2 == 0
+              else (right_inner[j], left_inner[j + 1])
               for j in range(m - 1)]
     bars = np.vstack([strip.bars, strip.bars + nn, np.array(rungs + zigzag)])
     n_strip_bars = len(strip.bars)
@@ -161,7 +162,8 @@ def build_crawler(design: CrawlerDesign | None = None, materials: Materials | No
     for s, off in ((0, 0), (1, nn)):
         for j in range(0, m, 2):
             ids = [off + design.strip.node_id(i, j) for i in range(n)]
-            touching = np.flatnonzero(np.isin(crease_bars[:, 0], ids) | np.isin(crease_bars[:, 1], ids))
+            touching = np.flatnonzero(np.isin(crease_bars[:, 0], ids)
+                                      | np.isin(crease_bars[:, 1], ids))
             touching = touching[(touching >= s * nc) & (touching < (s + 1) * nc)]
             a_nodes.append(ids)
             a_creases.append(touching)

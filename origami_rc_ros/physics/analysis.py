@@ -159,7 +159,8 @@ def static_equilibrium(model: Model, x0: np.ndarray | None = None, tol: float = 
     w2 = scipy.linalg.eigvalsh(hess(y) / np.sqrt(np.outer(np.repeat(model.mass, 3)[dofs],
                                                           np.repeat(model.mass, 3)[dofs])))
     return Equilibrium(x=x_eq, residual=residual,
-                       max_displacement=float(np.max(np.linalg.norm(x_eq - model.sheet.nodes, axis=1))),
+                       max_displacement=float(np.max(np.linalg.norm(x_eq - model.sheet.nodes,
+                                                                    axis=1))),
                        min_eigenvalue=float(w2[0]), stable=bool(w2[0] > 0), iterations=iterations)
 
 

@@ -20,7 +20,8 @@ class ParameterError(OrigamiError, ValueError):
 
 
 class SimulationDiverged(OrigamiError, RuntimeError):
-    """The simulation left the physically meaningful range (NaN/Inf, overstretched bar, wrapped fold)."""
+    """The simulation left the physically meaningful range (NaN/Inf, overstretched bar,
+    wrapped fold)."""
 
     def __init__(self, step: int, time: float, cause: str) -> None:
         self.step = step

@@ -60,7 +60,8 @@ def _check_finite(field_name: str, value: float) -> None:
 
 @dataclass(frozen=True)
 class MiuraDesign:
-    """Geometric design of a Miura-ori sheet (paper Table 1: 9x9, a=16 mm, b=10 mm, 48 deg, 60 deg)."""
+    """Geometric design of a Miura-ori sheet (paper Table 1: 9x9, a=16 mm, b=10 mm, 48 deg,
+    60 deg)."""
 
     n: int = 9
     m: int = 9
@@ -84,7 +85,8 @@ class MiuraDesign:
             value = getattr(self, name)
             _check_finite(f'geometry.{name}', value)
             if not 0.0 < value < 90.0:
-                raise ParameterError(f'geometry.{name}', value, 'the open interval (0, 90) degrees')
+                raise ParameterError(f'geometry.{name}', value,
+                                     'the open interval (0, 90) degrees')
 
     @property
     def gamma(self) -> float:
@@ -152,7 +154,8 @@ def miura_nodes(design: MiuraDesign) -> np.ndarray:
     d = miura_dimensions(design)
     i, j = np.meshgrid(np.arange(design.n), np.arange(design.m), indexing='xy')
     i, j = i.ravel(), j.ravel()
-    return np.column_stack([i * d['S'], j * d['L'] + d['V'] * (i % 2), d['H'] * (j % 2)]).astype(float)
+    return np.column_stack([i * d['S'], j * d['L'] + d['V'] * (i % 2),
+                            d['H'] * (j % 2)]).astype(float)
 
 
 def analytic_fold_angles(design: MiuraDesign) -> dict[str, float]:
@@ -171,7 +174,8 @@ def analytic_fold_angles(design: MiuraDesign) -> dict[str, float]:
 
 def correlated_perturbation(points: np.ndarray, chi: float, length: float,
                             rng: np.random.Generator, n_components: int) -> np.ndarray:
-    """Samples (n_points, n_components) of a Gaussian field with covariance chi^2 exp(-d/length)."""
+    """Samples (n_points, n_components) of a Gaussian field with covariance
+    chi^2 exp(-d/length)."""
     d = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=-1)
     cov = chi * chi * np.exp(-d / length)
     # The exponential kernel is positive definite; a tiny jitter keeps Cholesky happy at chi>0.
@@ -296,7 +300,8 @@ def _topology(design: MiuraDesign, plan: np.ndarray):
     hinges: list[tuple[int, int, int, int]] = []
     kinds: list[int] = []
     hinge_bar: list[int] = []
-    for (p, q), kind in [((p, q), CREASE) for p, q, _ in crease_edges] + [(d, FACET) for d in diagonals]:
+    for (p, q), kind in ([((p, q), CREASE) for p, q, _ in crease_edges]
+                         + [(d, FACET) for d in diagonals]):
         # r to the right of p->q (= left of q->p), v to the left of p->q: valley seen from +z
         # then has phi in (0, pi) (checked in test_geometry).
         r = left_of[(q, p)]
@@ -320,13 +325,15 @@ def _check_triangles(nodes: np.ndarray, triangles: np.ndarray, what: str) -> Non
                              'a geometry whose triangulated facets all have non-zero area')
 
 
-def build_sheet(design: MiuraDesign | None = None, imperfection: Imperfection | None = None) -> Sheet:
+def build_sheet(design: MiuraDesign | None = None,
+                imperfection: Imperfection | None = None) -> Sheet:
     """Nodes, triangles, bars and hinges of a Miura-ori sheet; rest state = built shape."""
     design = design or MiuraDesign()
     perfect = miura_nodes(design)
     # Topology (diagonal choice, wing assignment) from the perfect plan view, so that it does
     # not depend on the random imperfection.
-    triangles, bars, bar_is_crease, hinges, kinds, hinge_bar, labels = _topology(design, perfect[:, :2])
+    (triangles, bars, bar_is_crease, hinges, kinds, hinge_bar,
+     labels) = _topology(design, perfect[:, :2])
     nodes = perfect.copy()
     if imperfection is not None and imperfection.chi > 0:
         rng = np.random.default_rng(imperfection.seed)

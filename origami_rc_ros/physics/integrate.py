@@ -28,7 +28,8 @@ from .errors import ParameterError, SimulationDiverged
 from .model import Model
 
 __all__ = ['State', 'Trajectory', 'FixedStepIntegrator', 'simulate_adaptive', 'rest_state',
-           'kinetic_energy', 'forces', 'support_reactions', 'crease_angles', 'divergence_cause', 'DEFAULT_STRAIN_LIMIT', 'DEFAULT_WRAP_MARGIN']
+           'kinetic_energy', 'forces', 'support_reactions', 'crease_angles', 'divergence_cause',
+           'DEFAULT_STRAIN_LIMIT', 'DEFAULT_WRAP_MARGIN']
 
 DEFAULT_STRAIN_LIMIT = 0.5
 DEFAULT_WRAP_MARGIN = 0.02
@@ -231,7 +232,8 @@ class FixedStepIntegrator:
             self.phi[:] = phi
             nc = m.n_creases
             self.phi_rate[:] = np.einsum('kcj,kcj->k', grads[:nc], vm[m.hinge_nodes[:nc]])
-        f = kernels.conservative_forces_numpy(m, state.x) + kernels.damping_forces_numpy(m, state.x, vm)
+        f = (kernels.conservative_forces_numpy(m, state.x)
+             + kernels.damping_forces_numpy(m, state.x, vm))
         state.acc[:] = f * self.args[0]
         state.v += dt * state.acc
         state.x += h * state.v
@@ -305,7 +307,8 @@ class FixedStepIntegrator:
                 raise SimulationDiverged(state.step, state.t, divergence_cause(
                     m, state, status, self.strain_limit, self.wrap_margin))
         t = (t0_step + np.arange(done) + 0.5) * self.dt   # sensors sampled mid-step
-        snap_t = (t0_step + snapshot_every * np.arange(1, n_snap + 1)) * self.dt if n_snap else None
+        snap_t = ((t0_step + snapshot_every * np.arange(1, n_snap + 1)) * self.dt if n_snap
+                  else None)
         return Trajectory(t=t, sensor_ids=sens, phi=phi, phi_rate=rate if with_rates else None,
                           x_t=snap_t, x=snaps if n_snap else None,
                           meta={'dt': self.dt, 'integrator': 'dkd-verlet', 'backend': self.backend,
@@ -349,5 +352,6 @@ def simulate_adaptive(model: Model, state: State, t_end: float,
     xs.reshape(len(res.t), -1)[:, free] = res.y[:nf].T
     phi = np.stack([kernels.hinge_gradients_numpy(xk, m.hinge_nodes[sens])[0] for xk in xs])
     traj = Trajectory(t=res.t, sensor_ids=sens, phi=phi, phi_rate=None, x_t=res.t, x=xs,
-                      meta={'integrator': 'rk45', 'rtol': rtol, 'atol': atol, 'nfev': int(res.nfev)})
+                      meta={'integrator': 'rk45', 'rtol': rtol, 'atol': atol,
+                            'nfev': int(res.nfev)})
     return traj, res

@@ -54,7 +54,8 @@ def hinge_gradients_numpy(x: np.ndarray, hinges: np.ndarray):
     lpq = np.sqrt(lpq2)
     mm = np.einsum('ij,ij->i', m, m)
     nn = np.einsum('ij,ij->i', n, n)
-    phi = np.arctan2(np.einsum('ij,ij->i', np.cross(m, n), r_pq) / lpq, np.einsum('ij,ij->i', m, n))
+    phi = np.arctan2(np.einsum('ij,ij->i', np.cross(m, n), r_pq) / lpq,
+                     np.einsum('ij,ij->i', m, n))
     phi = np.where(phi < 0.0, phi + TWO_PI, phi)
     d_r = (lpq / mm)[:, None] * m
     d_v = -(lpq / nn)[:, None] * n

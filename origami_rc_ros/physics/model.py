@@ -43,7 +43,8 @@ def _positive(name: str, value: float, allow_zero: bool = False, unit: str = '')
             or not math.isfinite(float(value)):
         raise ParameterError(name, value, 'a finite number')
     if value < 0 or (value == 0 and not allow_zero):
-        raise ParameterError(name, value, ('>= 0' if allow_zero else '> 0') + (f' {unit}' if unit else ''))
+        raise ParameterError(name, value,
+                             ('>= 0' if allow_zero else '> 0') + (f' {unit}' if unit else ''))
     return float(value)
 
 
@@ -89,7 +90,8 @@ class Materials:
             object.__setattr__(self, name, (lo, hi))
         if isinstance(self.variation_seed, bool) or not isinstance(self.variation_seed, int) \
                 or self.variation_seed < 0:
-            raise ParameterError('materials.variation_seed', self.variation_seed, 'an integer >= 0')
+            raise ParameterError('materials.variation_seed', self.variation_seed,
+                                 'an integer >= 0')
         _positive('materials.node_mass', self.node_mass, unit='kg')
         _positive('materials.k_s', self.k_s, unit='N/m')
         _positive('materials.k_crease', self.k_crease, allow_zero=True, unit='N/(m rad)')
@@ -99,7 +101,8 @@ class Materials:
         _positive('materials.zeta', self.zeta, allow_zero=True)
         _positive('materials.gravity', self.gravity, allow_zero=True, unit='m/s^2')
         if self.hinge_model not in HINGE_MODELS:
-            raise ParameterError('materials.hinge_model', self.hinge_model, f'one of {HINGE_MODELS}')
+            raise ParameterError('materials.hinge_model', self.hinge_model,
+                                 f'one of {HINGE_MODELS}')
         if self.damping not in DAMPING_MODELS:
             raise ParameterError('materials.damping', self.damping, f'one of {DAMPING_MODELS}')
 
@@ -111,9 +114,9 @@ class BoundaryCondition:
     Presets (x = the direction of the n nodes, z up; docs/MODEL.md has the measurements):
 
     * ``free``: nothing held (six zero modes; with gravity the sheet falls).
-    * ``rollers`` (default): planar roller supports.  The lower nodes of the rest shape (rows j even)
-      are held in z only and slide freely in x and y (sliders on a plane), so the sheet folds
-      as a mechanism under gravity.  The in-plane rigid motions are removed by statically
+    * ``rollers`` (default): planar roller supports.  The lower nodes of the rest shape (rows j
+      even) are held in z only and slide freely in x and y (sliders on a plane), so the sheet
+      folds as a mechanism under gravity.  The in-plane rigid motions are removed by statically
       determinate pins: x and y of the node (0, 0), y of the node (n-1, 0).
     * ``table``: the same supports, but the plane only pushes (a frictionless table): a node
       the sheet pulls up stops the run with the lift-off as its cause.  Needs gravity.
@@ -168,7 +171,8 @@ class BoundaryCondition:
         """(n m, 3) bool: held coordinates whose support can only push in +direction (the
         table's z); the rest of the held coordinates are bilateral."""
         out = np.zeros((n * m, 3), dtype=bool)
-        if self.preset == 'table':          # the plane's z; the pins and extra_fixed hold both ways
+        # the plane's z; the pins and extra_fixed hold both ways
+        if self.preset == 'table':
             out[:, 2] = self.fixed_dofs(n, m)[:, 2]
             out[[int(k) for k in self.extra_fixed], :] = False
         return out
@@ -250,7 +254,8 @@ class Model:
     def crease_ids(self, ids: Iterable[int], field_name: str = 'creases') -> np.ndarray:
         out = np.asarray(list(ids), dtype=np.int64)
         if out.size and (out.min() < 0 or out.max() >= self.n_creases):
-            raise ParameterError(field_name, out.tolist(), f'crease ids in [0, {self.n_creases - 1}]')
+            raise ParameterError(field_name, out.tolist(),
+                                 f'crease ids in [0, {self.n_creases - 1}]')
         if len(np.unique(out)) != len(out):
             raise ParameterError(field_name, out.tolist(), 'distinct crease ids')
         return out
@@ -285,7 +290,8 @@ def build_model(sheet: Sheet, materials: Materials | None = None,
             raise ParameterError('node_mass', 'array', f'{n_nodes} finite values > 0 kg')
     l0 = sheet.bar_rest_lengths()
     if hinge_k is None:
-        k = np.where(sheet.hinge_kind == CREASE, materials.k_crease, materials.k_facet).astype(float)
+        k = np.where(sheet.hinge_kind == CREASE, materials.k_crease,
+                     materials.k_facet).astype(float)
         if materials.k_crease_range is not None:     # creases are the first hinges
             lo, hi = materials.k_crease_range
             k[:n_creases] = np.random.default_rng([materials.variation_seed, 1]).uniform(
@@ -304,7 +310,8 @@ def build_model(sheet: Sheet, materials: Materials | None = None,
     if boundary.preset != 'free' or boundary.extra_fixed:
         if n_x * n_y != n_nodes:      # a composite sheet (the crawler): not one n x m grid
             raise ParameterError('boundary.preset', boundary.preset,
-                                 "'free' without extra_fixed for a sheet that is not one n x m grid")
+                                 "'free' without extra_fixed for a sheet that is not one "
+                                 "n x m grid")
         held = boundary.fixed_dofs(n_x, n_y)
         push = boundary.unilateral_dofs(n_x, n_y)
     model_free = np.where(held, 0.0, 1.0)

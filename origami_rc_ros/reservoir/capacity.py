@@ -3,8 +3,8 @@ Schrauwen & Massar (2012), "Information processing capacity of dynamical systems
 
 The sheet is driven through its input creases (the emulation task's layout: 15 % input creases,
 no feedback) by an i.i.d. input u_k uniform in [-1, 1], each sample held for ``hold`` seconds.
-The states x_k are the sensor fold angles in the last time step dt (1 ms) of the hold of u_k (one per
-input sample).  For a target z_k the capacity is
+The states x_k are the sensor fold angles in the last time step dt (1 ms) of the hold of u_k (one
+per input sample).  For a target z_k the capacity is
 
     C[z] = 1 - min_{w, b} <(z_k - w.x_k - b)^2> / <z_k^2>,
 
@@ -62,7 +62,8 @@ DEFAULT_MAX_DELAY: tuple[int, ...] = (400, 100, 40, 20, 12, 8, 6, 5)
 
 @dataclass(frozen=True)
 class CapacitySettings:
-    """How the sheet is driven and how the capacities are estimated (defaults: docs/RESERVOIR.md)."""
+    """How the sheet is driven and how the capacities are estimated (defaults:
+    docs/RESERVOIR.md)."""
 
     hold: float = 0.01             # s each input sample is held (10 steps of 1 ms)
     samples: int = 20000           # input samples used for the estimate (after the washout)
@@ -73,7 +74,8 @@ class CapacitySettings:
     p_value: float = 1e-4          # chi^2 threshold: P(null capacity > threshold)
     threshold_factor: float = 2.0  # times the chi^2 value (Dambre's orth_factor; see the docs)
     shuffles: int = 200            # shuffled P1(u) targets for the empirical threshold
-    bias_correction: bool = True   # count (C - q) / (1 - q), q = (rank + 1) / T, above the threshold
+    # count (C - q) / (1 - q), q = (rank + 1) / T, above the threshold
+    bias_correction: bool = True
     state_noise: float = 1e-5      # uniform noise [-a, a] added to the states [rad] (as the tasks)
     input_fraction: float = 0.15   # of the N creases, as the emulation task
     w_in: float = 0.5              # rad, input weight scale (the tasks' default)
@@ -96,9 +98,11 @@ class CapacitySettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo \
                     or (hi is not None and v > hi):
-                raise ParameterError(name, v, f'an integer in [{lo}, {hi if hi is not None else "inf"}]')
+                raise ParameterError(name, v,
+                                     f'an integer in [{lo}, {hi if hi is not None else "inf"}]')
 
-        if not (isinstance(self.hold, (int, float)) and math.isfinite(self.hold) and self.hold > 0):
+        if not (isinstance(self.hold, (int, float)) and math.isfinite(self.hold)
+                and self.hold > 0):
             raise ParameterError('hold', self.hold, '> 0 s (a whole number of time steps)')
         if dt is not None:
             steps = self.hold / dt
@@ -124,7 +128,8 @@ class CapacitySettings:
                                  'the first evaluated sample must exist)')
         if not (isinstance(self.p_value, (int, float)) and 0 < self.p_value < 1):
             raise ParameterError('p_value', self.p_value, '(0, 1)')
-        if not (isinstance(self.threshold_factor, (int, float)) and math.isfinite(self.threshold_factor)
+        if not (isinstance(self.threshold_factor, (int, float))
+                and math.isfinite(self.threshold_factor)
                 and self.threshold_factor >= 1):
             raise ParameterError('threshold_factor', self.threshold_factor, '>= 1')
         if not (isinstance(self.state_noise, (int, float)) and math.isfinite(self.state_noise)
@@ -151,9 +156,11 @@ class CapacityResult:
     evaluated: dict[int, int]                  # products evaluated per degree
     kept: dict[int, int]                       # products above the threshold per degree
     searched_delay: dict[int, int]             # oldest delay searched per degree
-    truncated: dict[int, bool]                 # stopped at max_delay with capacity in the last layers
+    # stopped at max_delay with capacity in the last layers
+    truncated: dict[int, bool]
     by_delay: dict[int, np.ndarray]            # degree -> thresholded capacity per oldest delay
-    memory: np.ndarray                         # degree 1: capacity of P1(u_{k - tau}) per delay tau
+    # degree 1: capacity of P1(u_{k - tau}) per delay tau
+    memory: np.ndarray
     functions: list[tuple[Function, float]]    # every product above the threshold
     settings: dict[str, Any] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
@@ -234,7 +241,8 @@ def describe(function: Function) -> str:
 
 
 def target(function: Function, poly: dict[int, np.ndarray], start: int, length: int) -> np.ndarray:
-    """z_k for k = start .. start + length - 1, from ``poly[p]`` = legendre(p, u) of the whole input."""
+    """z_k for k = start .. start + length - 1, from ``poly[p]`` = legendre(p, u) of the whole
+    input."""
     z = np.ones(length)
     for d, p in function:
         z = z * poly[p][start - d:start - d + length]
@@ -276,7 +284,8 @@ class StateBasis:
         proj = self.u.T @ zc
         energy = np.sum(z * z, axis=0)
         # best bias: T mean^2, best weights: the projection of the centred target
-        c = (self.samples * mean ** 2 + np.sum(proj * proj, axis=0)) / np.where(energy > 0, energy, 1.0)
+        c = ((self.samples * mean ** 2 + np.sum(proj * proj, axis=0))
+             / np.where(energy > 0, energy, 1.0))
         c = np.clip(np.where(energy > 0, c, 0.0), 0.0, 1.0)
         return c[0] if one else c
 
@@ -355,7 +364,8 @@ def information_processing_capacity(states: np.ndarray, u: np.ndarray, washout: 
             zero_run = zero_run + 1 if layer_total == 0.0 else 0
             if zero_run >= s.patience:
                 break
-        per[degree], raw[degree], evaluated[degree], kept[degree] = total, raw_total, n_eval, n_kept
+        (per[degree], raw[degree], evaluated[degree],
+         kept[degree]) = total, raw_total, n_eval, n_kept
         searched[degree] = oldest
         truncated[degree] = bool(zero_run < s.patience)
         by_delay[degree] = np.array(layers)
@@ -372,7 +382,8 @@ def information_processing_capacity(states: np.ndarray, u: np.ndarray, washout: 
 
 # ----------------------------------------------------------------------------- the sheet
 
-def drive_sheet(design: DesignConfig, settings: CapacitySettings) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+def drive_sheet(design: DesignConfig,
+                settings: CapacitySettings) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     """Drives the sheet from its settled state with i.i.d. uniform input samples held for
     ``hold`` s on the input creases.  Returns (states (washout + samples, N_s): the sensor fold
     angles in the last step of each hold, with the state noise added; u; info)."""

@@ -57,7 +57,8 @@ class ReservoirLayout:
                                  'creases that are not also input creases')
         if len(self.feedback_group) != len(self.feedback_ids):
             raise ParameterError('layout.feedback_group', len(self.feedback_group),
-                                 f'one output index per feedback crease ({len(self.feedback_ids)})')
+                                 'one output index per feedback crease '
+                                 f'({len(self.feedback_ids)})')
         if self.feedback_group and (min(self.feedback_group) < 0
                                     or max(self.feedback_group) >= self.n_outputs):
             raise ParameterError('layout.feedback_group', list(self.feedback_group),
@@ -68,7 +69,8 @@ class ReservoirLayout:
         if not self.sensor_ids:
             raise ParameterError('layout.sensor_ids', [], 'at least one sensor crease')
         margin = weight_margin(rest_angles)
-        for ids, ws, name in ((self.input_ids, self.w_in, 'w_in'), (self.feedback_ids, self.w_fb, 'w_fb')):
+        for ids, ws, name in ((self.input_ids, self.w_in, 'w_in'),
+                              (self.feedback_ids, self.w_fb, 'w_fb')):
             for k, w in zip(ids, ws):
                 if not np.isfinite(w) or abs(w) >= margin[k]:
                     raise ParameterError(f'layout.{name}[crease {k}]', w,
@@ -109,7 +111,8 @@ def draw_layout(rest_angles: np.ndarray, n_outputs: int = 2, feedback_fraction: 
     if fb_frac + in_frac > 1.0:
         raise ParameterError('feedback_fraction + input_fraction', fb_frac + in_frac,
                              '<= 1 (the two sets are disjoint)')
-    if isinstance(n_outputs, bool) or not isinstance(n_outputs, (int, np.integer)) or n_outputs < 1:
+    if isinstance(n_outputs, bool) or not isinstance(n_outputs, (int, np.integer)) \
+            or n_outputs < 1:
         raise ParameterError('n_outputs', n_outputs, 'an integer >= 1')
     rng = np.random.default_rng(seed)
     order = rng.permutation(n)

@@ -144,14 +144,16 @@ class Reservoir:
 
     def input_commands(self, u: np.ndarray | None, n_steps: int) -> np.ndarray:
         """Commanded rest angles phi0 + W_in tanh(u) of the input creases per step."""
-        return self.model.sheet.rest_angles[self.input_ids][None, :] + self.input_offsets(u, n_steps)
+        return (self.model.sheet.rest_angles[self.input_ids][None, :]
+                + self.input_offsets(u, n_steps))
 
     def input_offsets(self, u: np.ndarray | None, n_steps: int) -> np.ndarray:
         """W_in tanh(u) per step (u: (n_steps,) common to all inputs, or (n_steps, n_in))."""
         n_in = len(self.input_ids)
         if u is None or n_in == 0:
             if u is not None and np.size(u) and n_in == 0:
-                raise ParameterError('input', 'given', 'input creases in the layout (input_fraction > 0)')
+                raise ParameterError('input', 'given',
+                                     'input creases in the layout (input_fraction > 0)')
             return np.zeros((n_steps, n_in))
         u = np.ascontiguousarray(u, dtype=float)
         u = np.repeat(u[:, None], n_in, axis=1) if u.ndim == 1 else u
@@ -209,7 +211,8 @@ class Reservoir:
         if weights.shape != (1 + len(self.sensor_ids), n_out):
             raise ParameterError('weights', weights.shape,
                                  f'(1 + N_s, n_outputs) = {(1 + len(self.sensor_ids), n_out)}')
-        fail = np.zeros(n_steps, dtype=np.bool_) if fail is None else np.asarray(fail, dtype=np.bool_)
+        fail = (np.zeros(n_steps, dtype=np.bool_) if fail is None
+                else np.asarray(fail, dtype=np.bool_))
         if fail.shape != (n_steps,):
             raise ParameterError('fail', fail.shape, f'({n_steps},)')
         zp = np.zeros(n_out) if z_prev is None else np.array(z_prev, dtype=float).reshape(n_out)

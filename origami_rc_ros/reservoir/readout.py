@@ -121,7 +121,8 @@ class Readout:
                                  'weights trained on this design')
         if layout is not None and lay != layout:
             diff = sorted(k for k in set(layout) | set(lay) if layout.get(k) != lay.get(k))
-            raise ParameterError('weights.layout', f'made for another crease layout (differs in {diff})',
+            raise ParameterError('weights.layout',
+                                 f'made for another crease layout (differs in {diff})',
                                  'weights trained with this layout')
         return cls(weights=weights, layout=lay, design=header['design'],
                    task=header.get('task', ''), meta=header.get('meta', {}))

@@ -159,7 +159,8 @@ def study_cases(study: str, options: SweepOptions | None = None,
                            else ('k_crease_range', {'K': K_CREASE_RANGE}))
             for label, rng in ranges.items():
                 for seed in range(designs):
-                    design = base.with_overrides(materials={key: list(rng), 'variation_seed': seed})
+                    design = base.with_overrides(materials={key: list(rng),
+                                                            'variation_seed': seed})
                     add(label, task, {'variation_seed': seed}, design)
         elif study == 'imperfection':
             for chi in opt.chi:
@@ -213,7 +214,8 @@ def _run_case(case: SweepCase, quick: bool) -> dict[str, Any]:
         period = int(round(tpl.period / result.settings['dt']))
         step = int(round(tpl.dt / result.settings['dt']))
         finite = bool(np.all(np.isfinite(z)))
-        nmse = tpl.aligned_nmse(z[-period:][::step])[0] if finite and len(z) >= period else math.inf
+        nmse = (tpl.aligned_nmse(z[-period:][::step])[0] if finite and len(z) >= period
+                else math.inf)
         mse_c = result.metrics['mse_combined']
         off = bool(not finite or not math.isfinite(mse_c) or nmse >= FAIL_NMSE)
         out.update(mse=result.metrics['mse'], mse_combined=mse_c, cycle_nmse=nmse,

@@ -1,4 +1,5 @@
-"""Target signals of the computing tasks (paper section 3, Table 2; corrections in docs/RESERVOIR.md).
+"""Target signals of the computing tasks (paper section 3, Table 2; corrections in
+docs/RESERVOIR.md).
 
 Time is simulated seconds (one model time unit of the limit-cycle ODEs = 1 s).  Every function
 takes the sample times ``t`` (the sensor sampling instants, (k + 1/2) dt) and returns an array
@@ -158,9 +159,11 @@ def emulation_targets(steps: int, dt: float = 1e-3) -> tuple[np.ndarray, np.ndar
     z1 = np.zeros(steps + 1)
     z2 = np.zeros(steps + 1)
     for k in range(steps):
-        z1[k + 1] = 0.4 * z1[k] + 0.4 * z1[k] * (z1[k - 1] if k >= 1 else 0.0) + 0.6 * u[k] ** 3 + 0.1
+        z1[k + 1] = (0.4 * z1[k] + 0.4 * z1[k] * (z1[k - 1] if k >= 1 else 0.0)
+                     + 0.6 * u[k] ** 3 + 0.1)
         hist = z2[max(0, k - 9):k + 1].sum()
-        z2[k + 1] = 0.3 * z2[k] + 0.05 * z2[k] * hist + 1.5 * (u[k - 9] if k >= 9 else 0.0) * u[k] + 0.1
+        z2[k + 1] = (0.3 * z2[k] + 0.05 * z2[k] * hist
+                     + 1.5 * (u[k - 9] if k >= 9 else 0.0) * u[k] + 0.1)
     window = int(round(0.2 / dt))
     tau = np.arange(window + 1) * dt
     g = np.exp(-(tau - 0.1) ** 2 / (2 * 0.05 ** 2))

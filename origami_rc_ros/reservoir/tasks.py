@@ -16,7 +16,7 @@ from ..config import DesignConfig
 from ..physics.errors import ParameterError
 from ..physics.geometry import build_sheet
 from ..physics.model import build_model
-from .layout import ReservoirLayout, draw_layout
+from .layout import draw_layout
 from .loop import Reservoir
 from .readout import Readout, combined_mse, fit_readout, mse
 from .targets import PATTERNS, emulation_targets, limit_cycle_period, quadratic_limit_cycle
@@ -337,13 +337,15 @@ def pattern_generation(pattern: str, design: DesignConfig | None = None,
     per = mse(target[n:], z_cl)
     metrics = {
         'mse': per.tolist(), 'mse_combined': combined_mse(per), 'M': m,
-        'teacher_forced_test_mse': mse(target[fit_end:n], test_out).tolist() if n > fit_end else None,
+        'teacher_forced_test_mse': (mse(target[fit_end:n], test_out).tolist() if n > fit_end
+                                    else None),
         'n_creases': res.model.n_creases, 'n_feedback': len(res.feedback_ids),
         'n_sensors': len(res.sensor_ids),
     }
     return TaskResult(
         name=f'pattern:{pattern}', metrics=metrics, settings=_jsonable(asdict(s)),
-        arrays={'t_train': t[fit_end:n], 'target_train': target[fit_end:n], 'output_train': test_out,
+        arrays={'t_train': t[fit_end:n], 'target_train': target[fit_end:n],
+                'output_train': test_out,
                 't_closed': t[n:], 'target_closed': target[n:], 'output_closed': z_cl},
         readout=_readout(res, weights, design, f'pattern:{pattern}', s, {'pattern': pattern}),
         wall_s=time.perf_counter() - t0)
@@ -403,7 +405,8 @@ def emulation(design: DesignConfig | None = None, settings: TaskSettings | None 
     metrics = {'mse': per.tolist(), 'nmse': nmse.tolist(), 'mse_combined': combined_mse(per),
                'outputs': list(EMULATION_OUTPUTS), 'M': n - w1,
                'n_sensors': len(res.sensor_ids), 'n_inputs': len(res.input_ids),
-               'target_std': z[w1:].std(axis=0).tolist(), 'target_mean': z[w1:].mean(axis=0).tolist()}
+               'target_std': z[w1:].std(axis=0).tolist(),
+               'target_mean': z[w1:].mean(axis=0).tolist()}
     if seeds > 1:
         by_noise = [(per, nmse)] + [_emulation_fit(phi, z, s, s.noise_seed + k)[2:]
                                     for k in range(1, seeds)]
@@ -440,11 +443,14 @@ def stability(pattern: str, design: DesignConfig | None = None,
     t0 = time.perf_counter()
     if readout is None:
         base = pattern_generation(pattern, design, settings)
-        readout, settings_used, training_mse = base.readout, base.settings, base.metrics['mse_combined']
+        readout, settings_used, training_mse = (base.readout, base.settings,
+                                                base.metrics['mse_combined'])
     else:
-        settings_used = readout.meta.get('settings') or _jsonable(asdict(settings or default_settings(pattern)))
+        settings_used = (readout.meta.get('settings')
+                         or _jsonable(asdict(settings or default_settings(pattern))))
         training_mse = None
-    s = TaskSettings(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in settings_used.items()})
+    s = TaskSettings(**{k: (tuple(v) if isinstance(v, list) else v)
+                        for k, v in settings_used.items()})
     res = make_reservoir(design, s, n_outputs=2)
     if readout.layout != res.layout.to_dict():
         raise ParameterError('weights.layout', 'made for another crease layout',
@@ -593,7 +599,8 @@ def modulated_cycle_fit(z: np.ndarray, epsilon, t0: float, dt: float, start: int
     eps_c = (np.asarray(epsilon(tc), dtype=float).reshape(-1) if callable(epsilon)
              else np.full(len(tc), float(epsilon)))
     deriv = np.column_stack(quadratic_field(coarse[:, 0].copy(), coarse[:, 1].copy(), eps_c))
-    return CubicHermiteSpline(tc, coarse, deriv, axis=0)(t0 + dt * np.arange(m)), best % (2 * np.pi)
+    return (CubicHermiteSpline(tc, coarse, deriv, axis=0)(t0 + dt * np.arange(m)),
+            best % (2 * np.pi))
 
 
 def time_lag_blocks(z: np.ndarray, target: np.ndarray, dt: float, t0: float = 0.0,
@@ -616,8 +623,8 @@ def time_lag_blocks(z: np.ndarray, target: np.ndarray, dt: float, t0: float = 0.
 
         coarse = min(range(-ml, ml + 1, 10), key=err)
         lag = min(range(coarse - 10, coarse + 11), key=err)
-        rows.append({'t_start_s': round(t0 + a * dt, 9), 'lag_s': round(lag * dt, 9), 'mse': err(0),
-                     'mse_at_lag': err(lag)})
+        rows.append({'t_start_s': round(t0 + a * dt, 9), 'lag_s': round(lag * dt, 9),
+                     'mse': err(0), 'mse_at_lag': err(lag)})
     return rows
 
 
@@ -687,7 +694,8 @@ def modulation(design: DesignConfig | None = None, settings: TaskSettings | None
                'lag_blocks': lags,
                'lag_end_s': lags[-1]['lag_s'] if lags else None,
                'mse_time_aligned_max': max((r['mse_at_lag'] for r in lags), default=None),
-               'mse_from_rest': per_rest.tolist(), 'mse_from_rest_combined': combined_mse(per_rest),
+               'mse_from_rest': per_rest.tolist(),
+               'mse_from_rest_combined': combined_mse(per_rest),
                'from_rest_start_s': (n - lead) * s.dt, 'from_rest_theta': theta_rest,
                'level_changes': len(changes),
                'large_level_changes': sum(abs(c['to'] - c['from']) > LARGE_EPSILON_CHANGE
