@@ -153,3 +153,25 @@ def test_crawl_launch_file_names_installed_executables_and_config():
     assert "for exe in ('simulator', 'readout', 'task', 'gait')" in src
     assert "'crawl_training.yaml'" in src
     assert (ROOT / 'config' / 'crawl_training.yaml').is_file()
+
+
+def test_every_node_parameter_is_read_only_or_takes_effect():
+    """Each declare() in the nodes is read_only or has an on_set hook (declare() refuses
+    anything else at start-up, so this also names the offender before any node runs)."""
+    offenders = []
+    for f in sorted((PKG / 'nodes').glob('*.py')):
+        for n in ast.walk(ast.parse(f.read_text())):
+            if isinstance(n, ast.Call) and getattr(n.func, 'id', None) == 'declare':
+                kw = {k.arg: k.value for k in n.keywords}
+                read_only = isinstance(kw.get('read_only'), ast.Constant) and kw['read_only'].value
+                if bool(read_only) == ('on_set' in kw):
+                    offenders.append(f'{f.name}:{n.lineno}')
+    assert not offenders, offenders
+
+
+def test_declare_refuses_a_parameter_that_is_neither_read_only_nor_live():
+    pytest.importorskip('rclpy')
+    from origami_rc_ros.nodes.common import declare
+    for kwargs in ({}, {'read_only': True, 'on_set': print}):
+        with pytest.raises(ValueError, match='exactly one of read_only and on_set'):
+            declare(None, 'x', 0.0, 'test', **kwargs)

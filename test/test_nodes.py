@@ -406,3 +406,72 @@ def test_emulation_over_dds_is_bit_identical_to_in_process(tmp_path):
     assert result['score']['steps_scored'] == local.metrics['M'] == 2000
     assert result['score']['mse'] == local.metrics['mse']          # bit for bit, 3 outputs
     assert all(code == 0 for code in result['exit_codes'].values()), result['exit_codes']
+
+
+def test_parameter_set_takes_effect_or_is_refused():
+    """`ros2 param set` on the running simulator (its set_parameters service, from another
+    process): a read-only parameter is refused; a choice outside its list is refused with the
+    allowed values and changes nothing; a valid missing_command_policy takes effect, and the
+    latched status reports it at once (before: every value was accepted and ignored)."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import GetParameters, SetParameters
+    from origami_rc_ros.msg import SimulatorStatus
+    from origami_rc_ros.nodes.common import QOS_STATUS, TOPICS
+
+    domain = next_domain()
+    sim = node('simulator', None, ros_env(domain), '-p', 'start_timeout:=120.0')
+    os.environ.update({'ROS_DOMAIN_ID': str(domain), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    rclpy.init()
+    statuses: list = []
+    try:
+        n = rclpy.create_node('param_probe')
+        n.create_subscription(SimulatorStatus, TOPICS['status'], statuses.append, QOS_STATUS)
+        set_client = n.create_client(SetParameters, '/simulator/set_parameters')
+        get_client = n.create_client(GetParameters, '/simulator/get_parameters')
+
+        def spin_until(cond, what: str, timeout: float = 60.0) -> None:
+            deadline = time.monotonic() + timeout
+            while not cond():
+                rclpy.spin_once(n, timeout_sec=0.05)
+                assert time.monotonic() < deadline, what
+
+        def call(client, request):
+            assert client.wait_for_service(timeout_sec=60.0)
+            future = client.call_async(request)
+            spin_until(future.done, 'parameter service answer')
+            return future.result()
+
+        def set_param(name: str, value):
+            v = (ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
+                 if isinstance(value, str) else
+                 ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+            req = SetParameters.Request(parameters=[Parameter(name=name, value=v)])
+            return call(set_client, req).results[0]
+
+        def get_param(name: str):
+            return call(get_client, GetParameters.Request(names=[name])).values[0]
+
+        spin_until(lambda: any(s.state == SimulatorStatus.WAITING for s in statuses),
+                   'simulator WAITING', timeout=120.0)
+        assert statuses[-1].missing_command_policy == 'hold'
+        refused = set_param('dt', 0.002)                        # read-only
+        assert not refused.successful
+        refused = set_param('missing_command_policy', 'bogus')
+        assert not refused.successful
+        assert 'missing_command_policy' in refused.reason and 'hold' in refused.reason, refused
+        assert get_param('missing_command_policy').string_value == 'hold'
+        refused = set_param('command_timeout', 100.0)            # outside (1e-4, 60)
+        assert not refused.successful
+        assert get_param('command_timeout').double_value == 1.0
+        statuses.clear()
+        assert set_param('missing_command_policy', 'zero').successful
+        spin_until(lambda: any(s.missing_command_policy == 'zero' for s in statuses),
+                   'status with the new policy')
+        assert get_param('missing_command_policy').string_value == 'zero'
+        assert set_param('command_timeout', 0.5).successful
+        assert get_param('command_timeout').double_value == 0.5
+        n.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+        codes = stop({'simulator': sim})
+    assert codes['simulator'] == 0, codes          # Ctrl-C while waiting: a clean exit

@@ -15,7 +15,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..physics.errors import OrigamiError, ParameterError
@@ -155,6 +156,7 @@ def crease_id(name: str) -> int:
 
 
 def declare(node: Node, name: str, default: Any, description: str, *, read_only: bool = False,
+            on_set: Callable[[Any], None] | None = None,
             float_range: tuple[float, float] | None = None,
             int_range: tuple[int, int] | None = None,
             choices: tuple[str, ...] | None = None,
@@ -162,7 +164,12 @@ def declare(node: Node, name: str, default: Any, description: str, *, read_only:
     """Declares a parameter with a descriptor and returns its validated value.
 
     Ranges go into the descriptor (so `ros2 param describe` shows them) and are checked here
-    too, raising ParameterError naming the parameter and the allowed range."""
+    too, raising ParameterError naming the parameter and the allowed range.  A parameter is
+    either ``read_only`` (fixed for the node's life: `ros2 param set` is refused) or takes
+    effect when set: ``on_set(value)`` is called after the same check as at start-up, and a
+    value that fails it is refused with the allowed range (nothing changes)."""
+    if read_only == (on_set is not None):
+        raise ValueError(f'parameter {name}: exactly one of read_only and on_set')
     desc = ParameterDescriptor(description=description, read_only=read_only)
     if float_range is not None:
         desc.floating_point_range = [FloatingPointRange(from_value=float(float_range[0]),
@@ -177,6 +184,15 @@ def declare(node: Node, name: str, default: Any, description: str, *, read_only:
     except Exception as exc:   # rclpy raises several types for out-of-range / wrong type values
         raise ParameterError(name, 'given value', f'{_allowed(float_range, int_range, choices, allowed)}'
                              f' ({exc.__class__.__name__}: {exc})') from None
+    limits = (float_range, int_range, choices, check, allowed)
+    if not _valid(value, *limits[:4]):
+        raise ParameterError(name, value, _allowed(float_range, int_range, choices, allowed))
+    if on_set is not None:
+        _live_parameters(node)[name] = (limits, on_set)
+    return value
+
+
+def _valid(value, float_range, int_range, choices, check) -> bool:
     ok = True
     if float_range is not None:
         ok = isinstance(value, (int, float)) and float_range[0] <= value <= float_range[1]
@@ -186,9 +202,30 @@ def declare(node: Node, name: str, default: Any, description: str, *, read_only:
         ok = value in choices
     if check is not None:
         ok = ok and check(value)
-    if not ok:
-        raise ParameterError(name, value, _allowed(float_range, int_range, choices, allowed))
-    return value
+    return ok
+
+
+def _live_parameters(node: Node) -> dict:
+    """The node's writable parameters (name -> (limits, on_set)); the first call registers the
+    one set-parameters callback that checks and applies them."""
+    live = getattr(node, '_origami_live_parameters', None)
+    if live is None:
+        live = node._origami_live_parameters = {}
+
+        def on_set_parameters(params) -> SetParametersResult:
+            for p in params:
+                if p.name in live:
+                    float_range, int_range, choices, check, allowed = live[p.name][0]
+                    if not _valid(p.value, float_range, int_range, choices, check):
+                        return SetParametersResult(successful=False, reason=str(ParameterError(
+                            p.name, p.value, _allowed(float_range, int_range, choices, allowed))))
+            for p in params:
+                if p.name in live:
+                    live[p.name][1](p.value)
+            return SetParametersResult(successful=True)
+
+        node.add_on_set_parameters_callback(on_set_parameters)
+    return live
 
 
 def _allowed(float_range, int_range, choices, allowed) -> str:

@@ -45,8 +45,9 @@ class GaitNode(Node):
         band = declare(self, 'anchor_band', CrawlerDesign().anchor_band,
                        'anchoring hysteresis: engage above +band, release below -band [rad]',
                        read_only=True, float_range=(1e-6, 1.0))
-        declare(self, 'turn', 0.0, 'turning input (> 0: left): grip 1 - turn left, 1 + turn right',
-                float_range=(-1.0, 1.0))
+        self.turn_input = declare(
+            self, 'turn', 0.0, 'turning input (> 0: left): grip 1 - turn left, 1 + turn right',
+            on_set=lambda v: setattr(self, 'turn_input', float(v)), float_range=(-1.0, 1.0))
         period = declare(self, 'state_period', 0.01, 'sim seconds between CrawlerState messages',
                          read_only=True, float_range=(1e-3, 10.0))
         self.result_file = declare(self, 'result_file', '',
@@ -92,7 +93,7 @@ class GaitNode(Node):
                                f'{self.turn():+g}')
 
     def turn(self) -> float:
-        return float(self.get_parameter('turn').value)
+        return float(self.turn_input)
 
     # -- callbacks (thin)
     def on_status(self, msg: SimulatorStatus) -> None:

@@ -67,16 +67,20 @@ class ReadoutNode(Node):
         self.scale = declare(self, 'feedback_scale', 3.0, 'feedback is W_fb tanh(z / scale)',
                              read_only=True, float_range=(1e-6, 1e6))
         self.state_noise = declare(self, 'state_noise', 1e-5, 'state noise amplitude [rad]',
-                                   float_range=(0.0, 1.0))
+                                   read_only=True, float_range=(0.0, 1.0))
         self.teacher_noise = declare(self, 'teacher_noise', 0.003, 'teacher noise std (scaled)',
-                                     float_range=(0.0, 10.0))
-        self.noise_seed = declare(self, 'noise_seed', 1, 'noise seed', int_range=(0, 2**31 - 1))
+                                     read_only=True, float_range=(0.0, 10.0))
+        self.noise_seed = declare(self, 'noise_seed', 1, 'noise seed', read_only=True,
+                                  int_range=(0, 2**31 - 1))
         self.train_steps = declare(self, 'train_steps', 100000, 'teacher-forced steps',
-                                   int_range=(1, 2**40))
+                                   read_only=True, int_range=(1, 2**40))
         self.use_teacher = declare(self, 'use_teacher', True,
-                                   'wait for the task node\'s TeacherSignal every step')
-        weights_file = declare(self, 'weights_file', '', 'start in closed loop with these weights')
-        self.weights_out = declare(self, 'weights_out', '', 'save the solved readout here')
+                                   'wait for the task node\'s TeacherSignal every step',
+                                   read_only=True)
+        weights_file = declare(self, 'weights_file', '', 'start in closed loop with these weights',
+                           read_only=True)
+        self.weights_out = declare(self, 'weights_out', '', 'save the solved readout here',
+                                   read_only=True)
         self.min_subscribers = declare(
             self, 'min_subscribers', 0, 'wait for this many command subscribers before the '
             'first command (e.g. simulator and a recorder)', read_only=True, int_range=(0, 1000))

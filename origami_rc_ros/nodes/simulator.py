@@ -106,30 +106,35 @@ class SimulatorNode(Node):
         self.mode = declare(self, 'mode', 'lockstep', 'lockstep | free', read_only=True,
                             choices=('lockstep', 'free'))
         self.rtf = declare(self, 'real_time_factor', 1.0, 'free mode: sim seconds per wall second',
-                           float_range=(1e-3, 1000.0))
+                           read_only=True, float_range=(1e-3, 1000.0))
         self.timeout = declare(self, 'command_timeout', 1.0,
-                               'lockstep: wall seconds to wait for a command', float_range=(1e-4, 60.0))
+                               'lockstep: wall seconds to wait for a command',
+                               on_set=lambda v: setattr(self, 'timeout', v),
+                               float_range=(1e-4, 60.0))
         self.start_timeout = declare(
             self, 'start_timeout', 120.0, 'lockstep: wall seconds to wait for the first command '
             '(the readout\'s imports, compilation and discovery on a loaded machine)',
-            float_range=(1e-4, 3600.0))
+            read_only=True, float_range=(1e-4, 3600.0))
         self.command_sources = [s for s in declare(
             self, 'command_sources', ['readout', 'gait'], 'lockstep: nodes whose command '
             'publishers, while matched, are waited for beyond command_timeout (a busy readout '
             'is slow, not gone); [\'\']: never', read_only=True) if s]
         self.policy = declare(self, 'missing_command_policy', 'hold',
                               'hold: keep the last command; zero: rest angles back to phi0',
-                              choices=('hold', 'zero'))
+                              on_set=self.set_policy, choices=('hold', 'zero'))
         self.max_steps = declare(self, 'max_steps', 0, 'stop after this many steps (0: never)',
-                                 int_range=(0, 2**62))
+                                 read_only=True, int_range=(0, 2**62))
         self.min_subscribers = declare(
             self, 'min_subscribers', 0, 'lockstep: wait for this many joint_states subscribers '
             'before step 0 (e.g. a recorder, so that it misses nothing)', read_only=True,
             int_range=(0, 1000))
         self.status_linger = declare(
             self, 'status_linger', 10.0, 'after a divergence: wall seconds the node waits for a '
-            'status reader to receive it before exiting', float_range=(0.0, 600.0))
-        self.marker_period = declare(self, 'marker_period', 0.1, 'sim seconds between markers (0: off)',
+            'status reader to receive it before exiting',
+            on_set=lambda v: setattr(self, 'status_linger', v), float_range=(0.0, 600.0))
+        self.marker_period = declare(self, 'marker_period', 0.1,
+                                     'sim seconds between markers (0: off)',
+                                     on_set=lambda v: setattr(self, 'marker_period', v),
                                      float_range=(0.0, 1e6))
         fault_start = declare(self, 'fault_start_s', 0.0,
                               'sim time at which the sensor and actuator failure starts [s]',
@@ -403,6 +408,13 @@ class SimulatorNode(Node):
             self.pub_status.wait_for_all_acked(Duration(seconds=left))
 
     # -- messages
+    def set_policy(self, policy: str) -> None:
+        """missing_command_policy set while running: applies from the next missed command on,
+        and the status (latched) says so at once."""
+        self.policy = policy
+        if hasattr(self, 'pub_status'):
+            self.publish_status()
+
     def publish_status(self) -> None:
         msg = SimulatorStatus()
         msg.header.stamp = stamp(self.state.t)

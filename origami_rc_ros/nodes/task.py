@@ -63,15 +63,17 @@ class TaskNode(Node):
                            float_range=(1e-3, 1e6))
         closed = declare(self, 'closed_loop_s', 10.0, 'scored closed loop [s]', read_only=True,
                          float_range=(1e-3, 1e6))
-        self.ridge = declare(self, 'ridge', 0.0, 'ridge regularisation (0: pinv)', float_range=(0.0, 1e9))
+        self.ridge = declare(self, 'ridge', 0.0, 'ridge regularisation (0: pinv)',
+                             read_only=True, float_range=(0.0, 1e9))
         self.noise = declare(self, 'state_noise', 1e-5, 'state noise of the fit [rad]',
-                             float_range=(0.0, 1.0))
+                             read_only=True, float_range=(0.0, 1.0))
         self.min_subscribers = declare(
             self, 'min_subscribers', 0, 'wait for this many teacher subscribers before the '
             'first teacher signal (e.g. readout and a recorder)', read_only=True,
             int_range=(0, 1000))
         self.result_file = declare(self, 'result_file', '',
-                                   'write targets and closed-loop outputs here (.npz) at the end')
+                                   'write targets and closed-loop outputs here (.npz) at the end',
+                                   read_only=True)
         if self.task == 'stability':
             train = 0.0                   # trained weights: the closed loop starts at step 0
         elif self.washout + self.fit > train - self.dt + 1e-9:
