@@ -103,7 +103,8 @@ def test_stiffness_symmetric_for_energy_model_not_for_paper():
     x = sheet.nodes + rng.normal(scale=3e-4, size=sheet.nodes.shape)
     asym = {}
     for hm in ('energy', 'paper'):
-        model = build_model(sheet, Materials(hinge_model=hm), BoundaryCondition('clamp_x_edges'), actuated=act)
+        model = build_model(sheet, Materials(hinge_model=hm), BoundaryCondition('clamp_x_edges'),
+                            actuated=act)
         model.set_actuation(act, np.array([0.4, -0.3, 0.2, 0.5]))
         jac = force_jacobian(model, x)
         asym[hm] = np.max(np.abs(jac - jac.T)) / np.max(np.abs(jac))

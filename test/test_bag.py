@@ -13,7 +13,8 @@ import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
-from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
+                                QosTime)
 
 from origami_rc_ros.bag import (BAG_VERSION, BagExistsError, BagIncompleteError, BagNotFoundError,
                                 BagReader, BagWriter, ForeignFileError, bag_arrays, export_bag,
@@ -38,7 +39,8 @@ def joint_state(k: int, dt: float = 1e-3) -> bytes:
     msg = JS(header=Header(stamp=_stamp((k + 0.5) * dt), frame_id=''),
              name=['crease_000', 'crease_001'],
              position=np.array([1.0 + 1e-3 * k, 2.0], dtype=np.float64),
-             velocity=np.array([0.5, -0.5], dtype=np.float64), effort=np.array([], dtype=np.float64))
+             velocity=np.array([0.5, -0.5], dtype=np.float64),
+             effort=np.array([], dtype=np.float64))
     return bytes(STORE.serialize_cdr(msg, 'sensor_msgs/msg/JointState'))
 
 
@@ -56,9 +58,11 @@ def write_run(path: Path, n: int = 200) -> Path:
         bag.add_topic('joint_states', 'sensor_msgs/msg/JointState', [RELIABLE])
         bag.add_topic('origami/readout_output', 'origami_rc_ros/msg/ReadoutOutput', [RELIABLE])
         for k in range(n):
-            bag.write('joint_states', header_stamp_ns('sensor_msgs/msg/JointState', joint_state(k)),
+            bag.write('joint_states',
+                      header_stamp_ns('sensor_msgs/msg/JointState', joint_state(k)),
                       joint_state(k))
-            bag.write('origami/readout_output', int((k + 0.5) * 1e6), output(k, [0.1 * k, -0.2 * k]))
+            bag.write('origami/readout_output', int((k + 0.5) * 1e6),
+                      output(k, [0.1 * k, -0.2 * k]))
     return path
 
 
@@ -81,7 +85,8 @@ def test_round_trip_rosbags_and_mcap_readers(tmp_path):
         decoded = [(ch.topic, m.log_time, d) for _, ch, m, d in
                    make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
     js = [d for t, _, d in decoded if t == 'joint_states']
-    assert len(js) == 200 and js[5].position[0] == 1.005 and js[5].name == ['crease_000', 'crease_001']
+    assert (len(js) == 200 and js[5].position[0] == 1.005
+            and js[5].name == ['crease_000', 'crease_001'])
     assert [lt for t, lt, _ in decoded if t == 'joint_states'][:2] == [500_000, 1_500_000]
     # our reader: arrays and export
     with BagReader(bag) as reader:

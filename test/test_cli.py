@@ -141,7 +141,8 @@ def test_diverging_run_reports_step_time_cause(tmp_path):
     of the stiff bar modes (omega dt > 2): a tiny
     perturbation grows until a bar overstretches.  Non-zero exit with step, time and cause and
     no traceback, run as a real process."""
-    proc = subprocess.run([sys.executable, '-m', 'origami_rc_ros.cli.main', 'simulate', '--size', '4',
+    proc = subprocess.run([sys.executable, '-m', 'origami_rc_ros.cli.main', 'simulate',
+                           '--size', '4',
                            '--duration', '5', '--dt', '0.005', '--perturb', '1e-5',
                            '--substeps', '1',
                            '--out-dir', str(tmp_path)],

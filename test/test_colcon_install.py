@@ -44,7 +44,8 @@ def install(tmp_path_factory) -> Path:
         shutil.copy2(ROOT / f, src / f)
     env = dict(os.environ, AMENT_PREFIX_PATH=str(VENV), CMAKE_PREFIX_PATH=str(VENV),
                PATH=f'{VENV / "bin"}{os.pathsep}{os.environ.get("PATH", "")}')
-    proc = subprocess.run([str(COLCON), 'build', '--base-paths', 'src', '--cmake-args', f'-DPython3_EXECUTABLE={sys.executable}',
+    proc = subprocess.run([str(COLCON), 'build', '--base-paths', 'src', '--cmake-args',
+                           f'-DPython3_EXECUTABLE={sys.executable}',
                            '-DBUILD_TESTING=OFF'],
                           cwd=ws, env=env, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
@@ -53,7 +54,8 @@ def install(tmp_path_factory) -> Path:
 
 
 def _site_packages(prefix: Path) -> Path:
-    rel = Path(sysconfig.get_path('purelib')).relative_to(sys.prefix)   # lib/python3.X/site-packages
+    # lib/python3.X/site-packages
+    rel = Path(sysconfig.get_path('purelib')).relative_to(sys.prefix)
     return prefix / rel
 
 
@@ -81,21 +83,25 @@ def test_install_space_layout(install):
         {p.name for p in (ROOT / 'config').glob('*.yaml')}
     assert (share / 'package.xml').is_file()
     for d in ('msg', 'srv'):
-        assert {p.name for p in (share / d).glob(f'*.{d}')} == {p.name for p in (ROOT / d).iterdir()}
-    assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'origami_rc_ros').is_file()
+        assert ({p.name for p in (share / d).glob(f'*.{d}')}
+                == {p.name for p in (ROOT / d).iterdir()})
+    assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages'
+            / 'origami_rc_ros').is_file()
     # every module of the source package is installed (a missing __init__.py drops a folder)
     site = _site_packages(prefix) / 'origami_rc_ros'
-    source = {p.relative_to(ROOT / 'origami_rc_ros') for p in (ROOT / 'origami_rc_ros').rglob('*.py')
-              if '__pycache__' not in p.parts}
+    source = {p.relative_to(ROOT / 'origami_rc_ros')
+              for p in (ROOT / 'origami_rc_ros').rglob('*.py') if '__pycache__' not in p.parts}
     installed = {p.relative_to(site) for p in site.rglob('*.py') if '__pycache__' not in p.parts}
     assert source <= installed, sorted(map(str, source - installed))
     assert (site / 'msg' / '__init__.py').is_file() and (site / 'srv' / '__init__.py').is_file()
-    assert (site / '__init__.py').read_text() == (ROOT / 'origami_rc_ros' / '__init__.py').read_text()
+    assert ((site / '__init__.py').read_text()
+            == (ROOT / 'origami_rc_ros' / '__init__.py').read_text())
 
 
 def _install_env(install: Path) -> dict:
     prefix = install / 'origami_rc_ros'
-    return {'HOME': os.environ.get('HOME', '/tmp'), 'PATH': os.environ.get('PATH', '/usr/bin:/bin'),
+    return {'HOME': os.environ.get('HOME', '/tmp'),
+            'PATH': os.environ.get('PATH', '/usr/bin:/bin'),
             'PYTHONPATH': str(_site_packages(prefix)),
             'AMENT_PREFIX_PATH': f'{prefix}{os.pathsep}{VENV}',
             'LD_LIBRARY_PATH': f'{prefix / "lib"}{os.pathsep}{VENV / "lib"}',

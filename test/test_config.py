@@ -45,7 +45,8 @@ def test_round_trip_through_yaml(tmp_path):
     ({'simulation': {'integrator': 'euler'}}, 'simulation.integrator'),
     ({'simulation': {'dt': float('inf')}}, 'simulation.dt'),
     ({'imperfection': {'chi': 0.001}}, 'imperfection.length'),
-    ({'imperfection': {'chi': 0.001, 'length': 0.01, 'components': 'xw'}}, 'imperfection.components'),
+    ({'imperfection': {'chi': 0.001, 'length': 0.01, 'components': 'xw'}},
+     'imperfection.components'),
     ({'boundary': {'extra_fixed': [1000]}}, None),
 ])
 def test_strict_validation(data, field):

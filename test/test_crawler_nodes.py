@@ -153,7 +153,8 @@ def test_gait_node_turn_changed_while_running():
     commands: list[AnchorState] = []
     try:
         n = rclpy.create_node('probe')
-        n.create_subscription(AnchorState, TOPICS['anchor_commands'], commands.append, QOS_LOCKSTEP)
+        n.create_subscription(AnchorState, TOPICS['anchor_commands'], commands.append,
+                              QOS_LOCKSTEP)
         pub_status = n.create_publisher(SimulatorStatus, TOPICS['status'], QOS_STATUS)
         pub_state = n.create_publisher(JointState, TOPICS['joint_states'], QOS_LOCKSTEP)
         client = n.create_client(SetParameters, '/gait/set_parameters')

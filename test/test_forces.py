@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from origami_rc_ros.physics.errors import ParameterError
-from origami_rc_ros.physics.geometry import CREASE, FACET, MiuraDesign, build_sheet, dihedral_angles
+from origami_rc_ros.physics.geometry import (CREASE, FACET, MiuraDesign, build_sheet,
+                                             dihedral_angles)
 from origami_rc_ros.physics.integrate import forces
 from origami_rc_ros.physics.kernels import (conservative_forces_numpy, damping_forces_numpy,
                                             potential_energy_numpy)
@@ -84,8 +85,8 @@ def _hinge_length_term(model, x):
     phi = dihedral_angles(x, h)
     dphi = phi - model.rest_angles
     r_pq = x[h[:, 0]] - x[h[:, 1]]
-    l = np.linalg.norm(r_pq, axis=1)
-    g = (-0.5 * model.hinge_k * dphi ** 2 / l)[:, None] * r_pq
+    length = np.linalg.norm(r_pq, axis=1)
+    g = (-0.5 * model.hinge_k * dphi ** 2 / length)[:, None] * r_pq
     out = np.zeros_like(x)
     np.add.at(out, h[:, 0], g)
     np.add.at(out, h[:, 1], -g)
@@ -162,9 +163,9 @@ def test_paper_hinge_force_is_k_l_dphi_times_grad_phi(design_name):
     x = _perturbed(sheet, 3e-4, 5)
     phi = dihedral_angles(x, sheet.hinges)
     dphi = phi - model.rest_angles
-    l = np.linalg.norm(x[sheet.hinges[:, 0]] - x[sheet.hinges[:, 1]], axis=1)
+    length = np.linalg.norm(x[sheet.hinges[:, 0]] - x[sheet.hinges[:, 1]], axis=1)
     grad_phi = _fd_phi_gradient(x, sheet.hinges)
-    expected = -np.einsum('k,kac->ac', model.hinge_k * l * dphi, grad_phi)
+    expected = -np.einsum('k,kac->ac', model.hinge_k * length * dphi, grad_phi)
     f = forces(model, x)
     assert np.max(np.abs(expected)) > 1e-5
     assert np.max(np.abs(f - expected)) <= 1e-6 * np.max(np.abs(expected))
@@ -243,9 +244,9 @@ def test_bar_force_matches_paper_formula_for_one_bar():
         if i in (p, q):
             other = q if p == i else p
             d = x[i] - x[other]
-            l = np.linalg.norm(d)
-            ks = 100.0 * l0[bb] / l
-            expected += -ks * (l - l0[bb]) * d / l
+            length = np.linalg.norm(d)
+            ks = 100.0 * l0[bb] / length
+            expected += -ks * (length - l0[bb]) * d / length
     np.testing.assert_allclose(f[i], expected, rtol=1e-12, atol=1e-15)
     assert np.linalg.norm(expected) > 1e-3
 
@@ -284,8 +285,8 @@ def test_damping_coefficient_per_bar():
     expected = np.zeros(3)
     for b, (p, q) in enumerate(sheet.bars):
         if 0 in (p, q):
-            l = np.linalg.norm(x[p] - x[q])
-            c = 2 * 0.25 * math.sqrt(80.0 * model.bar_l0[b] / l * 0.01)
+            length = np.linalg.norm(x[p] - x[q])
+            c = 2 * 0.25 * math.sqrt(80.0 * model.bar_l0[b] / length * 0.01)
             expected += -c * v[0]
     np.testing.assert_allclose(f[0], expected, rtol=1e-12)
 
@@ -320,7 +321,10 @@ def test_boundary_validation_and_presets():
     n, m = 5, 4
     ids = {p: set(BoundaryCondition(p).fixed_nodes(n, m).tolist())
            for p in ('free', 'clamp_x0', 'clamp_x_edges', 'clamp_perimeter', 'pin_corners')}
-    nid = lambda i, j: i + n * j
+
+    def nid(i, j):
+        return i + n * j
+
     assert ids['free'] == set()
     assert ids['clamp_x0'] == {nid(0, j) for j in range(m)}
     assert ids['clamp_x_edges'] == {nid(i, j) for j in range(m) for i in (0, n - 1)}

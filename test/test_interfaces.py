@@ -265,7 +265,8 @@ def test_readout_output_over_dds_from_child_process(ros_env):
         except subprocess.TimeoutExpired:
             child.kill()
             out = child.communicate()[0]
-    assert received, f'no ReadoutOutput within 20 s; publisher output:\n{out.decode(errors="replace")}'
+    assert received, ('no ReadoutOutput within 20 s; publisher output:\n'
+                      f'{out.decode(errors="replace")}')
     msg = received[0]
     assert isinstance(msg, ReadoutOutput)
     assert msg.step >= 1 and list(msg.output) == [0.25, -1.5] and list(msg.reference) == []

@@ -51,7 +51,8 @@ def test_every_python_folder_is_a_package():
     colcon installs so)."""
     from setuptools import find_packages
     folders = {p.parent for p in PKG.rglob('*.py') if '__pycache__' not in p.parts}
-    missing = sorted(str(f.relative_to(ROOT)) for f in folders if not (f / '__init__.py').is_file())
+    missing = sorted(str(f.relative_to(ROOT)) for f in folders
+                     if not (f / '__init__.py').is_file())
     assert not missing, missing
     found = set(find_packages(str(ROOT), include=['origami_rc_ros', 'origami_rc_ros.*']))
     expected = {'.'.join(f.relative_to(ROOT).parts) for f in folders}
@@ -131,7 +132,8 @@ def test_bringup_with_only_feedback_sensors_runs_the_design_chosen_for_them():
     assert task_settings('van_der_pol', overrides={'sensors': 'actuated'}) == s
     readout = node_parameters('failure_recovery', overrides={'sensors': 'actuated'})
     readout = readout['readout']['ros__parameters']
-    assert (readout['sensors'], readout['w_fb'], readout['layout_seed']) == ('actuated', s.w_fb, s.seed)
+    assert ((readout['sensors'], readout['w_fb'], readout['layout_seed'])
+            == ('actuated', s.w_fb, s.seed))
     assert node_parameters('failure_recovery')['readout']['ros__parameters']['w_fb'] == 0.5
 
 

@@ -241,7 +241,8 @@ def test_readout_killed_mid_run_simulator_applies_policy(tmp_path):
     params = node_parameters('quadratic', quick=True)
     params['simulator']['ros__parameters'].update(
         {'command_timeout': 0.2, 'missing_command_policy': 'zero', 'max_steps': 0})
-    params['readout']['ros__parameters'].update({'weights_file': str(weights), 'use_teacher': False})
+    params['readout']['ros__parameters'].update({'weights_file': str(weights),
+                                                 'use_teacher': False})
     pfile = write_parameters(tmp_path / 'p.yaml', params)
     joints = params['simulator']['ros__parameters']['command_joints']
     sim = node('simulator', pfile, env)
@@ -332,7 +333,8 @@ def test_free_running_markers_and_clock(tmp_path):
     sim = node('simulator', None, env, '-p', f'design_file:={design}', '-p', 'mode:=free',
                '-p', 'real_time_factor:=0.5', '-p', 'marker_period:=0.05')
     try:
-        markers = _listen(domain, MarkerArray, TOPICS['markers'], QOS_MARKERS, lambda g: len(g) >= 2)
+        markers = _listen(domain, MarkerArray, TOPICS['markers'], QOS_MARKERS,
+                          lambda g: len(g) >= 2)
         m = markers[-1].markers[0]
         assert len(m.points) == 3 * 18          # 4x4 sheet: 9 facets, 18 triangles
         three_seconds = seconds_after_first(3.0)
@@ -364,7 +366,8 @@ def test_divergence_stops_simulator_with_status(tmp_path):
                           '-p', 'mode:=free', '-p', 'real_time_factor:=100.0', '-p', 'dt:=0.008'))
     try:
         status = _listen(domain, SimulatorStatus, TOPICS['status'], QOS_STATUS,
-                         lambda g: any(s.state == SimulatorStatus.DIVERGED for s in g), start=start)
+                         lambda g: any(s.state == SimulatorStatus.DIVERGED for s in g),
+                         start=start)
     except BaseException:
         for p in procs:        # no orphan left to load the rest of the suite
             p.kill()

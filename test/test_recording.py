@@ -50,7 +50,8 @@ def test_replayed_run_reproduces_weights_and_outputs(tmp_path):
                                           if c.topic == 'origami/readout_output']):
             m = reader.deserialize(raw, c.msgtype)
             outs[int(m.step)] = (np.array(m.output), bool(m.closed_loop))
-    assert counts['joint_states'] == steps and counts['crease_position_controller/commands'] >= steps
+    assert (counts['joint_states'] == steps
+            and counts['crease_position_controller/commands'] >= steps)
     assert counts['origami/task_score'] == 1 and counts['origami/teacher'] > steps
     assert _mcap_count(bag, 'joint_states') == steps          # mcap + mcap-ros2-support
     assert sorted(outs) == list(range(10000, 15000))    # every output after the fit span

@@ -336,7 +336,8 @@ def test_results_markdown_modulation_and_period_rows():
            'window_s': [500.0, 625.0], 'level_changes': 5, 'large_level_changes': 3,
            'mse_modulated_aligned_combined': 1.5e-2, 'mse_from_rest_combined': 1.6e-2,
            'from_rest_start_s': 480.0}
-    stab = {'pass': False, 'recovered_by_s': None, 'windows': [{'t_start': 0.0, 'aligned_nmse': 0.9}],
+    stab = {'pass': False, 'recovered_by_s': None,
+            'windows': [{'t_start': 0.0, 'aligned_nmse': 0.9}],
             'duration_s': 1000.0, 'threshold_nmse': 0.05, 'period_measured_s': 6.3,
             'period_target_s': 12.566, 'period_matches': False, 'period_components_s': [6.3, 6.3]}
     emu = {'mse': [1.0, 2.0, 3.0], 'nmse': [0.1, 0.2, 0.3], 'mse_combined': 3.7, 'n_sensors': 112,
@@ -388,7 +389,8 @@ def test_cli_task_emulation_seeds(tmp_path, cli):
     assert sp['layout_seeds'] == [0, 1] and sp['noise_seeds'] == [1, 2]
     assert 'layout seeds 0-1 (noise seed 1): NMSE 2nd_order' in out
     assert 'noise seeds 1-2 (layout seed 0): MSE' in out
-    code, _, err = cli(['task', 'quadratic', '--size', 5, '--seeds', 2, '--out-dir', tmp_path / 'q'])
+    code, _, err = cli(['task', 'quadratic', '--size', 5, '--seeds', 2, '--out-dir',
+                        tmp_path / 'q'])
     assert code == 2 and '--seeds' in err
 
 

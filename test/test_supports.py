@@ -78,7 +78,8 @@ def test_rollers_equilibrium_under_gravity_folds_the_sheet(base_sheet):
 
 def test_three_two_one_has_no_equilibrium_under_gravity():
     # the 9x9 sheet: residual 2.8 N after 200 iterations (docs/MODEL.md); 5x5 is quicker
-    model = build_model(build_sheet(MiuraDesign(5, 5)), Materials(), BoundaryCondition('support_321'))
+    model = build_model(build_sheet(MiuraDesign(5, 5)), Materials(),
+                        BoundaryCondition('support_321'))
     with pytest.raises(EquilibriumError):
         static_equilibrium(model, max_iter=30)
 
@@ -118,7 +119,8 @@ def test_compiled_damping_equals_numpy_reference(damping):
     f_np = kernels.damping_forces_numpy(model, x, v)
     np.testing.assert_allclose(f_c, f_np, rtol=1e-10, atol=1e-12)
     # a rigid translation is not damped
-    assert np.max(np.abs(forces(model, x, np.tile([0.3, -0.2, 0.1], (len(x), 1))) - forces(model, x))) < 1e-12
+    assert np.max(np.abs(forces(model, x, np.tile([0.3, -0.2, 0.1], (len(x), 1)))
+                         - forces(model, x))) < 1e-12
 
 
 def test_node_damping_is_the_paper_form_and_lighter_on_soft_modes(base_sheet):
@@ -135,7 +137,8 @@ def test_node_damping_is_the_paper_form_and_lighter_on_soft_modes(base_sheet):
     for a in nbrs:                                          # neighbours: -c_a (0 - v_p / deg_a)
         deg = model.nbr_ptr[a + 1] - model.nbr_ptr[a]
         bars_a = np.flatnonzero((model.bar_nodes == a).any(axis=1))
-        c_a = 2 * 0.2 * np.sqrt(np.mean(model.bar_ea[bars_a] / model.bar_l0[bars_a]) * model.mass[a])
+        c_a = 2 * 0.2 * np.sqrt(np.mean(model.bar_ea[bars_a] / model.bar_l0[bars_a])
+                                * model.mass[a])
         np.testing.assert_allclose(f[a], [0, 0, c_a / deg], rtol=1e-12)
     others = np.setdiff1d(np.arange(model.n_nodes), np.append(nbrs, 40))
     assert np.all(f[others] == 0.0)                         # no one else feels node 40
@@ -177,7 +180,8 @@ def test_substeps_keep_a_stiff_design_stable_and_sampled_mid_sample():
     k, w_dt = choose_substeps(model, 1e-3)
     assert w_dt > 2.0 and k >= 3
     n = 200
-    offsets = 0.2 * np.tanh(np.sin(2 * np.pi * 3 * (np.arange(n) + 0.5) * 1e-3))[:, None] * np.ones(3)
+    offsets = (0.2 * np.tanh(np.sin(2 * np.pi * 3 * (np.arange(n) + 0.5) * 1e-3))[:, None]
+               * np.ones(3))
     with pytest.raises(SimulationDiverged):
         state = rest_state(model)
         state.x += 1e-6 * np.random.default_rng(0).standard_normal(state.x.shape) * model.free
@@ -191,7 +195,8 @@ def test_substeps_keep_a_stiff_design_stable_and_sampled_mid_sample():
     np.testing.assert_allclose(traj_np.phi, traj.phi[:50], atol=1e-12)
 
     def offsets_fn(t):
-        return 0.2 * np.tanh(np.sin(2 * np.pi * 3 * (np.floor(t / 1e-3) + 0.5) * 1e-3)) * np.ones(3)
+        return (0.2 * np.tanh(np.sin(2 * np.pi * 3 * (np.floor(t / 1e-3) + 0.5) * 1e-3))
+                * np.ones(3))
 
     ref, _ = simulate_adaptive(model, rest_state(model), n * 1e-3, t_eval=traj.t, actuated=act,
                                offsets_fn=offsets_fn, rtol=1e-7, atol=1e-10)

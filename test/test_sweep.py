@@ -13,8 +13,8 @@ from origami_rc_ros.config import DesignConfig
 from origami_rc_ros.physics.errors import ParameterError
 from origami_rc_ros.physics.geometry import CREASE, build_sheet
 from origami_rc_ros.physics.model import Materials, build_model
-from origami_rc_ros.reservoir.sweep import (STUDIES, SweepCase, SweepOptions, run_case,
-                                            run_sweep, study_cases, summarize)
+from origami_rc_ros.reservoir.sweep import (SweepCase, SweepOptions, run_case, run_sweep,
+                                            study_cases, summarize)
 
 SMALL = DesignConfig().with_overrides(geometry={'n': 5, 'm': 5})
 TINY = SweepOptions(designs=2, grid=2, tasks=('quadratic',), chi=(0.1,), fractions=(0.3,),
@@ -88,7 +88,8 @@ def test_study_cases_follow_the_paper():
     with pytest.raises(ParameterError, match='study'):
         study_cases('colour', opt)
     for bad, field in (({'designs': 0}, 'designs'), ({'tasks': ('lissajous',)}, 'tasks'),
-                       ({'fractions': (1.2,)}, 'fractions'), ({'gamma_deg': (30.0, 95.0)}, 'gamma'),
+                       ({'fractions': (1.2,)}, 'fractions'),
+                       ({'gamma_deg': (30.0, 95.0)}, 'gamma'),
                        ({'dt': 0.5}, 'dt')):
         with pytest.raises(ParameterError, match=field):
             study_cases('feedback', SweepOptions(**bad))

@@ -22,7 +22,6 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..config import DesignConfig
 from ..physics.errors import OrigamiError, ParameterError
 from ..reservoir.readout import Readout
 from ..reservoir.tasks import (FAILURE_SPANS, TaskSettings, default_settings, make_reservoir,
@@ -60,7 +59,8 @@ def crawl_parameters(task: str, quick: bool = False, *, weights_file: str = '',
     joints = [f'crease_{k:03d}' for k in CrawlerReservoir(s).feedback_ids]
     training = task == 'crawl_training'
     if not training and not weights_file:
-        raise ParameterError('weights_file', weights_file, 'trained crawler readout weights (.npz)')
+        raise ParameterError('weights_file', weights_file,
+                             'trained crawler readout weights (.npz)')
     n_train = int(round(s.train / s.dt)) if training else 0
     closed_s = s.closed_loop if training else float(duration if duration is not None
                                                      else (CRAWL_QUICK_DURATION if quick
@@ -134,8 +134,8 @@ def node_parameters(task: str, design_file: str = '', quick: bool = False,
     closed_s = s.closed_loop
     fault = (0.0, 0.0)
     if task == 'failure_recovery':
-        before, outage, after = (float(spans.get(k, d)) for k, d in zip(('before', 'outage', 'after'),
-                                                                        FAILURE_SPANS))
+        before, outage, after = (float(spans.get(k, d))
+                                 for k, d in zip(('before', 'outage', 'after'), FAILURE_SPANS))
         closed_s = before + outage + after
         fault = (n_train * s.dt + before, outage)
     elif task == 'stability':
@@ -276,7 +276,8 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
         params_dict['player'] = {'ros__parameters': {
             'bag': str(Path(replay).resolve()), 'lockstep': True, 'command_timeout': 30.0,
             # as the simulator's: the crawler's gait node must hear the first sample
-            'min_subscribers': params_dict['simulator']['ros__parameters'].get('min_subscribers', 0)}}
+            'min_subscribers':
+                params_dict['simulator']['ros__parameters'].get('min_subscribers', 0)}}
     if record is not None:
         params_dict['recorder'] = {'ros__parameters': {'path': str(Path(record).resolve())}}
         # the loop starts once the recorder hears every lockstep stream from its first message
@@ -334,8 +335,8 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
     score_lines = [ln for ln in (out or '').splitlines() if ln.startswith('{')]
     if procs['task'].returncode != 0 or not score_lines:
         failed = [k for k, c in codes.items() if c != 0] or ['task']
-        raise OrigamiError(f'bringup {task}: task node exited {procs["task"].returncode} without a '
-                           f'score; exit codes {codes}; logs in {out_dir}'
+        raise OrigamiError(f'bringup {task}: task node exited {procs["task"].returncode} '
+                           f'without a score; exit codes {codes}; logs in {out_dir}'
                            f'{_log_tails(out_dir, failed)}')
     score = json.loads(score_lines[-1])
     plot = _plot(scored, result_file, out_dir / f'{task}_closed_loop.png', score)

@@ -22,8 +22,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from ..physics.errors import OrigamiError, ParameterError
 
 __all__ = ['TOPICS', 'QOS_LOCKSTEP', 'QOS_STATUS', 'QOS_CLOCK', 'QOS_MARKERS', 'declare',
-           'crease_name', 'crease_id', 'run_node', 'spin_until_finished', 'ParameterError', 'stamp',
-           'wait_for_subscribers', 'start_when_matched', 'AckGate', 'ACK_EVERY']
+           'crease_name', 'crease_id', 'run_node', 'spin_until_finished', 'ParameterError',
+           'stamp', 'wait_for_subscribers', 'start_when_matched', 'AckGate', 'ACK_EVERY']
 
 
 def spin_until_finished(node: Node) -> None:
@@ -175,14 +175,15 @@ def declare(node: Node, name: str, default: Any, description: str, *, read_only:
         desc.floating_point_range = [FloatingPointRange(from_value=float(float_range[0]),
                                                         to_value=float(float_range[1]), step=0.0)]
     if int_range is not None:
-        desc.integer_range = [IntegerRange(from_value=int(int_range[0]), to_value=int(int_range[1]),
-                                           step=1)]
+        desc.integer_range = [IntegerRange(from_value=int(int_range[0]),
+                                           to_value=int(int_range[1]), step=1)]
     if choices:
         desc.additional_constraints = 'one of ' + ', '.join(choices)
     try:
         value = node.declare_parameter(name, default, desc).value
     except Exception as exc:   # rclpy raises several types for out-of-range / wrong type values
-        raise ParameterError(name, 'given value', f'{_allowed(float_range, int_range, choices, allowed)}'
+        raise ParameterError(name, 'given value',
+                             f'{_allowed(float_range, int_range, choices, allowed)}'
                              f' ({exc.__class__.__name__}: {exc})') from None
     limits = (float_range, int_range, choices, check, allowed)
     if not _valid(value, *limits[:4]):

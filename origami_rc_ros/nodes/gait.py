@@ -81,7 +81,8 @@ class GaitNode(Node):
         self.finished = False          # set when the run is done: the spin loop ends
         self.armed = False
 
-        self.pub_anchor = self.create_publisher(AnchorState, TOPICS['anchor_commands'], QOS_LOCKSTEP)
+        self.pub_anchor = self.create_publisher(AnchorState, TOPICS['anchor_commands'],
+                                                QOS_LOCKSTEP)
         self.pub_state = self.create_publisher(CrawlerState, TOPICS['crawler_state'], QOS_LOCKSTEP)
         self.gate = AckGate(self)
         self.create_subscription(JointState, TOPICS['joint_states'], self.on_state, QOS_LOCKSTEP)
@@ -154,7 +155,8 @@ class GaitNode(Node):
         pos = {n: i for i, n in enumerate(names)}
         missing = [n for n in self.needed if n not in pos]
         if missing:
-            raise ParameterError('joint_states.name', missing[:5], 'every crease next to an anchor')
+            raise ParameterError('joint_states.name', missing[:5],
+                                 'every crease next to an anchor')
         crease = [(i, crease_id(n)) for n, i in pos.items() if n.startswith('crease_')]
         crease = [(i, c) for i, c in crease if c < self.n_creases]
         return (np.array([c[0] for c in crease], dtype=np.int64),

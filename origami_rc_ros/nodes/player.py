@@ -54,7 +54,8 @@ def from_bag_qos(profiles) -> QoSProfile | None:
         if reliability not in (ReliabilityPolicy.RELIABLE, ReliabilityPolicy.BEST_EFFORT) or \
                 durability not in (DurabilityPolicy.VOLATILE, DurabilityPolicy.TRANSIENT_LOCAL):
             continue
-        depth = q.depth if q.history.value == HistoryPolicy.KEEP_LAST.value and q.depth > 0 else 1000
+        depth = (q.depth if q.history.value == HistoryPolicy.KEEP_LAST.value and q.depth > 0
+                 else 1000)
         return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
                           durability=durability)
     return None
@@ -102,7 +103,8 @@ class PlayerNode(Node):
             self.pubs[t] = self.create_publisher(message_class(infos[t].msgtype), t, qos)
         self.gate = AckGate(self)
         self.make_clock = '/clock' not in self.topics
-        self.pub_clock = self.create_publisher(Clock, '/clock', QOS_CLOCK) if self.make_clock else None
+        self.pub_clock = (self.create_publisher(Clock, '/clock', QOS_CLOCK) if self.make_clock
+                          else None)
         self.commands = 0
         # a recorded crawler run: the loop also waits for the gait node's anchor commands
         self.anchor_commands = 0 if self.lockstep and TOPICS['anchor_commands'] in infos else None

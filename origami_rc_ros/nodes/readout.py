@@ -47,7 +47,8 @@ class ReadoutNode(Node):
                               read_only=True)
         robot = declare(self, 'robot', 'sheet', "sheet (the design file's) or crawler "
                         '(docs/CRAWLER.md: its own feedback layout from layout_seed, '
-                        'feedback_fraction and w_fb)', read_only=True, choices=('sheet', 'crawler'))
+                        'feedback_fraction and w_fb)', read_only=True,
+                        choices=('sheet', 'crawler'))
         if robot == 'crawler' and design_file:
             raise ParameterError('design_file', design_file, "'' with robot = crawler")
         self.cfg = load_config(design_file or None)
@@ -95,7 +96,8 @@ class ReadoutNode(Node):
             if n_out != 2 or in_frac > 0 or sensors != 'all':
                 raise ParameterError('n_outputs/input_fraction/sensors', (n_out, in_frac, sensors),
                                      "2, 0 and 'all' with robot = crawler")
-            crawler = CrawlerReservoir(GaitSettings(seed=seed, feedback_fraction=fb_frac, w_fb=w_fb))
+            crawler = CrawlerReservoir(GaitSettings(seed=seed, feedback_fraction=fb_frac,
+                                                    w_fb=w_fb))
             self.layout = crawler.layout()
             self.res = Reservoir(crawler.crawler.model, self.layout)
             self.design = crawler.crawler.design.to_dict()
@@ -187,7 +189,8 @@ class ReadoutNode(Node):
 
     def on_solve(self, request: SolveReadout.Request, response: SolveReadout.Response):
         dt = self.res.dt
-        w0, w1 = int(round(request.washout_s / dt)), int(round((request.washout_s + request.fit_s) / dt))
+        w0, w1 = (int(round(request.washout_s / dt)),
+                  int(round((request.washout_s + request.fit_s) / dt)))
         ks = [k for k in range(w0, w1)]
         missing = [k for k in ks if k not in self.samples or k not in self.targets]
         if not ks or missing:
@@ -196,8 +199,9 @@ class ReadoutNode(Node):
             return response
         states = np.stack([self.samples[k] for k in ks])
         targets = np.stack([self.targets[k] for k in ks]) / self.scale
-        self.weights = fit_readout(states, targets, noise=request.noise if request.noise >= 0
-                                   else self.state_noise, ridge=max(request.ridge, 0.0), rng=self.rng)
+        self.weights = fit_readout(states, targets,
+                                   noise=request.noise if request.noise >= 0 else self.state_noise,
+                                   ridge=max(request.ridge, 0.0), rng=self.rng)
         fitted = self.weights[0] + states @ self.weights[1:]
         response.train_mse = (mse(targets, fitted) * self.scale ** 2).tolist()
         response.n_samples = len(ks)
@@ -215,7 +219,8 @@ class ReadoutNode(Node):
             Readout(weights=self.weights, layout=self.layout.to_dict(), design=self.design,
                     task='readout_node', meta={'settings': {**self.settings, 'dt': self.res.dt}}
                     ).save(self.weights_out)
-        self.get_logger().info(f'solved readout on {len(ks)} samples, train MSE {response.train_mse}')
+        self.get_logger().info(f'solved readout on {len(ks)} samples, '
+                               f'train MSE {response.train_mse}')
         return response
 
     # -- logic
@@ -223,7 +228,8 @@ class ReadoutNode(Node):
         pos = {n: i for i, n in enumerate(names)}
         missing = [n for n in self.sensor_names if n not in pos]
         if missing:
-            raise ParameterError('joint_states.name', missing[:5], 'all sensor creases of the layout')
+            raise ParameterError('joint_states.name', missing[:5],
+                                 'all sensor creases of the layout')
         return np.array([pos[n] for n in self.sensor_names], dtype=np.int64)
 
     def try_command(self) -> None:
@@ -235,12 +241,14 @@ class ReadoutNode(Node):
             sig = self.teacher.get(k)
             if self.use_teacher and sig is None:
                 return
-            closed = self.weights is not None and (sig is None or sig.phase == TeacherSignal.CLOSED_LOOP
+            closed = self.weights is not None and (sig is None
+                                                   or sig.phase == TeacherSignal.CLOSED_LOOP
                                                    or not self.use_teacher)
             if closed:
                 z_cmd = self.z_last if k > 0 else np.zeros_like(self.z_last)
             else:
-                teacher = np.array(sig.teacher, dtype=float) if len(sig.teacher) else np.zeros_like(self.z_last)
+                teacher = (np.array(sig.teacher, dtype=float) if len(sig.teacher)
+                           else np.zeros_like(self.z_last))
                 z_cmd = teacher / self.scale
                 if self.teacher_noise > 0 and 1 <= k <= len(self.noise) and len(sig.teacher):
                     z_cmd = z_cmd + self.teacher_noise * self.noise[k - 1]
@@ -248,9 +256,10 @@ class ReadoutNode(Node):
             if sig is not None and len(sig.input):   # one value for all input creases, or one each
                 u = np.array(sig.input, dtype=float) if len(sig.input) == 1 \
                     else np.array(sig.input, dtype=float)[None, :]
-            cmd_in = self.res.input_commands(u, 1)[0] if len(self.layout.input_ids) else np.zeros(0)
-            cmd_fb = self.res.feedback_commands(z_cmd[None, :])[0] if len(self.layout.feedback_ids) \
-                else np.zeros(0)
+            cmd_in = (self.res.input_commands(u, 1)[0] if len(self.layout.input_ids)
+                      else np.zeros(0))
+            cmd_fb = (self.res.feedback_commands(z_cmd[None, :])[0]
+                      if len(self.layout.feedback_ids) else np.zeros(0))
             msg = Float64MultiArray()
             msg.layout.dim = [MultiArrayDimension(label='creases', size=len(cmd_in) + len(cmd_fb),
                                                   stride=len(cmd_in) + len(cmd_fb))]

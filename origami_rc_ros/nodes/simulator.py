@@ -94,8 +94,8 @@ def fault_window(start_s: float, duration_s: float, dt: float) -> tuple[int, int
 class SimulatorNode(Node):
     def __init__(self) -> None:
         super().__init__('simulator')
-        design_file = declare(self, 'design_file', '', 'design YAML (empty: the paper base design)',
-                              read_only=True)
+        design_file = declare(self, 'design_file', '',
+                              'design YAML (empty: the paper base design)', read_only=True)
         self.robot = declare(self, 'robot', 'sheet', 'sheet (the design file\'s) or crawler '
                              '(docs/CRAWLER.md)', read_only=True, choices=('sheet', 'crawler'))
         if self.robot == 'crawler' and design_file:
@@ -161,7 +161,8 @@ class SimulatorNode(Node):
         joints = [j for j in joints if j]
         self.sensor_ids = np.array([crease_id(s) for s in sensors], dtype=np.int64)
         self.command_ids = np.array([crease_id(j) for j in joints], dtype=np.int64)
-        for name, ids in (('sensor_creases', self.sensor_ids), ('command_joints', self.command_ids)):
+        for name, ids in (('sensor_creases', self.sensor_ids),
+                          ('command_joints', self.command_ids)):
             if ids.size and (ids.min() < 0 or ids.max() >= n or len(set(ids)) != len(ids)):
                 raise ParameterError(name, [crease_name(k) for k in ids],
                                      f'distinct creases crease_000 .. {crease_name(n - 1)}')
@@ -194,11 +195,12 @@ class SimulatorNode(Node):
         self.pub_clock = self.create_publisher(Clock, '/clock', QOS_CLOCK)
         self.pub_status = self.create_publisher(SimulatorStatus, TOPICS['status'], QOS_STATUS)
         self.pub_markers = self.create_publisher(MarkerArray, TOPICS['markers'], QOS_MARKERS)
-        self.create_subscription(Float64MultiArray, TOPICS['commands'], self.on_command, QOS_LOCKSTEP)
+        self.create_subscription(Float64MultiArray, TOPICS['commands'], self.on_command,
+                                 QOS_LOCKSTEP)
         if self.crawler is not None:
             self.pub_pose = self.create_publisher(PoseStamped, TOPICS['body_pose'], QOS_LOCKSTEP)
-            self.create_subscription(AnchorState, TOPICS['anchor_commands'], self.on_anchor_command,
-                                     QOS_LOCKSTEP)
+            self.create_subscription(AnchorState, TOPICS['anchor_commands'],
+                                     self.on_anchor_command, QOS_LOCKSTEP)
         self.publish_status()
         if self.mode == 'free':
             self.create_timer(self.dt / self.rtf, self.free_step)

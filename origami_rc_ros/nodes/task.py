@@ -39,15 +39,17 @@ class TaskNode(Node):
         self.task = declare(self, 'task', 'van_der_pol',
                             'pattern to generate, modulation, emulation, failure_recovery or '
                             'stability', read_only=True,
-                            choices=tuple(sorted(PATTERNS)) + ('modulation', 'emulation') + SCENARIOS)
+                            choices=tuple(sorted(PATTERNS)) + ('modulation', 'emulation')
+                            + SCENARIOS)
         self.pattern = declare(self, 'pattern', 'van_der_pol',
                                'failure_recovery, stability: the target cycle', read_only=True,
                                choices=tuple(sorted(PATTERNS)))
         self.fault = (declare(self, 'fault_start_s', 0.0, 'failure_recovery: failure start '
                               '(sim time, as the simulator\'s) [s]', read_only=True,
                               float_range=(0.0, 1e9)),
-                      declare(self, 'fault_duration_s', 0.0, 'failure_recovery: failure length [s]',
-                              read_only=True, float_range=(0.0, 1e9)))
+                      declare(self, 'fault_duration_s', 0.0,
+                              'failure_recovery: failure length [s]', read_only=True,
+                              float_range=(0.0, 1e9)))
         self.threshold = declare(self, 'threshold_nmse', 0.05,
                                  'on the cycle: phase-aligned NMSE below this', read_only=True,
                                  float_range=(1e-9, 10.0))
@@ -86,7 +88,8 @@ class TaskNode(Node):
                 raise ParameterError('fault_duration_s', self.fault[1], '> 0 for failure_recovery')
             if not (train <= self.fault[0] and self.fault[0] + self.fault[1] <= train + closed):
                 raise ParameterError('fault_start_s', self.fault[0],
-                                     f'a failure inside the closed loop [{train}, {train + closed}) s')
+                                     'a failure inside the closed loop '
+                                     f'[{train}, {train + closed}) s')
         self.n = int(round(train / self.dt))
         self.m = int(round(closed / self.dt))
         fit_end = int(round((self.washout + self.fit) / self.dt))
@@ -202,7 +205,8 @@ class TaskNode(Node):
     def on_solved(self, future, j: int) -> None:
         res = future.result()
         if not res.success:
-            raise OrigamiError(f'task: the readout node could not solve the readout: {res.message}')
+            raise OrigamiError('task: the readout node could not solve the readout: '
+                               f'{res.message}')
         self.get_logger().info(f'readout solved: {res.message} (train MSE {list(res.train_mse)})')
         self.solved = True
         self.publish_ahead(j - 1)
