@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 
-.PHONY: setup demo demo-vdp demo-engine test bench clean
+.PHONY: setup demo demo-vdp demo-engine test test-fast lint bench clean
 setup:
 	@tools/bootstrap.sh
 
@@ -26,6 +26,14 @@ demo-engine: setup
 # the pure-logic tests on the other.
 test: setup
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup test
+
+# The pure tier: no DDS, nothing marked slow (physics, reservoir, tasks, bags, layout); under
+# a minute on 2 cores.
+test-fast: setup
+	$(BIN)/python -m pytest -q -n 2 -m "not dds and not slow" test
+
+lint: setup
+	$(BIN)/ruff check .
 
 bench: setup
 	$(BIN)/python bench/bench_engine.py --out docs/bench_engine.json

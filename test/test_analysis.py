@@ -155,6 +155,7 @@ def test_lowest_mode_frequency_matches_free_vibration():
     assert np.max(np.abs(q - wrong)) > 0.05
 
 
+@pytest.mark.slow
 def test_cantilever_has_no_equilibrium_near_rest(base_sheet):
     """NOTES: with 7 g per node and gravity, a 9x9 sheet clamped along one edge has no
     equilibrium near its rest shape."""

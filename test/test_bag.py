@@ -159,6 +159,7 @@ def test_killed_writer_recovers_all_flushed_data(tmp_path):
     assert snapshot.exists() and not (snapshot / 'metadata.yaml').exists()   # source untouched
 
 
+@pytest.mark.slow
 def test_bag_commands(tmp_path, cli):
     bag = write_run(tmp_path / 'run', n=100)
     code, out, err = cli(['bag', 'info', bag, '--json', tmp_path / 'info.json'])

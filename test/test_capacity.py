@@ -54,6 +54,7 @@ def test_products_enumerated_once():
         assert all(sum(p for _, p in f) == degree for f in funcs)
 
 
+@pytest.mark.slow
 def test_delay_line_memory_equals_its_taps():
     x, u = _delay_line(6200, taps=8)
     r = information_processing_capacity(x, u, 200, CapacitySettings(max_degree=3))
@@ -78,6 +79,7 @@ def test_quadratic_states_have_degree_two_capacity():
     assert r.total == pytest.approx(2.0, abs=1e-9)
 
 
+@pytest.mark.slow
 def test_echo_state_network_total_below_bound_and_no_even_degrees():
     x, u = _esn(10200)
     r = information_processing_capacity(x, u, 200, CapacitySettings(max_degree=4))
@@ -116,6 +118,7 @@ def test_bad_settings_name_the_field(field, value):
         CapacitySettings(**{field: value}).validate(dt=1e-3)
 
 
+@pytest.mark.slow
 def test_cli_small_sheet_end_to_end(tmp_path, cli):
     path = tmp_path / 'c.json'
     code, out, err = cli(['capacity', '--size', 5, '--samples', 2000, '--washout', 100,

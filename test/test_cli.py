@@ -71,6 +71,7 @@ def test_modes_clamped_equilibrium_positive(tmp_path, cli):
     np.testing.assert_allclose(f_light / f_heavy, 2.0, rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_simulate_writes_npz_plot_json(tmp_path, cli):
     out_dir = tmp_path / 'sim'
     path = tmp_path / 's.json'
@@ -89,6 +90,7 @@ def test_simulate_writes_npz_plot_json(tmp_path, cli):
     assert 'real time' in out
 
 
+@pytest.mark.slow
 def test_simulate_rk45_matches_fixed_step(tmp_path, cli):
     res = {}
     for integ in ('verlet', 'rk45'):
@@ -136,6 +138,7 @@ def test_bad_yaml_key_and_file(tmp_path, cli):
     assert code == 2 and 'valid YAML' in err
 
 
+@pytest.mark.slow
 def test_diverging_run_reports_step_time_cause(tmp_path):
     """dt = 5 ms in one step (auto sub-steps would resolve it) is beyond the stability limit
     of the stiff bar modes (omega dt > 2): a tiny

@@ -135,11 +135,13 @@ def trained():
     return weights, metrics
 
 
+@pytest.mark.slow
 def test_trained_closed_loop_generates_the_gait(trained):
     _, metrics = trained
     assert metrics['mse_combined'] < 3.9e-4                 # the paper's figure
 
 
+@pytest.mark.slow
 def test_gait_from_rest_moves_forward_and_zero_feedback_does_not(trained):
     weights, _ = trained
     g = run_gait(CrawlerReservoir(), weights, 24.0)['metrics']
@@ -149,6 +151,7 @@ def test_gait_from_rest_moves_forward_and_zero_feedback_does_not(trained):
     assert abs(none['distance_m']) < 1e-9
 
 
+@pytest.mark.slow
 def test_the_sign_of_the_turning_input_sets_the_sign_of_the_heading_change(trained):
     weights, _ = trained
     left = run_gait(CrawlerReservoir(), weights, 24.0, turn=0.5)['metrics']
@@ -161,6 +164,7 @@ def test_the_sign_of_the_turning_input_sets_the_sign_of_the_heading_change(train
         turn_grip(np.array([0, 1]), 1.5)
 
 
+@pytest.mark.slow
 def test_crawl_command_writes_figures_and_refuses_short_runs(cli, tmp_path):
     code, out, err = cli(['crawl', '--duration', '12', '--out-dir', tmp_path,
                           '--json', tmp_path / 'r.json'])

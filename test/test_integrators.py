@@ -207,6 +207,7 @@ def test_trajectory_converges_second_order():
     assert 1.7 < order < 2.5, (errs, order)
 
 
+@pytest.mark.slow
 def test_fixed_step_agrees_with_adaptive_rk45():
     sheet = build_sheet(MiuraDesign(4, 4))
     act = [0, 2, sheet.n_creases - 1]

@@ -177,3 +177,46 @@ def test_declare_refuses_a_parameter_that_is_neither_read_only_nor_live():
     for kwargs in ({}, {'read_only': True, 'on_set': print}):
         with pytest.raises(ValueError, match='exactly one of read_only and on_set'):
             declare(None, 'x', 0.0, 'test', **kwargs)
+
+
+# raised on purpose with a builtin type: the json encoder's protocol, a check caught at once
+# and turned into a ParameterError, the nodes' exit codes, and declare()'s programming error
+_BUILTIN_RAISES = {('cli/main.py', 'TypeError'), ('reservoir/readout.py', 'ValueError'),
+                   ('nodes/common.py', 'ValueError')}
+
+
+def test_every_error_is_an_origami_error():
+    """One root exception: whatever the package raises for a user's input or a run is an
+    OrigamiError (origami_rc_ros.errors), so `except OrigamiError` catches it all."""
+    import builtins
+
+    import origami_rc_ros.bag.errors as bag_errors
+    import origami_rc_ros.errors as errors
+    classes = {n: c for m in (errors, bag_errors) for n, c in vars(m).items()
+               if isinstance(c, type) and issubclass(c, Exception)}
+    assert all(issubclass(c, errors.OrigamiError) for c in classes.values()), classes
+    offenders = []
+    for f in sorted(PKG.rglob('*.py')):
+        rel = str(f.relative_to(PKG))
+        for n in ast.walk(ast.parse(f.read_text())):
+            if isinstance(n, ast.Raise) and isinstance(n.exc, ast.Call) \
+                    and isinstance(n.exc.func, ast.Name):
+                name = n.exc.func.id
+                if name == 'SystemExit' or name in classes:
+                    continue
+                if hasattr(builtins, name) and (rel, name) not in _BUILTIN_RAISES:
+                    offenders.append(f'{rel}:{n.lineno} {name}')
+    assert not offenders, offenders
+
+
+def test_the_code_is_clean_under_ruff():
+    """ruff.toml: the line length of ament_flake8 (99), pycodestyle and pyflakes."""
+    import shutil
+    import subprocess
+    import sys
+    ruff = Path(sys.prefix) / 'bin' / 'ruff'
+    assert ruff.is_file() or shutil.which('ruff'), 'ruff missing: run make setup'
+    proc = subprocess.run([str(ruff) if ruff.is_file() else 'ruff', 'check', '--no-cache', '.'],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-1000:]
+    assert '\nline-length = 99\n' in (ROOT / 'ruff.toml').read_text()

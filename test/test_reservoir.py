@@ -535,6 +535,7 @@ def test_quadratic_target_satisfies_ode(eps):
     assert np.abs(x).max() > 0.5                  # not the trivial fixed point
 
 
+@pytest.mark.slow
 def test_limit_cycle_periods():
     assert limit_cycle_period('van_der_pol') == pytest.approx(6.6633, abs=0.01)
     assert limit_cycle_period('lissajous') == pytest.approx(4 * np.pi)
@@ -581,6 +582,7 @@ def test_emulation_targets_match_table2():
     assert z[1000:, 0].std() > 1e-4 and z[1000:, 1].std() > 1e-5
 
 
+@pytest.mark.slow
 def test_emulation_volterra_matches_double_sum():
     steps, dt = 1200, 1e-3
     u, z = emulation_targets(steps, dt)

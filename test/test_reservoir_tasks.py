@@ -64,6 +64,7 @@ def test_pattern_generation_small_sheet_closed_loop():
     assert r.readout.weights.shape == (25, 2)
 
 
+@pytest.mark.slow
 def test_pattern_generation_fit_is_real_shuffled_fit_far_worse():
     # no noise: deterministic, so the fit can be redone by hand (the closed loop of a
     # noise-free fit is not stable, docs/RESERVOIR.md: only the teacher-forced test is used)
@@ -103,6 +104,7 @@ def vdp_stability9():
     return stability('van_der_pol', duration=200.0)
 
 
+@pytest.mark.slow
 def test_quadratic_limit_cycle_base_design(quadratic9):
     m = quadratic9.metrics
     assert m['n_creases'] == 112 and m['n_feedback'] == 34 and m['M'] == 10000
@@ -112,6 +114,7 @@ def test_quadratic_limit_cycle_base_design(quadratic9):
     assert max(m['teacher_forced_test_mse']) < 1e-5
 
 
+@pytest.mark.slow
 def test_van_der_pol_base_design_and_stability(vdp_stability9):
     m = vdp_stability9.metrics
     # closed-loop MSE of the training run, measured 4.98e-7 (paper 2.03e-5)
@@ -136,6 +139,7 @@ def test_van_der_pol_base_design_and_stability(vdp_stability9):
     assert np.all(np.isfinite(out)) and np.abs(out[len(out) // 2:, 0]).max() > 1.5
 
 
+@pytest.mark.slow
 def test_zero_readout_fails_stability_criterion(vdp_stability9):
     s = TaskSettings()
     res = make_reservoir(SMALL, s, n_outputs=2)     # zero weights: z* = 0 on any sheet
@@ -158,6 +162,7 @@ def test_zero_readout_fails_stability_criterion(vdp_stability9):
 
 # ----------------------------------------------------------------------------- periods
 
+@pytest.mark.slow
 @pytest.mark.parametrize('pattern', ['quadratic', 'van_der_pol', 'lissajous'])
 def test_measured_period_is_the_period_of_the_whole_curve(pattern):
     dt = 1e-3
@@ -185,6 +190,7 @@ def test_measured_period_tells_a_collapsed_lissajous_from_the_curve():
     assert measured_period(noise, dt) is None                       # never repeats
 
 
+@pytest.mark.slow
 def test_failure_recovery_base_design_all_sensors():
     r = failure_recovery(sensors='all')
     m = r.metrics
@@ -195,6 +201,7 @@ def test_failure_recovery_base_design_all_sensors():
     assert fail.any() and not fail[0] and not fail[-1]
 
 
+@pytest.mark.slow
 def test_failure_recovery_with_only_the_feedback_creases_as_sensors():
     """N_s = N_a (paper Fig. 4(e)): the design chosen for it (W_fb 1.0 rad, its own layout
     and noise) generates the cycle before the outage and is back on it right after, while the
@@ -277,6 +284,7 @@ def test_modulation_input_level_changes_in_the_scored_window():
     assert len(eps.changes(train, train + modulation_span())) == 5
 
 
+@pytest.mark.slow
 def test_modulated_cycle_fit_aligns_phase_only():
     dt = 1e-3
     eps = ModulationInput(200.0)
@@ -308,6 +316,7 @@ def test_time_lag_blocks_reports_a_drift():
         assert r['mse_at_lag'] < min(3e-4, 0.3 * r['mse'])
 
 
+@pytest.mark.slow
 def test_modulation_small_sheet_scores_a_long_window_and_from_rest(tmp_path):
     from origami_rc_ros.reservoir.plots import plot_task
     s = TaskSettings(train=40.0, washout=5.0, fit=30.0, closed_loop=3.0, input_fraction=0.15)
@@ -360,6 +369,7 @@ def test_results_markdown_modulation_and_period_rows():
 
 # ----------------------------------------------------------------------------- CLI
 
+@pytest.mark.slow
 def test_cli_task_quadratic_quick_writes_files(tmp_path, cli):
     out_dir = tmp_path / 'out'
     code, out, err = cli(['task', 'quadratic', '--quick', '--size', 5, '--out-dir', out_dir,
@@ -380,6 +390,7 @@ def test_cli_task_quadratic_quick_writes_files(tmp_path, cli):
     assert 'MSE' in out and 'pattern:quadratic' in out
 
 
+@pytest.mark.slow
 def test_cli_task_emulation_seeds(tmp_path, cli):
     code, out, err = cli(['task', 'emulation', '--quick', '--size', 5, '--seeds', 2,
                            '--out-dir', tmp_path / 'o', '--json', tmp_path / 'r.json'])
@@ -394,6 +405,7 @@ def test_cli_task_emulation_seeds(tmp_path, cli):
     assert code == 2 and '--seeds' in err
 
 
+@pytest.mark.slow
 def test_cli_task_dt_is_not_silently_ignored(tmp_path, cli):
     """--dt is a design option of ``task``; the run must use it (or refuse it), not train at
     1 ms while the readout file claims another step."""
@@ -429,6 +441,7 @@ def test_cli_unknown_task_exits_2(capsys):
 
 # ----------------------------------------------------------------------------- paper fidelity
 
+@pytest.mark.slow
 @pytest.mark.parametrize('pattern', ['quadratic', 'van_der_pol', 'lissajous'])
 def test_default_design_reaches_the_papers_pattern_mse(pattern):
     """Issue 11: the default design (rollers support under gravity, the task defaults chosen on
@@ -443,6 +456,7 @@ def test_default_design_reaches_the_papers_pattern_mse(pattern):
     assert res.metrics['mse_combined'] <= PAPER[pattern], res.metrics['mse_combined']
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('pattern', ['quadratic', 'lissajous'])
 def test_default_design_is_stable_from_rest(pattern):
     """Issue 11: from total rest the trained loop is on the target cycle within 100 s and stays

@@ -170,6 +170,7 @@ def test_choose_substeps_from_the_highest_frequency(base_sheet):
         FixedStepIntegrator(model, substeps=0)
 
 
+@pytest.mark.slow
 def test_substeps_keep_a_stiff_design_stable_and_sampled_mid_sample():
     """1 g nodes: the 1 ms step diverges; auto sub-steps run, and the sampled angles agree with
     RK45 at the sample midpoints; numba and numpy agree."""

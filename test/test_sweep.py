@@ -95,6 +95,7 @@ def test_study_cases_follow_the_paper():
             study_cases('feedback', SweepOptions(**bad))
 
 
+@pytest.mark.slow
 def test_run_case_scores_and_classifies_failures():
     ok = run_case(study_cases('feedback', TINY, SMALL)[0], quick=True)
     assert ok['failed'] is False and ok['failure'] is None
@@ -122,6 +123,7 @@ def test_run_case_scores_and_classifies_failures():
     assert r['failed'] and r['failure'] == 'off_cycle' and r['cycle_nmse'] >= 0.05
 
 
+@pytest.mark.slow
 def test_parallel_sweep_equals_serial():
     cases = study_cases('feedback', TINY, SMALL)
     seen = []
@@ -147,6 +149,7 @@ def test_summarize_statistics_over_working_designs():
     assert h['mean'] is None and h['best'] is None and h['failures'] == {'off_cycle': 1}
 
 
+@pytest.mark.slow
 def test_sweep_command_writes_results_and_resumes(tmp_path, cli):
     out = tmp_path / 'sw'
     args = ['sweep', 'feedback', 'actuators', '--designs', '1', '--quick', '--size', '5',

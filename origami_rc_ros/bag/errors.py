@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..physics.errors import OrigamiError
+from ..errors import OrigamiError
 
 __all__ = ['BagError', 'BagNotFoundError', 'BagExistsError', 'BagIncompleteError',
            'ForeignFileError']

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import OrigamiError
+
 __all__ = ['plot_crawl', 'plot_crawl_bag', 'wave_profile', 'aligned_targets']
 
 
@@ -98,7 +100,7 @@ def plot_crawl_bag(arrays: dict, path: str | Path, title: str = '') -> Path:
     from .robot import build_crawler
     for key in ('crease_angles', 'outputs', 'body_pose', 'anchors'):
         if key not in arrays:
-            raise ValueError(f'the bag has no {key} (not a recorded crawler run)')
+            raise OrigamiError(f'the bag has no {key} (not a recorded crawler run)')
     ca, out, pose, an = (arrays[k] for k in ('crease_angles', 'outputs', 'body_pose', 'anchors'))
     closed = out['closed_loop']
     steps = out['step'][closed]

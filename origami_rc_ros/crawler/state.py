@@ -7,6 +7,8 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+from ..errors import ParameterError
+
 __all__ = ['BodyTracker', 'CrawlerStateSample', 'gait_phase']
 
 
@@ -33,7 +35,7 @@ class BodyTracker:
 
     def __init__(self, window: float) -> None:
         if not (math.isfinite(window) and window > 0):
-            raise ValueError(f'window = {window!r} is invalid: allowed > 0 s')
+            raise ParameterError('window', window, '> 0 s')
         self.window = window
         self.history: deque[tuple[float, float, float]] = deque()
         self.start: tuple[float, float, float] | None = None

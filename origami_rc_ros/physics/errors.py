@@ -1,34 +1,8 @@
-"""Exceptions of the physics package (plain classes, no ROS)."""
+"""The exceptions the physics raises, defined for the whole package in origami_rc_ros.errors
+(re-exported here so that physics code imports nothing outside physics/ but this)."""
 
 from __future__ import annotations
 
+from ..errors import EquilibriumError, OrigamiError, ParameterError, SimulationDiverged
+
 __all__ = ['OrigamiError', 'ParameterError', 'SimulationDiverged', 'EquilibriumError']
-
-
-class OrigamiError(Exception):
-    """Base class of every error raised by origami_rc_ros."""
-
-
-class ParameterError(OrigamiError, ValueError):
-    """A parameter is outside its allowed range; the message names the field and the range."""
-
-    def __init__(self, field: str, value: object, allowed: str) -> None:
-        self.field = field
-        self.value = value
-        self.allowed = allowed
-        super().__init__(f'{field} = {value!r} is invalid: allowed {allowed}')
-
-
-class SimulationDiverged(OrigamiError, RuntimeError):
-    """The simulation left the physically meaningful range (NaN/Inf, overstretched bar,
-    wrapped fold)."""
-
-    def __init__(self, step: int, time: float, cause: str) -> None:
-        self.step = step
-        self.time = time
-        self.cause = cause
-        super().__init__(f'simulation diverged at step {step} (t = {time:.6f} s): {cause}')
-
-
-class EquilibriumError(OrigamiError, RuntimeError):
-    """No (stable) static equilibrium was found."""

@@ -12,6 +12,7 @@ import numpy as np
 from numba import njit
 from scipy.integrate import solve_ivp
 
+from ..errors import OrigamiError
 from ..signals import emulation_input
 
 __all__ = [
@@ -43,7 +44,7 @@ def _integrate(rhs, x0, t, args, burn_in):
     sol = solve_ivp(rhs, (t0, float(t[-1])), x0, method='RK45', t_eval=t, args=args,
                     rtol=1e-10, atol=1e-12)
     if not sol.success:
-        raise RuntimeError(f'target integration failed: {sol.message}')
+        raise OrigamiError(f'target integration failed: {sol.message}')
     return sol.y.T
 
 
