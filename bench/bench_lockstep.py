@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from origami_rc_ros.nodes.bringup import node_parameters, ros_env, stop, write_parameters  # noqa: E402
+from origami_rc_ros.bringup import node_parameters, ros_env, stop, write_parameters  # noqa: E402
 from origami_rc_ros.reservoir.tasks import default_settings, pattern_generation  # noqa: E402
 
 

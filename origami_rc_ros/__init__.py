@@ -31,3 +31,50 @@ def _version() -> str:
 
 
 __version__ = _version()
+
+# the modules with numba-compiled functions (cache=True)
+COMPILED_MODULES = ('physics/kernels.py', 'crawler/dynamics.py', 'reservoir/loop.py',
+                    'reservoir/targets.py')
+
+
+def numba_cache_dir() -> str:
+    """One numba cache directory per version of the compiled modules, named by a digest of
+    their sources.  numba's on-disk cache checks only the file of each compiled function, not
+    the kernels it inlines from other files: after an edit of physics/kernels.py a cached
+    crawler loop kept the old kernel, and the gait trained in process no longer matched the
+    one over DDS, whose step was compiled fresh (measured: the weights differed in the last
+    bits, with nothing else wrong).  In the package's __pycache__, else (a read-only install)
+    under the temporary directory."""
+    import hashlib
+    import os
+    import tempfile
+    here = _Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for rel in COMPILED_MODULES:
+        h.update(rel.encode() + b'\0' + (here / rel).read_bytes())
+    name = f'numba-{h.hexdigest()[:16]}'
+    for base in (here / '__pycache__', _Path(tempfile.gettempdir()) / 'origami_rc_ros'):
+        folder = base / name
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            if os.access(folder, os.W_OK):
+                return str(folder)
+        except OSError:
+            pass
+    return str(folder)
+
+
+def _use_numba_cache_dir() -> None:
+    """NUMBA_CACHE_DIR as the user set it, else numba_cache_dir() (before numba reads it; if
+    numba is already imported, its config directly)."""
+    import os
+    import sys
+    if os.environ.get('NUMBA_CACHE_DIR'):
+        return
+    folder = numba_cache_dir()
+    os.environ['NUMBA_CACHE_DIR'] = folder        # also for the nodes this process starts
+    if 'numba' in sys.modules:
+        sys.modules['numba'].config.CACHE_DIR = folder
+
+
+_use_numba_cache_dir()

@@ -20,7 +20,7 @@ from origami_rc_ros.bag.export import bag_arrays, export_bag  # noqa: E402
 from origami_rc_ros.crawler.gait import CrawlerReservoir, run_gait, train_gait  # noqa: E402
 from origami_rc_ros.crawler.robot import build_crawler  # noqa: E402
 from origami_rc_ros.crawler.state import BodyTracker, gait_phase  # noqa: E402
-from origami_rc_ros.nodes.bringup import bringup, crawl_settings, ros_env  # noqa: E402
+from origami_rc_ros.bringup import bringup, crawl_settings, ros_env  # noqa: E402
 from origami_rc_ros.nodes.simulator import check_anchor_command  # noqa: E402
 from origami_rc_ros.reservoir.readout import Readout  # noqa: E402
 
@@ -141,7 +141,7 @@ def test_gait_node_turn_changed_while_running():
 
     from origami_rc_ros.msg import SimulatorStatus
     from origami_rc_ros.nodes.common import QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_name, stamp
-    from origami_rc_ros.nodes.bringup import stop
+    from origami_rc_ros.bringup import stop
 
     crawler = build_crawler()
     left = np.asarray(crawler.anchor_side) == 0

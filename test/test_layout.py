@@ -118,7 +118,7 @@ def test_shipped_task_config_is_what_bringup_runs(task):
     """config/<task>.yaml (the launch file's parameters) is the bringup's parameter set:
     regenerate with `origami-rc bringup TASK --write-config config/TASK.yaml`."""
     import yaml
-    from origami_rc_ros.nodes.bringup import node_parameters
+    from origami_rc_ros.bringup import node_parameters
     shipped = yaml.safe_load((ROOT / 'config' / f'{task}.yaml').read_text())
     assert shipped == node_parameters(task)
 
@@ -126,7 +126,7 @@ def test_shipped_task_config_is_what_bringup_runs(task):
 def test_bringup_with_only_feedback_sensors_runs_the_design_chosen_for_them():
     """`origami-rc bringup failure_recovery --sensor-set feedback` runs what
     `origami-rc task failure_recovery --sensor-set feedback` runs: the N_s = N_a design."""
-    from origami_rc_ros.nodes.bringup import node_parameters, task_settings
+    from origami_rc_ros.bringup import node_parameters, task_settings
     from origami_rc_ros.reservoir.tasks import default_settings
     s = default_settings('van_der_pol', sensors='actuated')
     assert task_settings('van_der_pol', overrides={'sensors': 'actuated'}) == s
@@ -137,24 +137,41 @@ def test_bringup_with_only_feedback_sensors_runs_the_design_chosen_for_them():
     assert node_parameters('failure_recovery')['readout']['ros__parameters']['w_fb'] == 0.5
 
 
-def test_launch_file_names_installed_executables_and_configs():
-    """The launch file cannot run here (no launch wheels); check what it refers to statically."""
-    src = (ROOT / 'launch' / 'task.launch.py').read_text()
-    tree = ast.parse(src)
-    executables = {kw.value.value for n in ast.walk(tree) if isinstance(n, ast.Call)
-                   for kw in n.keywords if kw.arg == 'executable'}
-    assert executables == {'simulator', 'readout', 'task'} and executables <= set(NODES)
-    choices = [kw.value.value for n in ast.walk(tree) if isinstance(n, ast.Call)
-               for kw in n.keywords if kw.arg == 'description'][0]
-    for task in (c.strip() for c in choices.split('|')):
+def test_launch_files_build_their_parameters_with_the_bringup_module():
+    """The launch files cannot run here (no launch wheels): check statically that they start
+    installed executables with launch_parameters(), and that launch_parameters is what
+    `origami-rc bringup` and config/<task>.yaml run."""
+    from origami_rc_ros.bringup import LAUNCH_TASKS, launch_parameters, node_parameters
+    for launch_file, nodes in (('task.launch.py', {'simulator', 'readout', 'task'}),
+                               ('crawl.launch.py', {'simulator', 'readout', 'task', 'gait'})):
+        src = (ROOT / 'launch' / launch_file).read_text()
+        tree = ast.parse(src)
+        calls = {n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call)
+                 and isinstance(n.func, ast.Name)}
+        assert 'launch_parameters' in calls, launch_file
+        assert 'crawl_training' in src or launch_file == 'task.launch.py'
+        executables = {kw.value.value for n in ast.walk(tree) if isinstance(n, ast.Call)
+                       for kw in n.keywords if kw.arg == 'executable'
+                       and isinstance(kw.value, ast.Constant)}
+        assert executables <= set(NODES), executables
+        assert nodes <= set(re.findall(r"'(\w+)'", src)), launch_file
+    for task in LAUNCH_TASKS:
+        assert launch_parameters(task) == node_parameters(task), task
         assert (ROOT / 'config' / f'{task}.yaml').is_file(), task
+    assert launch_parameters('crawl_training', 'crawl.launch.py') == \
+        node_parameters('crawl_training')
 
 
-def test_crawl_launch_file_names_installed_executables_and_config():
-    src = (ROOT / 'launch' / 'crawl.launch.py').read_text()
-    assert "for exe in ('simulator', 'readout', 'task', 'gait')" in src
-    assert "'crawl_training.yaml'" in src
-    assert (ROOT / 'config' / 'crawl_training.yaml').is_file()
+@pytest.mark.parametrize('task', ['foo', 'stability', 'crawl'])
+def test_launch_refuses_an_unknown_task_with_the_list(task):
+    """`ros2 launch origami_rc_ros task.launch.py task:=foo` stops before any node starts
+    (before: it warned, started the nodes with defaults and hung)."""
+    from origami_rc_ros.bringup import LAUNCH_TASKS, launch_parameters
+    from origami_rc_ros.errors import ParameterError
+    with pytest.raises(ParameterError) as exc:
+        launch_parameters(task, 'task.launch.py')
+    assert exc.value.field == 'task'
+    assert all(t in str(exc.value) for t in LAUNCH_TASKS), str(exc.value)
 
 
 def test_every_node_parameter_is_read_only_or_takes_effect():
@@ -220,3 +237,37 @@ def test_the_code_is_clean_under_ruff():
                           cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-1000:]
     assert '\nline-length = 99\n' in (ROOT / 'ruff.toml').read_text()
+
+
+def test_numba_cache_is_keyed_by_every_compiled_module(tmp_path):
+    """numba's cache checks only each function's own file, not the kernels it inlines from
+    other files (a stale crawler loop once broke the DDS bit-identity): the package points
+    numba at one cache folder per version of all compiled modules."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    import numba
+
+    import origami_rc_ros
+    compiled = sorted(str(p.relative_to(PKG)) for p in PKG.rglob('*.py')
+                      if '@njit' in p.read_text())
+    assert compiled == sorted(origami_rc_ros.COMPILED_MODULES)
+    folder = origami_rc_ros.numba_cache_dir()
+    # set by the package unless the user set it
+    assert numba.config.CACHE_DIR == os.environ['NUMBA_CACHE_DIR']
+    code = 'import origami_rc_ros; print(origami_rc_ros.numba_cache_dir())'
+    env = {k: v for k, v in os.environ.items() if k != 'NUMBA_CACHE_DIR'}
+    names = []
+    for edit in ('', '\n# an edit of a kernel file\n'):
+        copy = tmp_path / ('edited' if edit else 'same') / 'origami_rc_ros'
+        shutil.copytree(PKG, copy, ignore=shutil.ignore_patterns('__pycache__'))
+        with open(copy / 'physics' / 'kernels.py', 'a') as f:
+            f.write(edit)
+        out = subprocess.run([sys.executable, '-c', code], cwd=copy.parent, env=env,
+                             check=True, capture_output=True, text=True).stdout.strip()
+        assert out.startswith(str(copy)), out                 # the copy's own __pycache__
+        names.append(Path(out).name)
+    assert names[0] == Path(folder).name                       # same sources, same folder
+    assert names[1] != names[0]                                # an edited kernel: a new one

@@ -15,8 +15,8 @@ rclpy = pytest.importorskip('rclpy')
 pytest.importorskip('origami_rc_ros.msg')
 
 from origami_rc_ros.config import load_config  # noqa: E402
-from origami_rc_ros.nodes.bringup import (bringup, node_parameters, ros_env, stop,  # noqa: E402
-                                          task_settings, write_parameters)
+from origami_rc_ros.bringup import (bringup, node_parameters, ros_env, stop,  # noqa: E402
+                                    task_settings, write_parameters)
 from origami_rc_ros.nodes.simulator import check_command, fault_window  # noqa: E402
 from origami_rc_ros.reservoir.readout import Readout  # noqa: E402
 from origami_rc_ros.reservoir.tasks import (default_settings, failure_recovery,  # noqa: E402
@@ -87,7 +87,7 @@ def test_solve_waits_for_a_sample_after_the_fit_window():
     """The task calls SolveReadout on sample ``trigger``; the readout then holds only samples
     < trigger for certain (it may get sample ``trigger`` after the request), so the fit window
     must end at or before it: for every task a bringup runs, and for a fit up to train - dt."""
-    from origami_rc_ros.nodes.bringup import BRINGUP_TASKS
+    from origami_rc_ros.bringup import BRINGUP_TASKS
     from origami_rc_ros.nodes.task import solve_steps
     for task in BRINGUP_TASKS:
         if task in ('stability', 'crawl'):       # trained weights: no solve

@@ -19,7 +19,7 @@ from mcap_ros2.decoder import DecoderFactory  # noqa: E402
 from rosbags.highlevel import AnyReader  # noqa: E402
 
 from origami_rc_ros.bag import BagIncompleteError, BagReader, recover_bag  # noqa: E402
-from origami_rc_ros.nodes.bringup import bringup, ros_env, stop  # noqa: E402
+from origami_rc_ros.bringup import bringup, ros_env, stop  # noqa: E402
 from test_nodes import _listen, next_domain, node, seconds_after_first  # noqa: E402
 
 SPANS = {'train': 12.0, 'washout': 2.0, 'fit': 8.0, 'closed_loop': 3.0}

@@ -466,7 +466,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_bringup(args: argparse.Namespace) -> dict[str, Any]:
-    from ..nodes.bringup import bringup, node_parameters, write_parameters
+    from ..bringup import bringup, node_parameters, write_parameters
     overrides = {'sensors': 'actuated'} if args.sensor_set == 'feedback' else None
     spans: dict[str, float] = {}
     if args.failure:

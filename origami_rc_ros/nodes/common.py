@@ -15,6 +15,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -242,10 +243,13 @@ def _allowed(float_range, int_range, choices, allowed) -> str:
 
 
 def run_node(factory: Callable[[], Node], spin: Callable[[Node], None] | None = None,
-             args: list[str] | None = None) -> int:
+             args: list[str] | None = None, *, rclpy_signal_handlers: bool = True) -> int:
     """rclpy.init, build the node, spin (or run its own loop), shut down; exit codes:
-    0 done, 2 bad parameter (logged), 3 simulation diverged or other origami error."""
-    rclpy.init(args=args)
+    0 done, 2 bad parameter (logged), 3 simulation diverged or other origami error.
+    ``rclpy_signal_handlers=False``: the caller handles SIGINT and SIGTERM itself (the
+    recorder, which drains its queues before the context goes down)."""
+    rclpy.init(args=args, signal_handler_options=None if rclpy_signal_handlers
+               else SignalHandlerOptions.NO)
     node = None
     code = 0
     try:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import os
 import signal
-import sys
 import threading
 import time
 from functools import partial
@@ -19,7 +18,6 @@ from functools import partial
 import rclpy
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import QoSProfile
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
                                 QosTime)
@@ -34,8 +32,9 @@ from origami_rc_ros.msg import (AnchorState, CrawlerState, ReadoutOutput, Simula
 
 from ..bag import BagWriter, header_stamp_ns
 from ..bag.errors import BagError
-from ..physics.errors import OrigamiError, ParameterError
-from .common import QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS, declare
+from ..physics.errors import ParameterError
+from .common import (QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS, declare,
+                     run_node)
 
 __all__ = ['RecorderNode', 'RECORDABLE', 'main', 'to_bag_qos']
 
@@ -141,18 +140,11 @@ def lower_priority() -> None:
         pass
 
 
-def main(args=None) -> int:
-    """Spins on the events executor (rclpy's fast one) until SIGINT or SIGTERM, then takes
-    what is still queued before closing the bag.  Exit codes as run_node: 0, 2 bad parameter."""
-    lower_priority()
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    node = None
-    code = 0
-    try:
-        node = RecorderNode()
+def record_until(stop: threading.Event):
+    """The recorder's spin: the events executor (rclpy's fast one) until SIGINT or SIGTERM,
+    then what is still queued (until 0.3 s pass without a message, at most 30 s) before the
+    bag is closed."""
+    def spin(node: RecorderNode) -> None:
         executor = EventsExecutor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
@@ -163,17 +155,17 @@ def main(args=None) -> int:
             executor.spin_once(timeout_sec=0.05)
             if node.received != last:
                 quiet_since, last = time.monotonic(), node.received
-    except ParameterError as exc:
-        print(f'invalid parameter: {exc}', file=sys.stderr, flush=True)
-        code = 2
-    except OrigamiError as exc:
-        print(str(exc), file=sys.stderr, flush=True)
-        code = 3
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return spin
+
+
+def main(args=None) -> int:
+    """Records until SIGINT or SIGTERM, which only end the loop (no rclpy signal handler: the
+    context must stay up to drain the queues).  Exit codes as run_node: 0, 2 bad parameter."""
+    lower_priority()
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return run_node(RecorderNode, record_until(stop), args, rclpy_signal_handlers=False)
 
 
 if __name__ == '__main__':

@@ -9,6 +9,7 @@ ReadoutOutput messages and publishes a TaskScore; the final score ends the node 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 from rclpy.duration import Duration
@@ -76,6 +77,9 @@ class TaskNode(Node):
         self.result_file = declare(self, 'result_file', '',
                                    'write targets and closed-loop outputs here (.npz) at the end',
                                    read_only=True)
+        self.score_file = declare(self, 'score_file', '',
+                                  'write the final score here (.json, complete or absent)',
+                                  read_only=True)
         if self.task == 'stability':
             train = 0.0                   # trained weights: the closed loop starts at step 0
         elif self.washout + self.fit > train - self.dt + 1e-9:
@@ -231,8 +235,13 @@ class TaskNode(Node):
             span = slice(self.score_start, self.score_start + self.m)
             np.savez(self.result_file, t=(np.arange(self.n + self.m)[span] + 0.5) * self.dt,
                      target=self.target[span], output=z, mse=per)
-        print(json.dumps({'task': self.task, 'mse': per.tolist(), 'mse_combined': msg.mse_combined,
-                          'steps_scored': len(steps), **extra}), flush=True)
+        score = {'task': self.task, 'mse': per.tolist(), 'mse_combined': msg.mse_combined,
+                 'steps_scored': len(steps), **extra}
+        if self.score_file:           # written whole, then renamed: a reader never sees half
+            tmp = Path(self.score_file + '.tmp')
+            tmp.write_text(json.dumps(score))
+            tmp.replace(self.score_file)
+        print(json.dumps(score), flush=True)
         for pub in (self.pub_score, self.pub_teacher):   # delivered before the process ends
             pub.wait_for_all_acked(Duration(seconds=10))
         self.finished = True

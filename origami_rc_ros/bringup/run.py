@@ -1,0 +1,166 @@
+"""Bringup on the pip default: the nodes as separate processes over DDS.
+
+``origami-rc bringup van_der_pol`` writes the parameter file (the same layout as
+``config/<task>.yaml``), starts simulator, readout and task node, waits for the task's final
+score, stops the other two with SIGINT (then SIGTERM/SIGKILL if they linger) and checks that
+every child has ended.  Each run gets its own ROS_DOMAIN_ID unless one is set, with discovery
+limited to localhost.  Results come back through the files the nodes write (score, closed-loop
+outputs, readout, crawler state), never from their output.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+from ..errors import OrigamiError, ParameterError
+from .parameters import crawl_settings, node_parameters, write_parameters
+from .plots import plot_closed_loop
+from .supervisor import log_tails, node_command, ros_env, stop
+
+__all__ = ['bringup']
+
+def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False,
+            timeout: float = 1800.0, domain_id: int | None = None,
+            overrides: dict[str, Any] | None = None, *, pattern: str = 'van_der_pol',
+            weights_file: str = '', spans: dict[str, float] | None = None,
+            record: str | Path | None = None, replay: str | Path | None = None,
+            turn: float = 0.0) -> dict[str, Any]:
+    """Runs the task end to end over DDS; returns the score and the children's exit codes.
+    ``record``: a recorder node writes every project topic into this bag (MCAP).
+    ``replay``: a player node replays the simulator's topics of this bag in lockstep in the
+    simulator's place (the readout and task nodes run as against the simulator).
+    The solved readout is saved to ``out_dir/<task>_readout.npz``.  ``stability`` without
+    ``weights_file`` first runs the ``pattern`` task over DDS (in ``out_dir/<pattern>``) and
+    then the closed loop from total rest with a fresh simulator and readout."""
+    t0 = time.monotonic()
+    first = None
+    crawler = task in ('crawl', 'crawl_training')
+    if crawler and replay is not None and (task != 'crawl' or not weights_file):
+        # a crawler bag holds the gait from rest (not the training): it replays into the
+        # readout that drove it
+        raise ParameterError('replay', str(replay), 'a crawl bag with the weights_file '
+                             '(--weights) of the readout that was recorded')
+    if crawler and replay is not None and 'duration' not in (spans or {}):
+        # the gait from rest lasts as long as the recording
+        from ..bag import BagReader
+        from ..nodes.common import TOPICS
+        with BagReader(replay) as reader:
+            samples = sum(t.count for t in reader.topics() if t.topic == TOPICS['joint_states'])
+        spans = {**(spans or {}), 'duration': samples * crawl_settings(quick, overrides).dt}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if task in ('stability', 'crawl') and not weights_file:
+        first_task = 'crawl_training' if crawler else pattern
+        # the crawler's bag holds the gait from rest only (the training span would make it
+        # five times larger)
+        first = bringup(first_task, out_dir / first_task, design_file, quick, timeout, domain_id,
+                        overrides, record=Path(str(record) + '.training')
+                        if record and not crawler else None)
+        weights_file = first['files']['readout']
+    params_dict = node_parameters(task, design_file, quick, overrides, pattern=pattern,
+                                  weights_file=weights_file, spans=spans, turn=turn)
+    scored = 'stability' if task == 'crawl' else task     # no solve, no training
+    result_file = (out_dir / f'{task}_closed_loop.npz').resolve()
+    readout_file = (out_dir / f'{task}_readout.npz').resolve()
+    score_file = (out_dir / f'{task}_score.json').resolve()
+    score_file.unlink(missing_ok=True)          # a score of an earlier run must not count
+    params_dict['task']['ros__parameters']['result_file'] = str(result_file)
+    params_dict['task']['ros__parameters']['score_file'] = str(score_file)
+    crawl_file = (out_dir / f'{task}_crawler.json').resolve()
+    if crawler:
+        params_dict['gait']['ros__parameters']['result_file'] = str(crawl_file)
+    if scored != 'stability':
+        params_dict['readout']['ros__parameters']['weights_out'] = str(readout_file)
+    first_node = 'simulator'
+    if replay is not None:
+        first_node = 'player'
+        params_dict['player'] = {'ros__parameters': {
+            'bag': str(Path(replay).resolve()), 'lockstep': True, 'command_timeout': 30.0,
+            # as the simulator's: the crawler's gait node must hear the first sample
+            'min_subscribers':
+                params_dict['simulator']['ros__parameters'].get('min_subscribers', 0)}}
+    if record is not None:
+        params_dict['recorder'] = {'ros__parameters': {'path': str(Path(record).resolve())}}
+        # the loop starts once the recorder hears every lockstep stream from its first message
+        # (discovery between two processes can take seconds; the lockstep topics keep only
+        # the last 1000 messages for late joiners)
+        params_dict[first_node]['ros__parameters']['min_subscribers'] = \
+            4 if crawler else 3                                      # readout, task, (gait,) rec.
+        params_dict['readout']['ros__parameters']['min_subscribers'] = 2    # simulator, rec.
+        if scored != 'stability':
+            params_dict['task']['ros__parameters']['min_subscribers'] = 2   # readout, rec.
+        if crawler:
+            params_dict['gait']['ros__parameters']['min_subscribers'] = 2   # simulator, rec.
+    params = write_parameters(out_dir / f'{task}.yaml', params_dict)
+    env = ros_env(domain_id)
+    names = (['recorder'] if record is not None else []) + [first_node, 'readout', 'task'] \
+        + (['gait'] if crawler else [])
+    logs = {n: open(out_dir / f'{n}.log', 'w') for n in names}
+    procs: dict[str, subprocess.Popen] = {}
+    try:
+        for name in names:
+            # the recorder's first line says it is subscribed: the start waits for it
+            stdout = subprocess.PIPE if name == 'recorder' else logs[name]
+            procs[name] = subprocess.Popen(node_command(name, params), env=env, stdout=stdout,
+                                           stderr=logs[name], text=True)
+            if name == 'recorder':      # subscribed before anything is published
+                line = procs[name].stdout.readline()
+                if not line.startswith('recording'):
+                    raise OrigamiError(f'bringup {task}: the recorder did not start: '
+                                       f'{line.strip()} (log {out_dir / "recorder.log"})')
+        deadline = time.monotonic() + timeout
+        while procs['task'].poll() is None:
+            failed = {k: p.returncode for k, p in procs.items()
+                      if k != 'task' and p.poll() not in (None, 0)}
+            if failed:       # a node died: no score can come
+                raise OrigamiError(f'bringup {task}: {", ".join(failed)} exited with '
+                                   f'{failed}; logs in {out_dir}{log_tails(out_dir, failed)}')
+            if time.monotonic() > deadline:
+                raise OrigamiError(f'bringup {task}: no final score within {timeout:g} s '
+                                   f'(logs in {out_dir})')
+            time.sleep(0.2)
+    finally:
+        # the simulator (player) ends by itself after its last step, the readout on the final
+        # score, each once its last messages are acknowledged (SIGINT, SIGTERM, SIGKILL only if
+        # they linger); the recorder last, so that it has everything
+        codes = stop({first_node: procs[first_node]}, natural=10.0) if first_node in procs else {}
+        codes.update(stop({k: p for k, p in procs.items() if k not in (first_node, 'recorder')},
+                          natural=15.0))
+        if 'recorder' in procs:
+            time.sleep(0.5)
+            codes.update(stop({'recorder': procs['recorder']}))
+            logs['recorder'].write(procs['recorder'].stdout.read())
+        for f in logs.values():
+            f.close()
+    if procs['task'].returncode != 0 or not score_file.is_file():
+        failed = [k for k, c in codes.items() if c != 0] or ['task']
+        raise OrigamiError(f'bringup {task}: task node exited {procs["task"].returncode} '
+                           f'without a score; exit codes {codes}; logs in {out_dir}'
+                           f'{log_tails(out_dir, failed)}')
+    score = json.loads(score_file.read_text())
+    plot = plot_closed_loop(scored, result_file, out_dir / f'{task}_closed_loop.png', score)
+    files = {'closed_loop': str(result_file), 'plot': str(plot), 'score': str(score_file)}
+    files['readout'] = str(readout_file) if scored != 'stability' else str(weights_file)
+    result = {'task': task, 'score': score, 'exit_codes': codes, 'wall_s': time.monotonic() - t0,
+              'domain_id': int(env['ROS_DOMAIN_ID']), 'parameters': str(params), 'files': files}
+    if crawler:
+        result['crawler'] = json.loads(crawl_file.read_text()) if crawl_file.is_file() else None
+        files['crawler'] = str(crawl_file)
+    if record is not None:
+        files['bag'] = str(Path(record).resolve())
+        if task == 'crawl':
+            from ..bag import BagReader
+            from ..bag.export import bag_arrays
+            from ..crawler.plots import plot_crawl_bag
+            with BagReader(record) as reader:
+                arrays = bag_arrays(reader)
+            dist = result['crawler']['distance_m'] if result['crawler'] else float('nan')
+            files['crawl_plot'] = str(plot_crawl_bag(
+                arrays, out_dir / 'crawl.png',
+                title=f'crawl over DDS (from the bag): {1e3 * dist:.1f} mm'))
+    if first is not None:
+        result['training_run'] = first
+    return result
