@@ -24,7 +24,7 @@ from origami_rc_ros.bringup import bringup, crawl_settings, ros_env  # noqa: E40
 from origami_rc_ros.nodes.simulator import check_anchor_command  # noqa: E402
 from origami_rc_ros.reservoir.readout import Readout  # noqa: E402
 
-from test_nodes import next_domain, node  # noqa: E402
+from test_nodes import next_domain, node, spin_until  # noqa: E402
 
 
 def test_check_anchor_command_rules():
@@ -132,7 +132,6 @@ def test_gait_node_turn_changed_while_running():
     """The turning input is read per anchor command: set over the parameter service while the
     gait node runs, it changes the grip strengths from the next command on; a value outside
     [-1, 1] is refused and changes nothing."""
-    import time
 
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
@@ -159,30 +158,24 @@ def test_gait_node_turn_changed_while_running():
         pub_state = n.create_publisher(JointState, TOPICS['joint_states'], QOS_LOCKSTEP)
         client = n.create_client(SetParameters, '/gait/set_parameters')
 
-        def spin_until(cond, what: str, timeout: float = 60.0) -> None:
-            deadline = time.monotonic() + timeout
-            while not cond():
-                rclpy.spin_once(n, timeout_sec=0.05)
-                assert time.monotonic() < deadline, what
-
         def samples(ks) -> None:             # the robot at rest: no anchor switches
             for k in ks:
                 pub_state.publish(JointState(header=Header(stamp=stamp((k + 0.5) * 1e-3)),
                                              name=names, position=[2.0] * len(names)))
-            spin_until(lambda: len(commands) >= ks[-1] + 2, f'anchor command {ks[-1] + 1}')
+            spin_until(n, lambda: len(commands) >= ks[-1] + 2, f'anchor command {ks[-1] + 1}')
 
         def set_turn(value: float):
             assert client.wait_for_service(timeout_sec=30.0)
             param = Parameter(name='turn', value=ParameterValue(
                 type=ParameterType.PARAMETER_DOUBLE, double_value=value))
             future = client.call_async(SetParameters.Request(parameters=[param]))
-            spin_until(future.done, 'set_parameters answer')
+            spin_until(n, future.done, 'set_parameters answer')
             return future.result().results[0]
 
-        spin_until(lambda: pub_status.get_subscription_count() >= 1 and
+        spin_until(n, lambda: pub_status.get_subscription_count() >= 1 and
                    pub_state.get_subscription_count() >= 1, 'gait node not matched')
         pub_status.publish(SimulatorStatus(state=SimulatorStatus.WAITING, step=0))
-        spin_until(lambda: len(commands) >= 1, 'anchor command 0')
+        spin_until(n, lambda: len(commands) >= 1, 'anchor command 0')
         samples(range(0, 5))
         assert set_turn(0.5).successful
         samples(range(5, 10))

@@ -283,6 +283,14 @@ def test_readout_killed_mid_run_simulator_applies_policy(tmp_path):
     assert codes['simulator'] in (0, -2), out
 
 
+def spin_until(n, cond, what: str, timeout: float = 60.0) -> None:
+    """Spins the probe node ``n`` until ``cond()``; fails naming ``what`` after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while not cond():
+        rclpy.spin_once(n, timeout_sec=0.05)
+        assert time.monotonic() < deadline, what
+
+
 def _listen(domain: int, topic_type, topic: str, qos, until, timeout: float = 60.0,
             start=None):
     """Collects messages of one topic in this process until ``until(messages)`` holds;
@@ -432,16 +440,10 @@ def test_parameter_set_takes_effect_or_is_refused():
         set_client = n.create_client(SetParameters, '/simulator/set_parameters')
         get_client = n.create_client(GetParameters, '/simulator/get_parameters')
 
-        def spin_until(cond, what: str, timeout: float = 60.0) -> None:
-            deadline = time.monotonic() + timeout
-            while not cond():
-                rclpy.spin_once(n, timeout_sec=0.05)
-                assert time.monotonic() < deadline, what
-
         def call(client, request):
             assert client.wait_for_service(timeout_sec=60.0)
             future = client.call_async(request)
-            spin_until(future.done, 'parameter service answer')
+            spin_until(n, future.done, 'parameter service answer')
             return future.result()
 
         def set_param(name: str, value):
@@ -454,7 +456,7 @@ def test_parameter_set_takes_effect_or_is_refused():
         def get_param(name: str):
             return call(get_client, GetParameters.Request(names=[name])).values[0]
 
-        spin_until(lambda: any(s.state == SimulatorStatus.WAITING for s in statuses),
+        spin_until(n, lambda: any(s.state == SimulatorStatus.WAITING for s in statuses),
                    'simulator WAITING', timeout=120.0)
         assert statuses[-1].missing_command_policy == 'hold'
         refused = set_param('dt', 0.002)                        # read-only
@@ -468,7 +470,7 @@ def test_parameter_set_takes_effect_or_is_refused():
         assert get_param('command_timeout').double_value == 1.0
         statuses.clear()
         assert set_param('missing_command_policy', 'zero').successful
-        spin_until(lambda: any(s.missing_command_policy == 'zero' for s in statuses),
+        spin_until(n, lambda: any(s.missing_command_policy == 'zero' for s in statuses),
                    'status with the new policy')
         assert get_param('missing_command_policy').string_value == 'zero'
         assert set_param('command_timeout', 0.5).successful
