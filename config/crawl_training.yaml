@@ -33,6 +33,7 @@ simulator:
 readout:
   ros__parameters:
     robot: crawler
+    dt: 0.001
     n_outputs: 2
     layout_seed: 0
     feedback_fraction: 0.5

@@ -48,6 +48,7 @@ simulator:
 readout:
   ros__parameters:
     design_file: ''
+    dt: 0.001
     n_outputs: 2
     layout_seed: 11
     feedback_fraction: 0.3

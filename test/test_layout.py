@@ -271,3 +271,23 @@ def test_numba_cache_is_keyed_by_every_compiled_module(tmp_path):
         names.append(Path(out).name)
     assert names[0] == Path(folder).name                       # same sources, same folder
     assert names[1] != names[0]                                # an edited kernel: a new one
+
+
+def test_dt_has_one_source():
+    """Every node declares dt through common.declare_dt (one name, range and meaning), and a
+    bringup gives every node the same value (before, the readout ignored it: a design with
+    another dt would have put the readout's steps out of step with the simulator's)."""
+    from origami_rc_ros.bringup import BRINGUP_TASKS, node_parameters
+    for f in sorted((PKG / 'nodes').glob('*.py')):
+        for n in ast.walk(ast.parse(f.read_text())):
+            if isinstance(n, ast.Call) and getattr(n.func, 'id', None) == 'declare' \
+                    and len(n.args) > 1 and isinstance(n.args[1], ast.Constant):
+                assert n.args[1].value != 'dt' or f.name == 'common.py', f'{f.name}:{n.lineno}'
+    for f in ('simulator', 'readout', 'task', 'gait'):
+        assert 'declare_dt(self' in (PKG / 'nodes' / f'{f}.py').read_text(), f
+    for task in BRINGUP_TASKS:
+        if task in ('stability', 'crawl'):
+            continue                           # need a weights file; the same code path
+        params = node_parameters(task)
+        dts = {name: p['ros__parameters'].get('dt') for name, p in params.items()}
+        assert len(set(dts.values())) == 1 and None not in dts.values(), (task, dts)

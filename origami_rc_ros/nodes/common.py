@@ -194,6 +194,18 @@ def declare(node: Node, name: str, default: Any, description: str, *, read_only:
     return value
 
 
+DT_RANGE = (1e-5, 0.01)
+
+
+def declare_dt(node: Node, default: float) -> float:
+    """The physics step and control period: in every node the one parameter ``dt``, with one
+    meaning and range (bringup and the launch files give every node the same value; the
+    default is the design file's ``simulation.dt`` where the node reads one, else the
+    design default)."""
+    return declare(node, 'dt', default, 'physics step and control period [s], the same in '
+                   'every node', read_only=True, float_range=DT_RANGE)
+
+
 def _valid(value, float_range, int_range, choices, check) -> bool:
     ok = True
     if float_range is not None:

@@ -25,13 +25,14 @@ from sensor_msgs.msg import JointState
 from origami_rc_ros.msg import (AnchorState, CrawlerState, ReadoutOutput, SimulatorStatus,
                                 TaskScore)
 
+from ..config import DesignConfig
 from ..crawler.dynamics import update_anchors
 from ..crawler.gait import GAIT_PERIOD, turn_grip
 from ..crawler.robot import CrawlerDesign, build_crawler
 from ..crawler.state import BodyTracker, CrawlerStateSample
 from ..physics.errors import ParameterError
 from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_id,
-                     crease_name, declare, run_node, stamp, start_when_matched)
+                     crease_name, declare, declare_dt, run_node, stamp, start_when_matched)
 from .readout import msg_step
 
 __all__ = ['GaitNode', 'main']
@@ -40,8 +41,7 @@ __all__ = ['GaitNode', 'main']
 class GaitNode(Node):
     def __init__(self) -> None:
         super().__init__('gait')
-        self.dt = declare(self, 'dt', 1e-3, 'control period [s]', read_only=True,
-                          float_range=(1e-5, 0.01))
+        self.dt = declare_dt(self, DesignConfig().simulation.dt)
         band = declare(self, 'anchor_band', CrawlerDesign().anchor_band,
                        'anchoring hysteresis: engage above +band, release below -band [rad]',
                        read_only=True, float_range=(1e-6, 1.0))

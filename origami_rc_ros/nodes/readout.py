@@ -34,7 +34,7 @@ from ..reservoir.layout import draw_layout
 from ..reservoir.loop import Reservoir
 from ..reservoir.readout import Readout, fit_readout, mse
 from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_name, declare,
-                     run_node, stamp, start_when_matched)
+                     declare_dt, run_node, stamp, start_when_matched)
 
 __all__ = ['ReadoutNode', 'main']
 
@@ -52,6 +52,7 @@ class ReadoutNode(Node):
         if robot == 'crawler' and design_file:
             raise ParameterError('design_file', design_file, "'' with robot = crawler")
         self.cfg = load_config(design_file or None)
+        self.dt = declare_dt(self, self.cfg.simulation.dt)
         n_out = declare(self, 'n_outputs', 2, 'readout outputs', read_only=True, int_range=(1, 16))
         seed = declare(self, 'layout_seed', 0, 'crease layout seed', read_only=True,
                        int_range=(0, 2**31 - 1))
@@ -97,9 +98,9 @@ class ReadoutNode(Node):
                 raise ParameterError('n_outputs/input_fraction/sensors', (n_out, in_frac, sensors),
                                      "2, 0 and 'all' with robot = crawler")
             crawler = CrawlerReservoir(GaitSettings(seed=seed, feedback_fraction=fb_frac,
-                                                    w_fb=w_fb))
+                                                    w_fb=w_fb, dt=self.dt))
             self.layout = crawler.layout()
-            self.res = Reservoir(crawler.crawler.model, self.layout)
+            self.res = Reservoir(crawler.crawler.model, self.layout, self.dt)
             self.design = crawler.crawler.design.to_dict()
         else:
             sheet = build_sheet(self.cfg.geometry, self.cfg.imperfection)
@@ -107,7 +108,8 @@ class ReadoutNode(Node):
                                       feedback_fraction=fb_frac, input_fraction=in_frac,
                                       sensors=sensors, w_in=w_in, w_fb=w_fb, seed=seed)
             self.res = Reservoir(build_model(sheet, self.cfg.materials, self.cfg.boundary,
-                                             actuated=self.layout.actuated_ids), self.layout)
+                                             actuated=self.layout.actuated_ids), self.layout,
+                                 self.dt)
             self.design = self.cfg.to_dict()
         names = declare(self, 'command_joints', [crease_name(k) for k in self.layout.actuated_ids],
                         'command order (must be the simulator\'s command_joints)', read_only=True)

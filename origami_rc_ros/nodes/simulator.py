@@ -53,8 +53,8 @@ from ..physics.geometry import build_sheet
 from ..physics.integrate import FixedStepIntegrator, State
 from ..physics.model import build_model
 from .common import (ACK_EVERY, AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS,
-                     crease_id, crease_name, declare, run_node, spin_until_finished, stamp,
-                     wait_for_subscribers)
+                     crease_id, crease_name, declare, declare_dt, run_node, spin_until_finished,
+                     stamp, wait_for_subscribers)
 
 __all__ = ['SimulatorNode', 'main', 'check_command', 'check_anchor_command', 'fault_window']
 
@@ -101,8 +101,7 @@ class SimulatorNode(Node):
         if self.robot == 'crawler' and design_file:
             raise ParameterError('design_file', design_file, "'' with robot = crawler")
         cfg = load_config(design_file or None)
-        self.dt = declare(self, 'dt', cfg.simulation.dt, 'physics step and control period [s]',
-                          read_only=True, float_range=(1e-5, 0.01))
+        self.dt = declare_dt(self, cfg.simulation.dt)
         self.mode = declare(self, 'mode', 'lockstep', 'lockstep | free', read_only=True,
                             choices=('lockstep', 'free'))
         self.rtf = declare(self, 'real_time_factor', 1.0, 'free mode: sim seconds per wall second',

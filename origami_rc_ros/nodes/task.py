@@ -19,11 +19,12 @@ from sensor_msgs.msg import JointState
 from origami_rc_ros.msg import ReadoutOutput, SimulatorStatus, TaskScore, TeacherSignal
 from origami_rc_ros.srv import SolveReadout
 
+from ..config import DesignConfig
 from ..physics.errors import OrigamiError, ParameterError
 from ..reservoir.readout import combined_mse, mse
 from ..reservoir.targets import PATTERNS, emulation_targets, quadratic_limit_cycle
 from ..reservoir.tasks import ModulationInput, recovery_time, stability_windows
-from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, declare, run_node,
+from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, declare, declare_dt, run_node,
                      stamp, start_when_matched)
 from .readout import msg_step
 
@@ -56,8 +57,7 @@ class TaskNode(Node):
                                  float_range=(1e-9, 10.0))
         self.every = declare(self, 'every_s', 10.0, 'stability: window spacing [s]',
                              read_only=True, float_range=(0.01, 1e6))
-        self.dt = declare(self, 'dt', 1e-3, 'control period [s]', read_only=True,
-                          float_range=(1e-5, 0.01))
+        self.dt = declare_dt(self, DesignConfig().simulation.dt)
         train = declare(self, 'train_s', 100.0, 'teacher forcing [s]', read_only=True,
                         float_range=(1e-3, 1e6))
         self.washout = declare(self, 'washout_s', 15.0, 'washout [s]', read_only=True,
