@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import sys
 import time
+from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
@@ -24,7 +26,8 @@ from ..physics.errors import OrigamiError, ParameterError
 
 __all__ = ['TOPICS', 'QOS_LOCKSTEP', 'QOS_STATUS', 'QOS_CLOCK', 'QOS_MARKERS', 'declare',
            'crease_name', 'crease_id', 'run_node', 'spin_until_finished', 'ParameterError',
-           'stamp', 'wait_for_subscribers', 'start_when_matched', 'AckGate', 'ACK_EVERY']
+           'stamp', 'wait_for_subscribers', 'start_when_matched', 'AckGate', 'ACK_EVERY',
+           'declare_dt', 'write_json']
 
 
 def spin_until_finished(node: Node) -> None:
@@ -78,6 +81,15 @@ def stamp(t: float) -> Time:
     """Sim time t [s] as a message stamp."""
     sec = int(np.floor(t))
     return Time(sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
+
+
+def write_json(path: str | Path, payload: Any, indent: int | None = None) -> None:
+    """A result file as JSON, written whole and then renamed: a reader never sees half."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(p.name + '.tmp')
+    tmp.write_text(json.dumps(payload, indent=indent) + '\n')
+    tmp.replace(p)
 
 
 def wait_for_subscribers(node: Node, pub, n: int, executor, timeout: float = 60.0) -> None:

@@ -32,7 +32,8 @@ from ..crawler.robot import CrawlerDesign, build_crawler
 from ..crawler.state import BodyTracker, CrawlerStateSample
 from ..physics.errors import ParameterError
 from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_id,
-                     crease_name, declare, declare_dt, run_node, stamp, start_when_matched)
+                     crease_name, declare, declare_dt, run_node, stamp, start_when_matched,
+                     write_json)
 from .readout import msg_step
 
 __all__ = ['GaitNode', 'main']
@@ -177,18 +178,12 @@ class GaitNode(Node):
 
 def write_result(path: str, first: CrawlerStateSample, last: CrawlerStateSample,
                  steps: int) -> None:
-    """The run's crawler figures as JSON (written whole, then renamed: never half a file)."""
-    import json
+    """The run's crawler figures as JSON."""
     from dataclasses import asdict
-    from pathlib import Path
     out = {'steps': steps, 'first': asdict(first), 'last': asdict(last),
            'distance_m': last.distance,
            'heading_change_deg': math.degrees(last.heading - first.heading)}
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + '.tmp')
-    tmp.write_text(json.dumps(out, indent=2) + '\n')
-    tmp.replace(p)
+    write_json(path, out, indent=2)
 
 
 def main(args=None) -> int:

@@ -9,7 +9,6 @@ ReadoutOutput messages and publishes a TaskScore; the final score ends the node 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 from rclpy.duration import Duration
@@ -25,7 +24,7 @@ from ..reservoir.readout import combined_mse, mse
 from ..reservoir.targets import PATTERNS, emulation_targets, quadratic_limit_cycle
 from ..reservoir.tasks import ModulationInput, recovery_time, stability_windows
 from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, declare, declare_dt, run_node,
-                     stamp, start_when_matched)
+                     stamp, start_when_matched, write_json)
 from .readout import msg_step
 
 __all__ = ['TaskNode', 'main', 'solve_steps']
@@ -237,10 +236,8 @@ class TaskNode(Node):
                      target=self.target[span], output=z, mse=per)
         score = {'task': self.task, 'mse': per.tolist(), 'mse_combined': msg.mse_combined,
                  'steps_scored': len(steps), **extra}
-        if self.score_file:           # written whole, then renamed: a reader never sees half
-            tmp = Path(self.score_file + '.tmp')
-            tmp.write_text(json.dumps(score))
-            tmp.replace(self.score_file)
+        if self.score_file:
+            write_json(self.score_file, score)
         print(json.dumps(score), flush=True)
         for pub in (self.pub_score, self.pub_teacher):   # delivered before the process ends
             pub.wait_for_all_acked(Duration(seconds=10))
