@@ -33,6 +33,6 @@ def _nodes(context):
 def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument('task', default_value='van_der_pol',
-                              description=' | '.join(LAUNCH_TASKS)),
+                              description=' | '.join(LAUNCH_TASKS['task.launch.py'])),
         OpaqueFunction(function=_nodes),
     ])

@@ -155,7 +155,7 @@ def test_launch_files_build_their_parameters_with_the_bringup_module():
                        and isinstance(kw.value, ast.Constant)}
         assert executables <= set(NODES), executables
         assert nodes <= set(re.findall(r"'(\w+)'", src)), launch_file
-    for task in LAUNCH_TASKS:
+    for task in LAUNCH_TASKS['task.launch.py']:
         assert launch_parameters(task) == node_parameters(task), task
         assert (ROOT / 'config' / f'{task}.yaml').is_file(), task
     assert launch_parameters('crawl_training', 'crawl.launch.py') == \
@@ -171,7 +171,7 @@ def test_launch_refuses_an_unknown_task_with_the_list(task):
     with pytest.raises(ParameterError) as exc:
         launch_parameters(task, 'task.launch.py')
     assert exc.value.field == 'task'
-    assert all(t in str(exc.value) for t in LAUNCH_TASKS), str(exc.value)
+    assert all(t in str(exc.value) for t in LAUNCH_TASKS['task.launch.py']), str(exc.value)
 
 
 def test_every_node_parameter_is_read_only_or_takes_effect():

@@ -161,16 +161,16 @@ def write_parameters(path: Path, params: dict[str, Any]) -> Path:
     return path
 
 
-# what task.launch.py runs (stability needs a weights file per run; the crawler has
-# crawl.launch.py)
-LAUNCH_TASKS = ('quadratic', 'van_der_pol', 'lissajous', 'modulation', 'emulation',
-                'failure_recovery')
+# what each launch file runs (stability needs a weights file per run)
+LAUNCH_TASKS = {'task.launch.py': ('quadratic', 'van_der_pol', 'lissajous', 'modulation',
+                                   'emulation', 'failure_recovery'),
+                'crawl.launch.py': ('crawl_training',)}
 
 
 def launch_parameters(task: str, launch_file: str = 'task.launch.py') -> dict[str, Any]:
     """The nodes' ros__parameters for ``ros2 launch origami_rc_ros <launch_file> task:=TASK``:
     node_parameters(task), refused with the list of tasks the launch file runs."""
-    allowed = LAUNCH_TASKS if launch_file == 'task.launch.py' else ('crawl_training',)
+    allowed = LAUNCH_TASKS[launch_file]
     if task not in allowed:
         raise ParameterError('task', task, f'one of {", ".join(allowed)} ({launch_file})')
     return node_parameters(task)

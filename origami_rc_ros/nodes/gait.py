@@ -92,10 +92,7 @@ class GaitNode(Node):
         self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
         self.create_subscription(TaskScore, TOPICS['score'], self.on_score, QOS_STATUS)
         self.get_logger().info(f'{len(self.names)} anchors, band {band} rad, turn '
-                               f'{self.turn():+g}')
-
-    def turn(self) -> float:
-        return float(self.turn_input)
+                               f'{self.turn_input:+g}')
 
     # -- callbacks (thin)
     def on_status(self, msg: SimulatorStatus) -> None:
@@ -170,7 +167,7 @@ class GaitNode(Node):
             msg.header.stamp = stamp(self.next_command * self.dt)   # the step it drives
             msg.segment = self.names
             msg.anchored = self.anchored.tolist()
-            msg.grip_strength = turn_grip(self.crawler.anchor_side, self.turn()).tolist()
+            msg.grip_strength = turn_grip(self.crawler.anchor_side, self.turn_input).tolist()
             msg.crease_angle = self.row_angles.tolist()
             self.gate.publish(self.pub_anchor, msg)
             self.next_command += 1

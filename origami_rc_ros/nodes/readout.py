@@ -79,8 +79,8 @@ class ReadoutNode(Node):
         self.use_teacher = declare(self, 'use_teacher', True,
                                    'wait for the task node\'s TeacherSignal every step',
                                    read_only=True)
-        weights_file = declare(self, 'weights_file', '', 'start in closed loop with these weights',
-                           read_only=True)
+        weights_file = declare(self, 'weights_file', '',
+                               'start in closed loop with these weights', read_only=True)
         self.weights_out = declare(self, 'weights_out', '', 'save the solved readout here',
                                    read_only=True)
         self.min_subscribers = declare(

@@ -413,8 +413,7 @@ class SimulatorNode(Node):
         """missing_command_policy set while running: applies from the next missed command on,
         and the status (latched) says so at once."""
         self.policy = policy
-        if hasattr(self, 'pub_status'):
-            self.publish_status()
+        self.publish_status()
 
     def publish_status(self) -> None:
         msg = SimulatorStatus()
