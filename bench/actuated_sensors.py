@@ -33,7 +33,8 @@ def r2(y: np.ndarray, x: np.ndarray) -> float:
 def main(argv=None) -> int:
     from origami_rc_ros.config import DesignConfig
     from origami_rc_ros.reservoir.targets import PATTERNS
-    from origami_rc_ros.reservoir.tasks import default_settings, make_reservoir
+    from origami_rc_ros.reservoir.tasks import make_reservoir
+    from origami_rc_ros.reservoir.registry import default_settings
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--pattern', default='van_der_pol')

@@ -25,7 +25,8 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from origami_rc_ros.bringup import node_parameters, ros_env, stop, write_parameters  # noqa: E402
-from origami_rc_ros.reservoir.tasks import default_settings, pattern_generation  # noqa: E402
+from origami_rc_ros.reservoir.tasks import pattern_generation  # noqa: E402
+from origami_rc_ros.reservoir.registry import default_settings  # noqa: E402
 
 
 # a do-nothing raw subscriber of the same topics with the same QoS and priority as the

@@ -28,8 +28,8 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from origami_rc_ros.reservoir.tasks import (_train, default_settings, make_reservoir,  # noqa: E402
-                                            pattern_generation)
+from origami_rc_ros.reservoir.tasks import _train, make_reservoir, pattern_generation  # noqa: E402
+from origami_rc_ros.reservoir.registry import default_settings  # noqa: E402
 from origami_rc_ros.config import DesignConfig  # noqa: E402
 from origami_rc_ros.reservoir.targets import PATTERNS  # noqa: E402
 

@@ -42,7 +42,8 @@ def run_one(config: str, pattern: str, seed: int, noise_seed: int, overrides: di
 
     from origami_rc_ros.config import DesignConfig
     from origami_rc_ros.physics.errors import OrigamiError
-    from origami_rc_ros.reservoir.tasks import default_settings, pattern_generation
+    from origami_rc_ros.reservoir.tasks import pattern_generation
+    from origami_rc_ros.reservoir.registry import default_settings
 
     preset, gravity, damping = CONFIGS[config]
     design = DesignConfig().with_overrides(boundary={'preset': preset},

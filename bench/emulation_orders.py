@@ -34,7 +34,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from origami_rc_ros.config import DesignConfig  # noqa: E402
 from origami_rc_ros.reservoir.readout import fit_readout, mse  # noqa: E402
 from origami_rc_ros.reservoir.targets import emulation_targets  # noqa: E402
-from origami_rc_ros.reservoir.tasks import default_settings, make_reservoir  # noqa: E402
+from origami_rc_ros.reservoir.tasks import make_reservoir  # noqa: E402
+from origami_rc_ros.reservoir.registry import default_settings  # noqa: E402
 
 NAMES = ('2nd_order', '10th_order', 'volterra')
 

@@ -42,7 +42,8 @@ def run_one(pattern: str, teacher: float, state_noise: float, seed: int, noise_s
     from origami_rc_ros.physics.errors import OrigamiError
     from origami_rc_ros.reservoir.readout import combined_mse, fit_readout, mse
     from origami_rc_ros.reservoir.targets import PATTERNS as TARGETS
-    from origami_rc_ros.reservoir.tasks import default_settings, make_reservoir
+    from origami_rc_ros.reservoir.tasks import make_reservoir
+    from origami_rc_ros.reservoir.registry import default_settings
 
     design = DesignConfig().with_overrides(boundary={'preset': boundary})
     s = replace(default_settings(pattern), teacher_noise=teacher, state_noise=state_noise,

@@ -70,8 +70,7 @@ readout:
     use_teacher: true
 task:
   ros__parameters:
-    task: peristaltic
-    pattern: peristaltic
+    task: crawl_training
     dt: 0.001
     train_s: 100.0
     washout_s: 15.0
@@ -79,7 +78,6 @@ task:
     closed_loop_s: 10.0
     ridge: 0.0
     state_noise: 1.0e-05
-    every_s: 4.0
 gait:
   ros__parameters:
     dt: 0.001

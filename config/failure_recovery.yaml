@@ -108,6 +108,6 @@ task:
     closed_loop_s: 70.0
     ridge: 0.0
     state_noise: 1.0e-07
-    pattern: van_der_pol
     fault_start_s: 120.0
     fault_duration_s: 10.0
+    pattern: van_der_pol

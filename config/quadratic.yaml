@@ -108,6 +108,5 @@ task:
     closed_loop_s: 10.0
     ridge: 0.0
     state_noise: 1.0e-06
-    pattern: van_der_pol
     fault_start_s: 0.0
     fault_duration_s: 0.0

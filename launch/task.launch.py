@@ -16,7 +16,8 @@ from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch_ros.actions import Node
 
-from origami_rc_ros.bringup import LAUNCH_TASKS, launch_parameters
+from origami_rc_ros.bringup import launch_parameters
+from origami_rc_ros.reservoir.registry import task_names
 
 
 def _nodes(context):
@@ -33,6 +34,6 @@ def _nodes(context):
 def generate_launch_description():
     return LaunchDescription([
         DeclareLaunchArgument('task', default_value='van_der_pol',
-                              description=' | '.join(LAUNCH_TASKS['task.launch.py'])),
+                              description=' | '.join(task_names(launch_file='task.launch.py'))),
         OpaqueFunction(function=_nodes),
     ])

@@ -173,7 +173,8 @@ def test_equilibrium_converges_where_the_trust_region_stalls():
     minimiser stalls at a force residual of 1.1e-8 N; Newton steps on the forces finish it."""
     from dataclasses import replace as _replace
     from origami_rc_ros.config import DesignConfig
-    from origami_rc_ros.reservoir.tasks import default_settings, make_reservoir
+    from origami_rc_ros.reservoir.tasks import make_reservoir
+    from origami_rc_ros.reservoir.registry import default_settings
     design = DesignConfig().with_overrides(boundary={'preset': 'clamp_x_edges'})
     res = make_reservoir(design, _replace(default_settings('quadratic'), seed=24), 2)
     eq = static_equilibrium(res.model)

@@ -94,7 +94,9 @@ def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
     gait = run_gait(CrawlerReservoir(s), weights, 8.0, turn=0.5)
     with np.load(result['files']['closed_loop'], allow_pickle=False) as d:
         assert np.array_equal(d['output'], gait['record']['z'])
-    last = json.loads((tmp_path / 'crawl_crawler.json').read_text())['last']
+    crawled = json.loads((tmp_path / 'crawl_crawler.json').read_text())
+    assert crawled['steps'] == 8000                 # the final pose, not one that came early
+    last = crawled['last']
     assert (last['x'], last['y']) == tuple(gait['record']['centroid'][-1, :2])
     with BagReader(bag) as reader:
         a = bag_arrays(reader)

@@ -127,7 +127,7 @@ def test_bringup_with_only_feedback_sensors_runs_the_design_chosen_for_them():
     """`origami-rc bringup failure_recovery --sensor-set feedback` runs what
     `origami-rc task failure_recovery --sensor-set feedback` runs: the N_s = N_a design."""
     from origami_rc_ros.bringup import node_parameters, task_settings
-    from origami_rc_ros.reservoir.tasks import default_settings
+    from origami_rc_ros.reservoir.registry import default_settings
     s = default_settings('van_der_pol', sensors='actuated')
     assert task_settings('van_der_pol', overrides={'sensors': 'actuated'}) == s
     readout = node_parameters('failure_recovery', overrides={'sensors': 'actuated'})
@@ -141,7 +141,8 @@ def test_launch_files_build_their_parameters_with_the_bringup_module():
     """The launch files cannot run here (no launch wheels): check statically that they start
     installed executables with launch_parameters(), and that launch_parameters is what
     `origami-rc bringup` and config/<task>.yaml run."""
-    from origami_rc_ros.bringup import LAUNCH_TASKS, launch_parameters, node_parameters
+    from origami_rc_ros.bringup import launch_parameters, node_parameters
+    from origami_rc_ros.reservoir.registry import task_names
     for launch_file, nodes in (('task.launch.py', {'simulator', 'readout', 'task'}),
                                ('crawl.launch.py', {'simulator', 'readout', 'task', 'gait'})):
         src = (ROOT / 'launch' / launch_file).read_text()
@@ -155,7 +156,8 @@ def test_launch_files_build_their_parameters_with_the_bringup_module():
                        and isinstance(kw.value, ast.Constant)}
         assert executables <= set(NODES), executables
         assert nodes <= set(re.findall(r"'(\w+)'", src)), launch_file
-    for task in LAUNCH_TASKS['task.launch.py']:
+    assert 'task_names' in (ROOT / 'launch' / 'task.launch.py').read_text()   # its choices
+    for task in task_names(launch_file='task.launch.py'):
         assert launch_parameters(task) == node_parameters(task), task
         assert (ROOT / 'config' / f'{task}.yaml').is_file(), task
     assert launch_parameters('crawl_training', 'crawl.launch.py') == \
@@ -166,12 +168,14 @@ def test_launch_files_build_their_parameters_with_the_bringup_module():
 def test_launch_refuses_an_unknown_task_with_the_list(task):
     """`ros2 launch origami_rc_ros task.launch.py task:=foo` stops before any node starts
     (before: it warned, started the nodes with defaults and hung)."""
-    from origami_rc_ros.bringup import LAUNCH_TASKS, launch_parameters
+    from origami_rc_ros.bringup import launch_parameters
     from origami_rc_ros.errors import ParameterError
+    from origami_rc_ros.reservoir.registry import task_names
     with pytest.raises(ParameterError) as exc:
         launch_parameters(task, 'task.launch.py')
     assert exc.value.field == 'task'
-    assert all(t in str(exc.value) for t in LAUNCH_TASKS['task.launch.py']), str(exc.value)
+    allowed = task_names(launch_file='task.launch.py')
+    assert len(allowed) == 6 and all(t in str(exc.value) for t in allowed), str(exc.value)
 
 
 def test_every_node_parameter_is_read_only_or_takes_effect():
@@ -277,7 +281,8 @@ def test_dt_has_one_source():
     """Every node declares dt through common.declare_dt (one name, range and meaning), and a
     bringup gives every node the same value (before, the readout ignored it: a design with
     another dt would have put the readout's steps out of step with the simulator's)."""
-    from origami_rc_ros.bringup import BRINGUP_TASKS, node_parameters
+    from origami_rc_ros.bringup import node_parameters
+    from origami_rc_ros.reservoir.registry import TASKS, task_names
     for f in sorted((PKG / 'nodes').glob('*.py')):
         for n in ast.walk(ast.parse(f.read_text())):
             if isinstance(n, ast.Call) and getattr(n.func, 'id', None) == 'declare' \
@@ -285,8 +290,8 @@ def test_dt_has_one_source():
                 assert n.args[1].value != 'dt' or f.name == 'common.py', f'{f.name}:{n.lineno}'
     for f in ('simulator', 'readout', 'task', 'gait'):
         assert 'declare_dt(self' in (PKG / 'nodes' / f'{f}.py').read_text(), f
-    for task in BRINGUP_TASKS:
-        if task in ('stability', 'crawl'):
+    for task in task_names(bringup=True):
+        if not TASKS[task].trained:
             continue                           # need a weights file; the same code path
         params = node_parameters(task)
         dts = {name: p['ros__parameters'].get('dt') for name, p in params.items()}

@@ -19,8 +19,8 @@ from origami_rc_ros.bringup import (bringup, node_parameters, ros_env, stop,  # 
                                     task_settings, write_parameters)
 from origami_rc_ros.nodes.simulator import check_command, fault_window  # noqa: E402
 from origami_rc_ros.reservoir.readout import Readout  # noqa: E402
-from origami_rc_ros.reservoir.tasks import (default_settings, failure_recovery,  # noqa: E402
-                                           pattern_generation, stability)
+from origami_rc_ros.reservoir.tasks import failure_recovery, pattern_generation, stability  # noqa: E402
+from origami_rc_ros.reservoir.registry import default_settings  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 _DOMAIN = [100 + os.getpid() % 50]
@@ -87,22 +87,22 @@ def test_solve_waits_for_a_sample_after_the_fit_window():
     """The task calls SolveReadout on sample ``trigger``; the readout then holds only samples
     < trigger for certain (it may get sample ``trigger`` after the request), so the fit window
     must end at or before it: for every task a bringup runs, and for a fit up to train - dt."""
-    from origami_rc_ros.bringup import BRINGUP_TASKS
     from origami_rc_ros.nodes.task import solve_steps
-    for task in BRINGUP_TASKS:
-        if task in ('stability', 'crawl'):       # trained weights: no solve
+    from origami_rc_ros.reservoir.registry import TASKS, task_names
+    for task in task_names(bringup=True):
+        if not TASKS[task].trained:              # trained weights: no solve
             continue
         for quick in (False, True):
             p = node_parameters(task, quick=quick)['task']['ros__parameters']
             dt = p['dt']
             n = int(round(p['train_s'] / dt))
             fit_end = int(round((p['washout_s'] + p['fit_s']) / dt))
-            solve_step, trigger = solve_steps(p['task'], n, fit_end)
+            solve_step, trigger = solve_steps(TASKS[p['task']].closed_loop, n, fit_end)
             assert fit_end <= trigger < n, (task, quick, fit_end, trigger, n)
             assert trigger <= solve_step           # the trigger sample comes before the solve
     # emulation: the solve follows the fit window at once; the sample before it is not enough
-    assert solve_steps('emulation', 12000, 10000) == (10000, 10000)
-    assert solve_steps('van_der_pol', 12000, 11999) == (12000, 11999)
+    assert solve_steps(False, 12000, 10000) == (10000, 10000)       # emulation
+    assert solve_steps(True, 12000, 11999) == (12000, 11999)
     env = ros_env(next_domain())
     p = node('task', None, env, '-p', 'train_s:=12.0', '-p', 'washout_s:=2.0', '-p', 'fit_s:=10.0')
     out, _ = p.communicate(timeout=60)
@@ -145,8 +145,8 @@ def test_failure_recovery_over_dds_is_bit_identical_to_in_process(tmp_path):
         output = d['output']
     assert output.shape == (6000, 2)
     assert np.array_equal(output[::5], local.arrays['output'])          # bit for bit
-    assert result['score']['recovery_time_s'] == local.metrics['recovery_time_s']
-    assert result['score']['recovered'] == local.metrics['recovered']
+    for key in ('recovery_time_s', 'recovered', 'mse', 'mse_combined', 'M'):   # one scorer
+        assert result['score'][key] == local.metrics[key], key
     fault = output[1000:2000]                     # the failure: the readout sees zeros, so its
     assert np.all(fault == fault[0])              # output is the bias throughout
     assert not np.all(output[2000:] == fault[0])
@@ -175,8 +175,8 @@ def test_stability_over_dds_is_bit_identical_to_in_process(tmp_path):
     assert np.array_equal(output[::10], local.arrays['output'])         # bit for bit
     sc = result['score']
     assert sc['pass'] == local.metrics['pass'] and sc['recovered'] == local.metrics['pass']
-    assert sc['recovery_time_s'] == local.metrics['recovered_by_s']
-    assert sc['windows'] == local.metrics['windows']
+    for key in ('recovered_by_s', 'windows', 'mse', 'mse_combined', 'M'):      # one scorer
+        assert sc[key] == local.metrics[key], key
     assert all(code == 0 for code in result['exit_codes'].values()), result['exit_codes']
 
 

@@ -18,11 +18,12 @@ from origami_rc_ros.reservoir.readout import Readout, fit_readout, mse
 from origami_rc_ros.reservoir.targets import PATTERNS, limit_cycle_period
 from origami_rc_ros.cli.tasks_cmd import results_markdown
 from origami_rc_ros.reservoir.targets import quadratic_limit_cycle
-from origami_rc_ros.reservoir.tasks import (CycleTemplate, ModulationInput, TaskSettings,
-                                            component_periods, default_settings, emulation,
-                                            failure_recovery, make_reservoir, measured_period,
-                                            modulated_cycle_fit, modulation, modulation_span,
-                                            pattern_generation, stability, time_lag_blocks)
+from origami_rc_ros.reservoir.registry import TASKS, TaskSettings, default_settings
+from origami_rc_ros.reservoir.tasks import (emulation, failure_recovery, make_reservoir,
+                                            modulated_cycle_fit, modulation, pattern_generation,
+                                            stability, time_lag_blocks)
+from origami_rc_ros.reservoir.scoring import CycleTemplate, component_periods, measured_period
+from origami_rc_ros.reservoir.targets import ModulationInput
 
 SMALL = DesignConfig().with_overrides(geometry={'n': 5, 'm': 5})
 SHORT = dict(train=20.0, washout=5.0, fit=12.0, closed_loop=5.0)
@@ -273,7 +274,7 @@ def test_modulation_input_level_changes_in_the_scored_window():
     assert eps.changes(train, train + 10.0) == []
     for quick in (False, True):
         start = default_settings('modulation', quick=quick).train
-        span = modulation_span(quick)
+        span = TASKS['modulation'].span('span', quick)
         assert span >= 100.0
         changes = eps.changes(start, start + span)
         assert sum(abs(c['to'] - c['from']) > 0.1 for c in changes) >= 3
@@ -281,7 +282,7 @@ def test_modulation_input_level_changes_in_the_scored_window():
             assert start <= c['t_start_s'] < c['t_end_s'] <= start + span
             assert eps(c['t_start_s']) == pytest.approx(c['from'])
             assert eps(c['t_end_s']) == pytest.approx(c['to'])
-    assert len(eps.changes(train, train + modulation_span())) == 5
+    assert len(eps.changes(train, train + TASKS['modulation'].span('span'))) == 5
 
 
 @pytest.mark.slow
@@ -448,12 +449,12 @@ def test_default_design_reaches_the_papers_pattern_mse(pattern):
     validation loops) generates each pattern at or below the paper's closed-loop MSE over the
     first 10 s (measured 4.13e-8, 4.98e-7, 1.95e-5 against 3.28e-7, 2.03e-5, 5.5e-4), in
     the closed loop that the task scores, and the loop stayed finite (no divergence)."""
-    from origami_rc_ros.cli.tasks_cmd import PAPER
-    from origami_rc_ros.reservoir.tasks import default_settings, pattern_generation
+    from origami_rc_ros.reservoir.tasks import pattern_generation
+    from origami_rc_ros.reservoir.registry import default_settings
 
     res = pattern_generation(pattern, DesignConfig(), default_settings(pattern))
     assert res.metrics['M'] == 10000
-    assert res.metrics['mse_combined'] <= PAPER[pattern], res.metrics['mse_combined']
+    assert res.metrics['mse_combined'] <= TASKS[pattern].paper_mse, res.metrics['mse_combined']
 
 
 @pytest.mark.slow
@@ -463,7 +464,7 @@ def test_default_design_is_stable_from_rest(pattern):
     there, with the curve's own period (Van der Pol: test_van_der_pol_base_design_and_stability).
     200 s here; `origami-rc task stability --pattern P` runs the paper's 1000 s (measured for
     Lissajous: on the cycle from 0 s on, worst window NMSE 1.2e-3, period 12.574 s vs 12.566 s)."""
-    from origami_rc_ros.reservoir.tasks import PERIOD_TOLERANCE
+    from origami_rc_ros.reservoir.scoring import PERIOD_TOLERANCE
 
     m = stability(pattern, duration=200.0).metrics
     assert m['pass'] is True, m['windows']

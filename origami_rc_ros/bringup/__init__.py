@@ -2,14 +2,13 @@
 files and ``origami-rc bringup`` share, the process supervisor, the run end to end and its
 figures."""
 
-from .parameters import (BRINGUP_TASKS, CRAWL_QUICK, LAUNCH_TASKS, NODES, crawl_parameters,
-                         crawl_settings, launch_parameters, node_parameters, task_settings,
-                         write_parameters)
+from .parameters import (NODES, crawl_parameters, crawl_settings, launch_parameters,
+                         node_parameters, task_settings, write_parameters)
 from .run import bringup
 from .supervisor import log_tails, node_command, ros_env, stop
 
 __all__ = [
-    'BRINGUP_TASKS', 'CRAWL_QUICK', 'LAUNCH_TASKS', 'NODES', 'bringup', 'crawl_parameters',
+    'NODES', 'bringup', 'crawl_parameters',
     'crawl_settings', 'launch_parameters', 'log_tails', 'node_command', 'node_parameters',
     'ros_env', 'stop', 'task_settings', 'write_parameters',
 ]

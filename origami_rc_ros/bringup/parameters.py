@@ -13,25 +13,17 @@ import yaml
 
 from ..errors import ParameterError
 from ..reservoir.readout import Readout
-from ..reservoir.tasks import (FAILURE_SPANS, TaskSettings, default_settings, make_reservoir,
-                               stability_duration)
+from ..reservoir.registry import TASKS, TaskSettings, default_settings, get_task
+from ..reservoir.tasks import make_reservoir
 
-__all__ = ['BRINGUP_TASKS', 'CRAWL_QUICK', 'LAUNCH_TASKS', 'NODES', 'crawl_parameters',
-           'crawl_settings', 'launch_parameters', 'node_parameters', 'task_settings',
-           'write_parameters']
-
-BRINGUP_TASKS = ('quadratic', 'van_der_pol', 'lissajous', 'modulation', 'emulation',
-                 'failure_recovery', 'stability', 'crawl_training', 'crawl')
-# --quick crawler: shorter training and gait (the smoke run of the tests)
-CRAWL_QUICK = {'train': 20.0, 'washout': 5.0, 'closed_loop': 2.0}
-CRAWL_DURATION = 40.0     # s of gait from rest
-CRAWL_QUICK_DURATION = 12.0
+__all__ = ['NODES', 'crawl_parameters', 'crawl_settings', 'launch_parameters',
+           'node_parameters', 'task_settings', 'write_parameters']
 
 
 def crawl_settings(quick: bool = False, overrides: dict[str, Any] | None = None):
     """The crawler's GaitSettings a bringup runs with (as ``origami-rc crawl`` in process)."""
     from ..crawler.gait import GaitSettings
-    s = replace(GaitSettings(**(CRAWL_QUICK if quick else {})), **(overrides or {}))
+    s = replace(GaitSettings(**TASKS['crawl_training'].values(quick)), **(overrides or {}))
     s.validate()
     return s
 
@@ -43,18 +35,18 @@ def crawl_parameters(task: str, quick: bool = False, *, weights_file: str = '',
     ``crawl_training`` is ``train_gait`` over DDS (teacher forcing of the ``peristaltic``
     pattern, solve, closed loop), ``crawl`` the gait from total rest with trained weights
     (scored as the stability task), as ``run_gait(turn=turn)``."""
-    from ..crawler.gait import GAIT_PATTERN, CrawlerReservoir, turn_grip
+    from ..crawler.gait import CrawlerReservoir, turn_grip
+    spec = get_task(task, robot='crawler')
     s = crawl_settings(quick, overrides)
     turn_grip(np.array([0, 1]), turn)
     joints = [f'crease_{k:03d}' for k in CrawlerReservoir(s).feedback_ids]
-    training = task == 'crawl_training'
+    training = spec.trained
     if not training and not weights_file:
         raise ParameterError('weights_file', weights_file,
                              'trained crawler readout weights (.npz)')
     n_train = int(round(s.train / s.dt)) if training else 0
     closed_s = s.closed_loop if training else float(duration if duration is not None
-                                                     else (CRAWL_QUICK_DURATION if quick
-                                                           else CRAWL_DURATION))
+                                                     else spec.span('duration', quick))
     n_closed = int(round(closed_s / s.dt))
     return {
         'simulator': {'ros__parameters': {
@@ -69,21 +61,22 @@ def crawl_parameters(task: str, quick: bool = False, *, weights_file: str = '',
             'train_steps': max(n_train, 1), 'command_joints': list(joints),
             'weights_file': '' if training else weights_file, 'use_teacher': training}},
         'task': {'ros__parameters': {
-            'task': GAIT_PATTERN if training else 'stability', 'pattern': GAIT_PATTERN,
-            'dt': s.dt, 'train_s': s.train, 'washout_s': s.washout,
+            'task': task, 'dt': s.dt, 'train_s': s.train, 'washout_s': s.washout,
             'fit_s': s.train - s.washout - s.dt, 'closed_loop_s': closed_s, 'ridge': 0.0,
-            'state_noise': s.state_noise, 'every_s': 4.0}},
+            'state_noise': s.state_noise,
+            **({} if training else {'every_s': spec.span('every')})}},
         'gait': {'ros__parameters': {'dt': s.dt, 'turn': float(turn), 'state_period': 0.01}},
     }
 NODES = ('simulator', 'readout', 'task')
 
 
-def task_settings(task: str, quick: bool = False, overrides: dict[str, Any] | None = None):
-    """The TaskSettings a bringup runs with: the in-process defaults (of its sensor set)
-    plus overrides."""
+def task_settings(task: str, quick: bool = False, overrides: dict[str, Any] | None = None,
+                  pattern: str | None = None):
+    """The TaskSettings a bringup runs with: the in-process defaults (of its sensor set and,
+    for a scenario, its pattern) plus overrides."""
     overrides = overrides or {}
-    return replace(default_settings(task, quick=quick, sensors=overrides.get('sensors', 'all')),
-                   **overrides)
+    return replace(default_settings(task, quick=quick, sensors=overrides.get('sensors', 'all'),
+                                    pattern=pattern), **overrides)
 
 
 def node_parameters(task: str, design_file: str = '', quick: bool = False,
@@ -96,9 +89,8 @@ def node_parameters(task: str, design_file: str = '', quick: bool = False,
     before/outage/after [s], ``overrides`` e.g. sensors='actuated') or ``stability(pattern,
     readout=Readout.load(weights_file))`` (``spans`` duration [s]); the crawler's tasks as
     ``crawl_parameters`` (``turn``: its turning input)."""
-    if task not in BRINGUP_TASKS:
-        raise ParameterError('task', task, f'one of {BRINGUP_TASKS}')
-    if task in ('crawl', 'crawl_training'):
+    spec = get_task(task, bringup=True)
+    if spec.robot == 'crawler':
         if design_file:
             raise ParameterError('design_file', design_file, "'' for the crawler")
         return crawl_parameters(task, quick, weights_file=weights_file,
@@ -107,30 +99,29 @@ def node_parameters(task: str, design_file: str = '', quick: bool = False,
     from ..config import load_config
     design = load_config(design_file or None)
     spans = dict(spans or {})
-    if task == 'stability':
+    if not spec.trained:
         if not weights_file:
             raise ParameterError('weights_file', weights_file, 'trained readout weights (.npz)')
         saved = Readout.load(weights_file, design=design.to_dict()).meta.get('settings') or {}
         s = replace(TaskSettings(**{k: (tuple(v) if isinstance(v, list) else v)
                                     for k, v in saved.items()}), **(overrides or {}))
     else:
-        s = task_settings(pattern if task == 'failure_recovery' else task, quick, overrides)
+        s = task_settings(task, quick, overrides, pattern=pattern)
     s.validate()
-    emulation = task == 'emulation'      # open loop: three outputs, scored in the test span
-    n_outputs = 3 if emulation else 2
-    res = make_reservoir(design, s, n_outputs=n_outputs)
+    open_loop = not spec.closed_loop       # emulation: scored in the test span
+    res = make_reservoir(design, s, n_outputs=spec.n_outputs)
     joints = [f'crease_{k:03d}' for k in res.layout.actuated_ids]
-    n_train = 0 if task == 'stability' else int(round(s.train / s.dt))
+    n_train = int(round(s.train / s.dt)) if spec.trained else 0
     closed_s = s.closed_loop
     fault = (0.0, 0.0)
-    if task == 'failure_recovery':
-        before, outage, after = (float(spans.get(k, d))
-                                 for k, d in zip(('before', 'outage', 'after'), FAILURE_SPANS))
+    if spec.kind == 'failure_recovery':
+        before, outage, after = (float(spans.get(k, spec.span(k, quick)))
+                                 for k in ('before', 'outage', 'after'))
         closed_s = before + outage + after
         fault = (n_train * s.dt + before, outage)
-    elif task == 'stability':
-        closed_s = float(spans.get('duration', stability_duration(quick)))
-    n_closed = 0 if emulation else int(round(closed_s / s.dt))
+    elif spec.kind == 'stability':
+        closed_s = float(spans.get('duration', spec.span('duration', quick)))
+    n_closed = 0 if open_loop else int(round(closed_s / s.dt))
     return {
         'simulator': {'ros__parameters': {
             'design_file': design_file, 'dt': s.dt, 'mode': 'lockstep', 'command_timeout': 10.0,
@@ -138,19 +129,22 @@ def node_parameters(task: str, design_file: str = '', quick: bool = False,
             'command_joints': list(joints), 'marker_period': 0.1,
             'fault_start_s': fault[0], 'fault_duration_s': fault[1]}},
         'readout': {'ros__parameters': {
-            'design_file': design_file, 'dt': s.dt, 'n_outputs': n_outputs, 'layout_seed': s.seed,
+            'design_file': design_file, 'dt': s.dt, 'n_outputs': spec.n_outputs,
+            'layout_seed': s.seed,
             'feedback_fraction': s.feedback_fraction, 'input_fraction': s.input_fraction,
             'sensors': s.sensors if isinstance(s.sensors, str) else 'all', 'w_fb': s.w_fb,
-            'w_in': s.w_in, 'feedback_scale': 1.0 if emulation else s.feedback_scale,
+            'w_in': s.w_in, 'feedback_scale': 1.0 if open_loop else s.feedback_scale,
             'state_noise': s.state_noise,
             'teacher_noise': s.teacher_noise, 'noise_seed': s.noise_seed,
             'train_steps': max(n_train, 1), 'command_joints': list(joints),
-            'weights_file': weights_file if task == 'stability' else '',
-            'use_teacher': task != 'stability'}},
+            'weights_file': '' if spec.trained else weights_file,
+            'use_teacher': spec.trained}},
         'task': {'ros__parameters': {
             'task': task, 'dt': s.dt, 'train_s': s.train, 'washout_s': s.washout, 'fit_s': s.fit,
             'closed_loop_s': closed_s, 'ridge': s.ridge, 'state_noise': s.state_noise,
-            'pattern': pattern, 'fault_start_s': fault[0], 'fault_duration_s': fault[1]}},
+            'fault_start_s': fault[0], 'fault_duration_s': fault[1],
+            **({'pattern': spec.cycle(pattern)} if spec.patterns else {}),
+            **({'every_s': spec.span('every')} if spec.kind == 'stability' else {})}},
     }
 
 
@@ -161,16 +155,9 @@ def write_parameters(path: Path, params: dict[str, Any]) -> Path:
     return path
 
 
-# what each launch file runs (stability needs a weights file per run)
-LAUNCH_TASKS = {'task.launch.py': ('quadratic', 'van_der_pol', 'lissajous', 'modulation',
-                                   'emulation', 'failure_recovery'),
-                'crawl.launch.py': ('crawl_training',)}
-
-
 def launch_parameters(task: str, launch_file: str = 'task.launch.py') -> dict[str, Any]:
     """The nodes' ros__parameters for ``ros2 launch origami_rc_ros <launch_file> task:=TASK``:
-    node_parameters(task), refused with the list of tasks the launch file runs."""
-    allowed = LAUNCH_TASKS[launch_file]
-    if task not in allowed:
-        raise ParameterError('task', task, f'one of {", ".join(allowed)} ({launch_file})')
+    node_parameters(task), refused with the list of the tasks the launch file runs (the
+    registry's ``launch_file``; stability needs a weights file per run, so none runs it)."""
+    get_task(task, launch_file=launch_file)
     return node_parameters(task)

@@ -40,8 +40,8 @@ def plot_closed_loop(task: str, npz: Path, png: Path, score: dict[str, Any] | No
         shown = t >= sum(score['fault_s'])
     ax.plot(output[shown, 0], output[shown, 1], 'C3', lw=0.8)
     title = f'{task}: MSE {float(np.linalg.norm(per)):.2e}'
-    if score and task in ('stability', 'failure_recovery'):
-        rt = score.get('recovery_time_s')
+    if score and 'recovered' in score:                  # the scenarios' verdict
+        rt = score.get('recovery_time_s', score.get('recovered_by_s'))   # failure, stability
         title = (f"{task} ({score.get('pattern')}): "
                  + (f'recovered, {rt:.1f} s' if score.get('recovered') else 'not recovered'))
     ax.set_title(title, fontsize=9)

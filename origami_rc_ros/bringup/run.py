@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import OrigamiError, ParameterError
+from ..reservoir.registry import get_task
 from .parameters import crawl_settings, node_parameters, write_parameters
 from .plots import plot_closed_loop
 from .supervisor import log_tails, node_command, ros_env, stop
@@ -38,8 +39,9 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
     then the closed loop from total rest with a fresh simulator and readout."""
     t0 = time.monotonic()
     first = None
-    crawler = task in ('crawl', 'crawl_training')
-    if crawler and replay is not None and (task != 'crawl' or not weights_file):
+    spec = get_task(task, bringup=True)
+    crawler = spec.robot == 'crawler'
+    if crawler and replay is not None and (spec.trained or not weights_file):
         # a crawler bag holds the gait from rest (not the training): it replays into the
         # readout that drove it
         raise ParameterError('replay', str(replay), 'a crawl bag with the weights_file '
@@ -52,8 +54,8 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
             samples = sum(t.count for t in reader.topics() if t.topic == TOPICS['joint_states'])
         spans = {**(spans or {}), 'duration': samples * crawl_settings(quick, overrides).dt}
     out_dir.mkdir(parents=True, exist_ok=True)
-    if task in ('stability', 'crawl') and not weights_file:
-        first_task = 'crawl_training' if crawler else pattern
+    if not spec.trained and not weights_file:
+        first_task = spec.training_task(pattern)
         # the crawler's bag holds the gait from rest only (the training span would make it
         # five times larger)
         first = bringup(first_task, out_dir / first_task, design_file, quick, timeout, domain_id,
@@ -62,7 +64,6 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
         weights_file = first['files']['readout']
     params_dict = node_parameters(task, design_file, quick, overrides, pattern=pattern,
                                   weights_file=weights_file, spans=spans, turn=turn)
-    scored = 'stability' if task == 'crawl' else task     # no solve, no training
     result_file = (out_dir / f'{task}_closed_loop.npz').resolve()
     readout_file = (out_dir / f'{task}_readout.npz').resolve()
     score_file = (out_dir / f'{task}_score.json').resolve()
@@ -72,7 +73,7 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
     crawl_file = (out_dir / f'{task}_crawler.json').resolve()
     if crawler:
         params_dict['gait']['ros__parameters']['result_file'] = str(crawl_file)
-    if scored != 'stability':
+    if spec.trained:
         params_dict['readout']['ros__parameters']['weights_out'] = str(readout_file)
     first_node = 'simulator'
     if replay is not None:
@@ -90,7 +91,7 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
         params_dict[first_node]['ros__parameters']['min_subscribers'] = \
             4 if crawler else 3                                      # readout, task, (gait,) rec.
         params_dict['readout']['ros__parameters']['min_subscribers'] = 2    # simulator, rec.
-        if scored != 'stability':
+        if spec.trained:
             params_dict['task']['ros__parameters']['min_subscribers'] = 2   # readout, rec.
         if crawler:
             params_dict['gait']['ros__parameters']['min_subscribers'] = 2   # simulator, rec.
@@ -141,9 +142,9 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
                            f'without a score; exit codes {codes}; logs in {out_dir}'
                            f'{log_tails(out_dir, failed)}')
     score = json.loads(score_file.read_text())
-    plot = plot_closed_loop(scored, result_file, out_dir / f'{task}_closed_loop.png', score)
+    plot = plot_closed_loop(task, result_file, out_dir / f'{task}_closed_loop.png', score)
     files = {'closed_loop': str(result_file), 'plot': str(plot), 'score': str(score_file)}
-    files['readout'] = str(readout_file) if scored != 'stability' else str(weights_file)
+    files['readout'] = str(readout_file) if spec.trained else str(weights_file)
     result = {'task': task, 'score': score, 'exit_codes': codes, 'wall_s': time.monotonic() - t0,
               'domain_id': int(env['ROS_DOMAIN_ID']), 'parameters': str(params), 'files': files}
     if crawler:
@@ -151,7 +152,7 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
         files['crawler'] = str(crawl_file)
     if record is not None:
         files['bag'] = str(Path(record).resolve())
-        if task == 'crawl':
+        if crawler and not spec.trained:          # the gait from rest
             from ..bag import BagReader
             from ..bag.export import bag_arrays
             from ..crawler.plots import plot_crawl_bag

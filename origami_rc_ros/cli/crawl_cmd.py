@@ -30,6 +30,7 @@ def cmd_crawl(args: argparse.Namespace) -> dict[str, Any]:
                                 train_gait, turn_grip)
     from ..crawler.plots import aligned_targets, plot_crawl
     from ..physics.errors import ParameterError
+    from ..reservoir.registry import TASKS
     if not (np.isfinite(args.duration) and args.duration >= 3 * GAIT_PERIOD):
         raise ParameterError('--duration', args.duration, f'>= {3 * GAIT_PERIOD} s (three cycles)')
     turn_grip(np.array([0, 1]), args.turn)          # checked before the training
@@ -54,7 +55,9 @@ def cmd_crawl(args: argparse.Namespace) -> dict[str, Any]:
     result = {'training': train, 'gait': m, 'wall_s': time.perf_counter() - t0,
               'files': {'plot': str(plot), 'arrays': str(out / 'crawl.npz')}}
     (out / 'crawl.json').write_text(json.dumps(result, indent=2) + '\n')
-    print(f"crawl: closed-loop MSE after training {train['mse_combined']:.3e} (paper 3.9e-4); "
+    paper = TASKS['crawl_training'].paper_mse
+    print(f"crawl: closed-loop MSE after training {train['mse_combined']:.3e} "
+          f"(paper {paper:.1e}); "
           f"from rest {1e3 * m['distance_m']:.1f} mm forward in {args.duration:g} s "
           f"({m['displacement_per_cycle_mm']:.2f} mm per cycle, {m['speed_mm_s']:.2f} mm/s after "
           f"two cycles), heading change {m['heading_change_deg']:+.2f} deg, engaged-anchor slip "

@@ -21,6 +21,7 @@ from .. import __version__
 from ..config import INTEGRATORS, DesignConfig, load_config
 from ..physics.errors import OrigamiError, ParameterError
 from ..physics.model import BOUNDARY_PRESETS, DAMPING_MODELS
+from ..reservoir.registry import CYCLES, TASKS, task_names
 
 __all__ = ['main', 'build_parser']
 
@@ -433,13 +434,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser('bringup', help='run a task over DDS: simulator, readout and task nodes '
                                        '(crawl: and the gait node)')
-    p.add_argument('name', choices=('quadratic', 'van_der_pol', 'lissajous', 'modulation',
-                                    'emulation', 'failure_recovery', 'stability', 'crawl',
-                                    'crawl_training'))
+    p.add_argument('name', choices=task_names(bringup=True))
     p.add_argument('--config', metavar='YAML', default='', help='design file')
     p.add_argument('--quick', action='store_true', help='shorter training (a smoke run)')
-    p.add_argument('--pattern', default='van_der_pol',
-                   choices=('quadratic', 'van_der_pol', 'lissajous'),
+    p.add_argument('--pattern', default='van_der_pol', choices=CYCLES,
                    help='failure_recovery, stability: the target cycle (default van_der_pol)')
     p.add_argument('--weights', metavar='NPZ', default='',
                    help='stability, crawl: trained readout (default: train over DDS first)')
@@ -488,11 +486,12 @@ def cmd_bringup(args: argparse.Namespace) -> dict[str, Any]:
         tr = result['training_run']
         print(f"bringup {tr['task']} over DDS (training the readout): closed-loop MSE "
               f"{tr['score']['mse_combined']:.3e}"
-              + (' (paper 3.9e-4)' if tr['task'] == 'crawl_training' else '')
+              + (f' (paper {TASKS[tr["task"]].paper_mse:.1e})' if TASKS[tr['task']].paper_mse
+                 else '')
               + f", {tr['wall_s']:.1f} s wall")
     if args.name == 'crawl':
         cr = result.get('crawler') or {}
-        rt = sc.get('recovery_time_s')
+        rt = sc.get('recovered_by_s')
         print(f"bringup crawl over DDS (domain {result['domain_id']})"
               + (f", replaying {args.replay}" if args.replay else '') + ": from total rest "
               f"{1e3 * cr.get('distance_m', float('nan')):.1f} mm forward in "
@@ -502,7 +501,7 @@ def cmd_bringup(args: argparse.Namespace) -> dict[str, Any]:
               + f" (phase-aligned NMSE windows); {result['wall_s']:.1f} s wall; "
               f"exit codes {result['exit_codes']}")
     elif args.name in ('stability', 'failure_recovery'):
-        rt = sc.get('recovery_time_s')
+        rt = sc.get('recovery_time_s', sc.get('recovered_by_s'))
         what = (f"recovered {'by' if args.name == 'stability' else 'after'} {rt:.1f} s"
                 if sc.get('recovered') else 'not recovered')
         if args.name == 'stability':

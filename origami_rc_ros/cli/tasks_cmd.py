@@ -12,23 +12,16 @@ from typing import Any
 import numpy as np
 
 from ..physics.errors import ParameterError
+from ..reservoir.registry import CYCLES, TASKS, task_names
 
-__all__ = ['TASK_NAMES', 'add_task_parsers', 'PAPER']
-
-TASK_NAMES = ('quadratic', 'van_der_pol', 'lissajous', 'emulation', 'emulation_input_sensors',
-              'stability', 'failure_recovery', 'modulation')
-
-# Paper figures (section 3): closed-loop MSE over the first 10 s (M = 10000).
-PAPER = {'quadratic': 3.28e-7, 'van_der_pol': 2.03e-5, 'lissajous': 5.5e-4, 'modulation': 3.8e-4}
+__all__ = ['add_task_parsers']
 
 def _settings(args: argparse.Namespace, task: str):
-    from ..reservoir.tasks import default_settings
-    key = task if task not in ('stability', 'failure_recovery') else (
-        args.pattern if task == 'stability' and args.pattern else 'van_der_pol')
-    feedback_only = task == 'emulation_input_sensors' or (
-        task == 'failure_recovery' and getattr(args, 'sensor_set', 'all') == 'feedback')
-    base = default_settings(key, quick=getattr(args, 'quick', False),
-                            sensors='actuated' if feedback_only else 'all')
+    from ..reservoir.registry import default_settings
+    feedback_only = task == 'failure_recovery' and getattr(args, 'sensor_set', 'all') == 'feedback'
+    base = default_settings(task, quick=getattr(args, 'quick', False),
+                            sensors='actuated' if feedback_only else 'all',
+                            pattern=getattr(args, 'pattern', None))
     over = {k: getattr(args, k) for k in ('train', 'washout', 'fit', 'closed_loop', 'state_noise',
                                           'teacher_noise', 'ridge', 'feedback_scale', 'w_fb',
                                           'w_in', 'seed', 'noise_seed', 'feedback_fraction',
@@ -39,23 +32,25 @@ def _settings(args: argparse.Namespace, task: str):
 
 def run_named_task(task: str, args: argparse.Namespace, design):
     from ..reservoir import tasks as T
+    kind = TASKS[task].kind
+    if kind == 'stability' and not args.pattern:
+        raise ParameterError('--pattern', None, f'one of {", ".join(CYCLES)}')
     s = replace(_settings(args, task), dt=design.simulation.dt)   # --dt / the design file's dt
-    if task in ('quadratic', 'van_der_pol', 'lissajous'):
+    if kind == 'pattern':
         return T.pattern_generation(task, design, s)
     seeds = getattr(args, 'seeds', None)
     if seeds is not None and not (isinstance(seeds, int) and seeds >= 1):
         raise ParameterError('--seeds', seeds, 'an integer >= 1')
-    if task.startswith('emulation'):
+    quick = getattr(args, 'quick', False)
+    if kind == 'emulation':
         return T.emulation(design, s, seeds=seeds or 1)
-    if task == 'modulation':
+    if kind == 'modulation':
         span = args.duration if getattr(args, 'duration', None) is not None \
-            else T.modulation_span(getattr(args, 'quick', False))
+            else TASKS[task].span('span', quick)
         return T.modulation(design, s, span=span)
-    if task == 'stability':
-        if not args.pattern:
-            raise ParameterError('--pattern', None,
-                                 "one of 'quadratic', 'van_der_pol', 'lissajous'")
-        duration = args.duration if args.duration is not None else T.stability_duration(args.quick)
+    if kind == 'stability':
+        duration = args.duration if args.duration is not None \
+            else TASKS[task].span('duration', quick)
         readout = None
         if getattr(args, 'weights', None):
             from ..reservoir.readout import Readout
@@ -63,9 +58,8 @@ def run_named_task(task: str, args: argparse.Namespace, design):
             if readout.task != f'pattern:{args.pattern}':
                 raise ParameterError('weights.task', readout.task, f"'pattern:{args.pattern}'")
         return T.stability(args.pattern, design, s, duration=duration, readout=readout)
-    if task == 'failure_recovery':
-        return T.failure_recovery(design, s, sensors=s.sensors)     # _settings chose them
-    raise ParameterError('task', task, f'one of {TASK_NAMES}')
+    return T.failure_recovery(design, s, sensors=s.sensors,     # _settings chose them
+                              pattern=getattr(args, 'pattern', None))
 
 
 def _task_options(p: argparse.ArgumentParser) -> None:
@@ -150,12 +144,7 @@ def _print_result(result) -> None:
     line = f'{result.name}: '
     if 'mse_modulated' in m:
         line += _modulation_note(m)
-    elif 'mse_combined' in m:
-        line += (f"MSE {m['mse_combined']:.3e} "
-                 f"(per output {', '.join(f'{x:.3e}' for x in m['mse'])})")
-        if 'nmse' in m:
-            line += f"; NMSE {', '.join(f'{x:.3e}' for x in m['nmse'])}"
-    if 'pass' in m:
+    elif 'pass' in m:
         after = [r['aligned_nmse'] for r in m['windows'] if m['recovered_by_s'] is not None
                  and r['t_start'] >= m['recovered_by_s']]
         line += f"stability {'PASS' if m['pass'] else 'FAIL'} (on the cycle from " \
@@ -164,9 +153,14 @@ def _print_result(result) -> None:
                 f"{_fmt_period(m['period_measured_s'])} vs {m['period_target_s']:.3f} s: " \
                 f"{'matches' if m['period_matches'] else 'does not match'}; components " \
                 f"{', '.join(_fmt_period(p) for p in m['period_components_s'])})"
-    if 'recovery_time_s' in m:
+    elif 'recovery_time_s' in m:
         line += f"recovery after a {m['outage_s']:g} s outage: " + (
             f"{m['recovery_time_s']:.1f} s" if m['recovered'] else 'not recovered')
+    elif 'mse_combined' in m:
+        line += (f"MSE {m['mse_combined']:.3e} "
+                 f"(per output {', '.join(f'{x:.3e}' for x in m['mse'])})")
+        if 'nmse' in m:
+            line += f"; NMSE {', '.join(f'{x:.3e}' for x in m['nmse'])}"
     print(line + f'  [{result.wall_s:.1f} s wall]')
     for extra in _spread_lines(m):
         print(extra)
@@ -193,10 +187,10 @@ def cmd_reproduce(args: argparse.Namespace, design) -> dict[str, Any]:
         plot_task(result, out / f"{label.replace(':', '_')}.png")
         _print_result(result)
         rows.append({'task': label, 'metrics': result.metrics, 'settings': result.settings,
-                     'wall_s': result.wall_s, 'paper': PAPER.get(task)})
+                     'wall_s': result.wall_s, 'paper': TASKS[task].paper_mse})
     # The closed-loop MSE depends on the noise realisation: spread over noise seeds 1..5.
     spread = {}
-    for pattern in ('quadratic', 'van_der_pol', 'lissajous'):
+    for pattern in task_names(kind='pattern', robot='sheet'):
         values = []
         for noise_seed in range(1, 6):
             ns = argparse.Namespace(**{**vars(args), 'pattern': None, 'duration': None,
@@ -234,11 +228,6 @@ def results_markdown(payload: dict) -> str:
                          f"(continued loop phase-aligned "
                          f"{m['mse_modulated_aligned_combined']:.2e}); first {m['first_s']:g} s "
                          f"{m['mse_combined']:.2e} |")
-        elif 'mse_combined' in m and not r['task'].startswith('emulation'):
-            val = m['mse_combined']
-            ratio = f'{val / paper:.2g}x' if paper else ''
-            lines.append(f"| {r['task']} | MSE {val:.2e} | {paper:.2e} | {ratio} | "
-                         f"per output {', '.join(f'{x:.2e}' for x in m['mse'])} |")
         elif r['task'].startswith('emulation'):
             lines.append(f"| {r['task']} (N_s = {m['n_sensors']}) | MSE "
                          + ', '.join(f'{x:.2e}' for x in m['mse'])
@@ -266,6 +255,11 @@ def results_markdown(payload: dict) -> str:
             rec = f"{m['recovery_time_s']:.1f} s" if m['recovered'] else 'not recovered'
             lines.append(f"| {r['task']} (N_s = {m['n_sensors']}) | recovery {rec} | "
                          f"'immediately' | | {m['outage_s']:g} s outage |")
+        elif 'mse_combined' in m:
+            val = m['mse_combined']
+            ratio = f'{val / paper:.2g}x' if paper else ''
+            lines.append(f"| {r['task']} | MSE {val:.2e} | {paper:.2e} | {ratio} | "
+                         f"per output {', '.join(f'{x:.2e}' for x in m['mse'])} |")
     for r in payload['rows']:
         sp = r['metrics'].get('seed_spread')
         if not sp:
@@ -286,15 +280,16 @@ def results_markdown(payload: dict) -> str:
                   '|---|---|---|---|---|']
         for name, v in spread.items():
             lines.append(f"| {name} | {v['median']:.2e} | {v['min']:.2e} | {v['max']:.2e} | "
-                         f"{PAPER[name]:.2e} |")
+                         f"{TASKS[name].paper_mse:.2e} |")
     return '\n'.join(lines) + '\n'
 
 
 def add_task_parsers(sub, design_options, json_option) -> None:
     p = sub.add_parser('task', help="run one of the paper's computing tasks")
-    p.add_argument('name', choices=TASK_NAMES)
-    p.add_argument('--pattern', choices=('quadratic', 'van_der_pol', 'lissajous'),
-                   help='pattern of the stability task')
+    p.add_argument('name', choices=task_names(robot='sheet'))
+    p.add_argument('--pattern', choices=CYCLES,
+                   help='the target cycle of stability (required) and failure_recovery '
+                        '(default van_der_pol)')
     p.add_argument('--sensor-set', choices=('all', 'feedback'), default='all',
                    help='failure_recovery: N_s = N or only the feedback creases')
     p.add_argument('--duration', type=float,

@@ -21,9 +21,9 @@ from ..physics.errors import ParameterError, SimulationDiverged
 from ..physics.integrate import State, divergence_cause
 from ..physics.model import Materials
 from ..reservoir.loop import Reservoir
-from ..reservoir.readout import combined_mse, fit_readout, mse
+from ..reservoir.readout import fit_readout, mse
+from ..reservoir.registry import TASKS
 from ..reservoir.targets import PATTERNS, limit_cycle_period
-from ..reservoir.tasks import stability_windows
 from ..reservoir.layout import ReservoirLayout
 from .dynamics import crawl_loop, crawl_step
 from .robot import Crawler, CrawlerDesign, build_crawler
@@ -66,7 +66,7 @@ class GaitSettings:
             raise ParameterError('gait.feedback_fraction', self.feedback_fraction, '(0, 1]')
 
 
-GAIT_PATTERN = 'peristaltic'
+GAIT_PATTERN = TASKS['crawl_training'].pattern     # 'peristaltic'
 GAIT_PERIOD = limit_cycle_period(GAIT_PATTERN)
 
 
@@ -240,7 +240,8 @@ def train_gait(res: CrawlerReservoir, anchors: bool = True
     n = int(round(s.train / s.dt))
     m = int(round(s.closed_loop / s.dt))
     t = (np.arange(n + m) + 0.5) * s.dt
-    target = gait_targets(t)
+    task = TASKS['crawl_training']
+    target = task.signals(n, m, s.dt).target
     rng = np.random.default_rng(s.noise_seed)
     teacher = target[:n] + (s.teacher_noise * rng.standard_normal((n, 2)) if s.teacher_noise
                             else 0)
@@ -253,9 +254,8 @@ def train_gait(res: CrawlerReservoir, anchors: bool = True
     weights = fit_readout(rec['phi'][w0:w1], target[w0:w1], noise=s.state_noise, rng=rng)
     z_last = Reservoir.output(weights, rec['phi'][-1])
     cl = res.run(m, weights=weights, z_prev=z_last, anchors=anchors)
-    per = mse(target[n:], cl['z'])
     fitted = weights[0] + rec['phi'][w0:w1] @ weights[1:]
-    metrics = {'mse': per.tolist(), 'mse_combined': combined_mse(per),
+    metrics = {**task.score(target[n:], cl['z'], s.dt),
                'train_mse': mse(target[w0:w1], fitted).tolist(), 'steps_scored': m}
     return weights, metrics, {'t_closed': t[n:], 'target_closed': target[n:], 'z_closed': cl['z']}
 
@@ -317,8 +317,9 @@ def run_gait(res: CrawlerReservoir, weights: np.ndarray, duration: float, turn: 
     metrics['anchor_slip_m'] = anchor_slip(rec['x'], rec['grip'], res.crawler.anchor_nodes) \
         if x_every == 1 else None
     if duration >= 3 * GAIT_PERIOD:
-        rows, recovered, _ = stability_windows(rec['z'], GAIT_PATTERN, s.dt, every=GAIT_PERIOD)
-        metrics['recovered_after_s'] = recovered
-        metrics['last_window_aligned_nmse'] = rows[-1]['aligned_nmse']
+        task = TASKS['crawl']             # scored as the gait node's run over DDS
+        score = task.score(task.signals(0, n, s.dt).target, rec['z'], s.dt)
+        metrics['recovered_after_s'] = score['recovered_by_s']
+        metrics['last_window_aligned_nmse'] = score['windows'][-1]['aligned_nmse']
     metrics['turn'] = turn
     return {'metrics': metrics, 'record': rec}

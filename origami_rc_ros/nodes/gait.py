@@ -30,7 +30,7 @@ from ..crawler.dynamics import update_anchors
 from ..crawler.gait import GAIT_PERIOD, turn_grip
 from ..crawler.robot import CrawlerDesign, build_crawler
 from ..crawler.state import BodyTracker, CrawlerStateSample
-from ..physics.errors import ParameterError
+from ..physics.errors import OrigamiError, ParameterError
 from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_id,
                      crease_name, declare, declare_dt, run_node, stamp, start_when_matched,
                      write_json)
@@ -78,6 +78,8 @@ class GaitNode(Node):
         self.state_steps = max(1, int(round(period / self.dt)))
         self.next_command = 0
         self.last_k = -1
+        self.last_pose_k = -1
+        self.final_step: int | None = None   # the last sample of the run (from the final score)
         self.started = False
         self.finished = False          # set when the run is done: the spin loop ends
         self.armed = False
@@ -105,12 +107,28 @@ class GaitNode(Node):
         self.try_command()
 
     def on_score(self, msg: TaskScore) -> None:
-        if msg.final:
-            if self.result_file and self.last is not None:
-                write_result(self.result_file, self.first, self.last, int(self.last_k) + 1)
-            for pub in (self.pub_anchor, self.pub_state):
-                pub.wait_for_all_acked(Duration(seconds=10))
-            self.finished = True
+        if msg.final and self.final_step is None:
+            # the score is stamped at the end of the run, (last sample + 1) dt; the body pose
+            # of the last sample can still be on its way (another topic, another publisher)
+            end = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            self.final_step = int(round(end / self.dt)) - 1
+            self.create_timer(10.0, self.on_pose_missing)
+            self.maybe_finish()
+
+    def maybe_finish(self) -> None:
+        if self.finished or self.final_step is None or self.last_pose_k < self.final_step:
+            return
+        if self.result_file and self.last is not None:
+            write_result(self.result_file, self.first, self.last, self.final_step + 1)
+        for pub in (self.pub_anchor, self.pub_state):
+            pub.wait_for_all_acked(Duration(seconds=10))
+        self.finished = True
+
+    def on_pose_missing(self) -> None:
+        if not self.finished:
+            raise OrigamiError(f'gait: the final score came, but the body pose of the last '
+                               f'step {self.final_step} did not within 10 s (last: '
+                               f'{self.last_pose_k})')
 
     def on_state(self, msg: JointState) -> None:
         if self.index is None:
@@ -135,6 +153,7 @@ class GaitNode(Node):
                                      msg.pose.position.y, 2 * math.atan2(q.z, q.w), *self.z)
         self.first = self.first or sample
         self.last = sample
+        self.last_pose_k = k
         if k % self.state_steps == 0:
             out = CrawlerState()
             out.header.stamp = msg.header.stamp
@@ -147,6 +166,7 @@ class GaitNode(Node):
             out.cycles = sample.cycles
             out.anchored = self.anchored.tolist()
             self.gate.publish(self.pub_state, out)
+        self.maybe_finish()
 
     # -- logic
     def match_names(self, names: list[str]) -> tuple[np.ndarray, np.ndarray]:

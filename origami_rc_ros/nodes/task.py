@@ -4,6 +4,8 @@ For a pattern-generation task it publishes TeacherSignal k + 1 when sample k arr
 teacher that drives step k + 1 is the target at t_k), calls SolveReadout at the end of the
 training span, then scores the closed loop (paper MSE over ``closed_loop_s``) from the
 ReadoutOutput messages and publishes a TaskScore; the final score ends the node (exit 0).
+Targets, input and scoring are the task's entry in ``reservoir.registry.TASKS``, as in the
+in-process tasks.
 """
 
 from __future__ import annotations
@@ -20,9 +22,7 @@ from origami_rc_ros.srv import SolveReadout
 
 from ..config import DesignConfig
 from ..physics.errors import OrigamiError, ParameterError
-from ..reservoir.readout import combined_mse, mse
-from ..reservoir.targets import PATTERNS, emulation_targets, quadratic_limit_cycle
-from ..reservoir.tasks import ModulationInput, recovery_time, stability_windows
+from ..reservoir.registry import CYCLES, TASKS, task_names
 from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, declare, declare_dt, run_node,
                      stamp, start_when_matched, write_json)
 from .readout import msg_step
@@ -30,21 +30,18 @@ from .readout import msg_step
 __all__ = ['TaskNode', 'main', 'solve_steps']
 
 
-SCENARIOS = ('failure_recovery', 'stability')
 LEAD = 200   # teacher signals published ahead of the simulator (QoS depth is 1000)
 
 
 class TaskNode(Node):
     def __init__(self) -> None:
         super().__init__('task')
-        self.task = declare(self, 'task', 'van_der_pol',
-                            'pattern to generate, modulation, emulation, failure_recovery or '
-                            'stability', read_only=True,
-                            choices=tuple(sorted(PATTERNS)) + ('modulation', 'emulation')
-                            + SCENARIOS)
-        self.pattern = declare(self, 'pattern', 'van_der_pol',
-                               'failure_recovery, stability: the target cycle', read_only=True,
-                               choices=tuple(sorted(PATTERNS)))
+        self.task = declare(self, 'task', 'van_der_pol', 'the task (reservoir.registry)',
+                            read_only=True, choices=task_names())
+        self.spec = TASKS[self.task]
+        self.pattern = self.spec.cycle(declare(
+            self, 'pattern', 'van_der_pol', 'failure_recovery, stability: the target cycle',
+            read_only=True, choices=CYCLES))
         self.fault = (declare(self, 'fault_start_s', 0.0, 'failure_recovery: failure start '
                               '(sim time, as the simulator\'s) [s]', read_only=True,
                               float_range=(0.0, 1e9)),
@@ -54,7 +51,8 @@ class TaskNode(Node):
         self.threshold = declare(self, 'threshold_nmse', 0.05,
                                  'on the cycle: phase-aligned NMSE below this', read_only=True,
                                  float_range=(1e-9, 10.0))
-        self.every = declare(self, 'every_s', 10.0, 'stability: window spacing [s]',
+        self.every = declare(self, 'every_s', TASKS['stability'].span('every'),
+                             'stability: window spacing [s]',
                              read_only=True, float_range=(0.01, 1e6))
         self.dt = declare_dt(self, DesignConfig().simulation.dt)
         train = declare(self, 'train_s', 100.0, 'teacher forcing [s]', read_only=True,
@@ -79,14 +77,14 @@ class TaskNode(Node):
         self.score_file = declare(self, 'score_file', '',
                                   'write the final score here (.json, complete or absent)',
                                   read_only=True)
-        if self.task == 'stability':
+        if not self.spec.trained:
             train = 0.0                   # trained weights: the closed loop starts at step 0
         elif self.washout + self.fit > train - self.dt + 1e-9:
             # pattern tasks: the fit window ends before the solve trigger (solve_steps);
             # emulation: at least one scored step after the fit
             raise ParameterError('fit_s', self.fit, f'washout_s + fit_s <= train_s - dt = '
                                  f'{train - self.dt:g}')
-        if self.task == 'failure_recovery':
+        if self.spec.kind == 'failure_recovery':
             if self.fault[1] <= 0:
                 raise ParameterError('fault_duration_s', self.fault[1], '> 0 for failure_recovery')
             if not (train <= self.fault[0] and self.fault[0] + self.fault[1] <= train + closed):
@@ -96,23 +94,14 @@ class TaskNode(Node):
         self.n = int(round(train / self.dt))
         self.m = int(round(closed / self.dt))
         fit_end = int(round((self.washout + self.fit) / self.dt))
-        self.solve_step, self.solve_trigger = solve_steps(self.task, self.n, fit_end)
+        self.solve_step, self.solve_trigger = solve_steps(self.spec.closed_loop, self.n,
+                                                          fit_end)
         # the score covers [score_start, score_start + m)
         self.score_start = self.n
-        t = (np.arange(self.n + self.m) + 0.5) * self.dt
-        self.input = None
-        if self.task == 'emulation':      # as reservoir.tasks.emulation: open loop, test span
-            self.input, self.target = emulation_targets(self.n, self.dt)
+        self.target, self.input = self.spec.signals(self.n, self.m, self.dt, self.pattern)
+        if not self.spec.closed_loop:    # open loop: scored over the test span of the run
             self.score_start = fit_end
             self.m = self.n - self.score_start
-        elif self.task == 'modulation':     # as reservoir.tasks.modulation: u = epsilon(t) - 1
-            eps_fn = ModulationInput(float(t[-1]))
-            self.target = quadratic_limit_cycle(t, epsilon=lambda tt: float(eps_fn(tt)))
-            self.input = eps_fn(t) - 1.0
-        elif self.task in SCENARIOS:
-            self.target = PATTERNS[self.pattern](t)
-        else:
-            self.target = PATTERNS[self.task](t)
         self.outputs: dict[int, np.ndarray] = {}
         self.solving = False
         self.solved = False
@@ -143,7 +132,7 @@ class TaskNode(Node):
 
     def on_state(self, msg: JointState) -> None:
         k = msg_step(msg, self.dt)
-        if self.task == 'stability':
+        if not self.spec.trained:
             return                        # no teacher, no solve: the readout has its weights
         if k == self.solve_trigger and not self.solved and not self.solving:
             self.solving = True
@@ -217,25 +206,30 @@ class TaskNode(Node):
     def finish(self) -> None:
         steps = sorted(self.outputs)
         z = np.stack([self.outputs[k] for k in steps])
-        per = mse(self.target[self.score_start:self.score_start + self.m], z)
-        extra = self.scenario_score(z)
+        # restored: the end of the failure, in seconds into the scored closed loop
+        score = self.spec.score(
+            self.target[self.score_start:self.score_start + self.m], z, self.dt,
+            pattern=self.pattern, threshold=self.threshold, every=self.every,
+            restored=self.fault[0] + self.fault[1] - self.n * self.dt)
         msg = TaskScore()
         msg.header.stamp = stamp((self.n + self.m) * self.dt)
         msg.task = self.task
-        msg.mse = per.tolist()
-        msg.mse_combined = combined_mse(per)
+        msg.mse = score['mse']
+        msg.mse_combined = score['mse_combined']
         msg.steps_scored = len(steps)
         msg.final = True
-        msg.recovered = bool(extra.get('recovered', False))
-        msg.recovery_time_s = float(extra.get('recovery_time_s') if extra.get('recovery_time_s')
-                                    is not None else np.nan)
+        msg.recovered = bool(score.get('recovered', False))
+        # failure: seconds after the restore; stability: the window it stays on the cycle from
+        recovery = score.get('recovery_time_s', score.get('recovered_by_s'))
+        msg.recovery_time_s = float(np.nan if recovery is None else recovery)
         self.pub_score.publish(msg)
         if self.result_file:
             span = slice(self.score_start, self.score_start + self.m)
             np.savez(self.result_file, t=(np.arange(self.n + self.m)[span] + 0.5) * self.dt,
-                     target=self.target[span], output=z, mse=per)
-        score = {'task': self.task, 'mse': per.tolist(), 'mse_combined': msg.mse_combined,
-                 'steps_scored': len(steps), **extra}
+                     target=self.target[span], output=z, mse=np.array(score['mse']))
+        score = {'task': self.task, **score, 'steps_scored': len(steps)}
+        if self.spec.kind == 'failure_recovery':
+            score['fault_s'] = list(self.fault)
         if self.score_file:
             write_json(self.score_file, score)
         print(json.dumps(score), flush=True)
@@ -243,23 +237,8 @@ class TaskNode(Node):
             pub.wait_for_all_acked(Duration(seconds=10))
         self.finished = True
 
-    def scenario_score(self, z: np.ndarray) -> dict:
-        """Recovery figures of the failure and stability scenarios (pure functions of the
-        closed-loop outputs shared with the in-process tasks)."""
-        if self.task == 'failure_recovery':
-            restored = self.fault[0] + self.fault[1] - self.n * self.dt
-            rec = recovery_time(z, self.pattern, self.dt, restored, self.threshold)
-            return {'pattern': self.pattern, 'recovered': rec is not None, 'recovery_time_s': rec,
-                    'fault_s': list(self.fault)}
-        if self.task == 'stability':
-            rows, recovered, passed = stability_windows(z, self.pattern, self.dt, self.every,
-                                                        self.threshold)
-            return {'pattern': self.pattern, 'recovered': passed, 'recovery_time_s': recovered,
-                    'pass': passed, 'windows': rows}
-        return {}
 
-
-def solve_steps(task: str, n_train: int, fit_end: int) -> tuple[int, int]:
+def solve_steps(closed_loop: bool, n_train: int, fit_end: int) -> tuple[int, int]:
     """(solve_step, trigger): the readout is solved before command ``solve_step``; the task
     calls SolveReadout when sample ``trigger`` arrives.
 
@@ -271,7 +250,7 @@ def solve_steps(task: str, n_train: int, fit_end: int) -> tuple[int, int]:
     ``n_train`` and trigger on the sample before it (so their fit window ends a step before the
     training: ``washout_s + fit_s <= train_s - dt``); the open-loop emulation is solved right
     after its fit window, and the simulator runs up to that step before the solve."""
-    if task == 'emulation':
+    if not closed_loop:
         return fit_end, fit_end
     return n_train, n_train - 1
 

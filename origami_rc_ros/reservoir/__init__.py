@@ -3,11 +3,13 @@
 from .layout import ReservoirLayout, draw_layout, weight_margin
 from .loop import Reservoir
 from .readout import Readout, combined_mse, fit_readout, mse
-from .tasks import (TaskResult, TaskSettings, emulation, failure_recovery, modulation,
-                    pattern_generation, stability)
+from .registry import TASKS, Task, TaskSettings, default_settings, get_task, task_names
+from .tasks import (TaskResult, emulation, failure_recovery, modulation, pattern_generation,
+                    stability)
 
 __all__ = [
-    'Readout', 'Reservoir', 'ReservoirLayout', 'TaskResult', 'TaskSettings',
-    'combined_mse', 'draw_layout', 'emulation', 'failure_recovery', 'fit_readout', 'modulation',
-    'mse', 'pattern_generation', 'stability', 'weight_margin',
+    'Readout', 'Reservoir', 'ReservoirLayout', 'TASKS', 'Task', 'TaskResult', 'TaskSettings',
+    'combined_mse', 'default_settings', 'draw_layout', 'emulation', 'failure_recovery',
+    'fit_readout', 'get_task', 'modulation', 'mse', 'pattern_generation', 'stability',
+    'task_names', 'weight_margin',
 ]

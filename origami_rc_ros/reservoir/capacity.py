@@ -46,7 +46,8 @@ import numpy as np
 
 from ..config import DesignConfig
 from ..physics.errors import ParameterError
-from .tasks import _jsonable, default_settings, make_reservoir
+from .tasks import _jsonable, make_reservoir
+from .registry import default_settings
 
 __all__ = ['CapacitySettings', 'CapacityResult', 'StateBasis', 'legendre', 'monomials',
            'layer', 'target', 'describe', 'null_capacities', 'information_processing_capacity',

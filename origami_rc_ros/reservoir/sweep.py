@@ -44,7 +44,9 @@ from ..physics.analysis import omega_max
 from ..physics.errors import EquilibriumError, OrigamiError, ParameterError, SimulationDiverged
 from ..physics.geometry import Imperfection, build_sheet
 from ..physics.model import build_model
-from .tasks import CycleTemplate, TaskSettings, default_settings, pattern_generation
+from .tasks import pattern_generation
+from .registry import TaskSettings, default_settings
+from .scoring import CycleTemplate
 
 __all__ = ['STUDIES', 'SweepCase', 'SweepOptions', 'study_cases', 'run_case', 'run_sweep',
            'summarize', 'FAIL_NMSE']

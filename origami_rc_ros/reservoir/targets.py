@@ -18,7 +18,7 @@ from ..signals import emulation_input
 __all__ = [
     'quadratic_limit_cycle', 'van_der_pol', 'lissajous', 'peristaltic', 'PERISTALTIC_PERIOD',
     'emulation_targets', 'quadratic_family', 'quadratic_field',
-    'LISSAJOUS_OMEGA', 'limit_cycle_period', 'PATTERNS',
+    'LISSAJOUS_OMEGA', 'limit_cycle_period', 'PATTERNS', 'ModulationInput',
 ]
 
 # Lissajous x1 = sin(w1 t + pi/2), x2 = sin(w2 t) with w1/w2 = 0.5 (paper) and w2 = 1 rad/s,
@@ -173,3 +173,34 @@ def emulation_targets(steps: int, dt: float = 1e-3) -> tuple[np.ndarray, np.ndar
     z[:, 1] = z2[1:]
     z[:, 2] = 100.0 * conv ** 2
     return u, z
+
+
+class ModulationInput:
+    """epsilon(t): random levels in [0.5, 2] held for ``hold`` s, joined by smooth 5 s ramps
+    (constant before t = 0, for the targets' burn-in).  Level k holds on [k hold, (k + 1) hold
+    - 5 s] and ramps to level k + 1 over the last 5 s of its block.  The levels do not depend
+    on ``t_max`` beyond their number (a longer run sees the same epsilon(t))."""
+
+    ramp = 5.0
+
+    def __init__(self, t_max: float, seed: int = 7, hold: float = 25.0) -> None:
+        self.hold = float(hold)
+        self.levels = np.random.default_rng(seed).uniform(0.5, 2.0, int(t_max // hold) + 3)
+
+    def __call__(self, t):
+        t = np.clip(np.asarray(t, dtype=float), 0.0, None)
+        k = np.floor(t / self.hold).astype(int)
+        frac = np.clip((t - k * self.hold - (self.hold - self.ramp)) / self.ramp, 0.0, 1.0)
+        smooth = frac * frac * (3 - 2 * frac)
+        return self.levels[k] + (self.levels[k + 1] - self.levels[k]) * smooth
+
+    def changes(self, start: float, end: float) -> list[dict[str, float]]:
+        """The level changes whose whole ramp lies in [start, end] [s]: ramp start and end,
+        level before and after."""
+        out = []
+        for k in range(max(int(start // self.hold) - 1, 0), int(end // self.hold) + 1):
+            a, b = (k + 1) * self.hold - self.ramp, (k + 1) * self.hold
+            if a >= start - 1e-9 and b <= end + 1e-9 and k + 1 < len(self.levels):
+                out.append({'t_start_s': a, 't_end_s': b, 'from': float(self.levels[k]),
+                            'to': float(self.levels[k + 1])})
+        return out
