@@ -8,6 +8,7 @@ separate function so that the sheet kernels, which the bit-for-bit tests pin, st
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -15,15 +16,70 @@ from numba import njit
 from ..physics import kernels
 from ..reservoir.loop import feedback_rest_angles, readout_output
 
-__all__ = ['crawl_loop', 'crawl_step', 'fold_measure', 'update_anchors']
+__all__ = ['crawl_loop', 'crawl_step', 'fold_measure', 'update_anchors', 'Anchors', 'Ground',
+           'CrawlWork', 'CrawlRecord']
+
+
+class Anchors(NamedTuple):
+    """The anchors (one per bottom row of each strip) as the compiled loop reads them: the
+    rows and the rule's parameters (from the design) and the anchor state, updated in place."""
+
+    nodes: np.ndarray               # (n_anchors, n) int64: each anchor row's nodes
+    creases: np.ndarray             # (n_anchors, k) int64: creases touching the row, -1 padded
+    band: float                     # rad: grip above +band, release below -band
+    damping: float                  # N s/m tangential grip per node; 0: kinematic anchor
+    engage_time: float              # s, time constant of the grip
+    anchored: np.ndarray            # (n_anchors,) bool, state: engaged
+    grip: np.ndarray                # (n_anchors,) state: grip in [0, 1], follows anchored
+    grip_scale: np.ndarray          # (n_anchors,) grip strength per anchor (turning)
+    ref: np.ndarray                 # (n_hinges,) fold angles the measure is taken against
+
+
+class Ground(NamedTuple):
+    """The ground plane z = 0: penalty contact, elasto-plastic Coulomb friction and its
+    state, the stick points (updated in place)."""
+
+    stiffness: float                # N/m per node in contact
+    damping: float                  # N s/m per node in contact
+    friction: float                 # Coulomb coefficient mu
+    friction_stiffness: float       # N/m, tangential spring to the stick point
+    friction_damping: float         # N s/m, tangential damper of a node in contact
+    stick: np.ndarray               # (n, 2) stick points [m], state
+
+
+class CrawlWork(NamedTuple):
+    """Scratch arrays of :func:`crawl_step`, allocated once by the caller."""
+
+    f: np.ndarray                   # (n, 3) forces
+    vm: np.ndarray                  # (n, 3) predicted midpoint velocities
+    inv: np.ndarray                 # (n,) 1/m_p, 0 where an ideal anchor holds the node
+    drag: np.ndarray                # (n,) the grips' tangential drag coefficients
+
+
+class CrawlRecord(NamedTuple):
+    """What :func:`crawl_loop` records per step (and x every ``x_every`` steps)."""
+
+    phi: np.ndarray                 # (n_steps, N_s) mid-step sensor fold angles
+    z: np.ndarray                   # (n_steps, n_out) readout outputs (closed loop)
+    anchored: np.ndarray            # (n_steps, n_anchors) bool
+    grip: np.ndarray                # (n_steps, n_anchors)
+    centroid: np.ndarray            # (n_steps, 3) after the step
+    x: np.ndarray                   # (n_steps // x_every, n, 3)
+    x_every: int                    # 0: no positions
 
 
 @njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
-def _ground_forces(x, vm, f, stick, k_g, c_g, mu, k_t, c_t):
+def _ground_forces(x, vm, f, ground):
     """Penalty contact below z = 0, and elasto-plastic Coulomb friction: a node in contact is
     tied to a stick point by a tangential spring k_t (damper c_t); where the spring force
     would exceed mu F_n the stick point slides along, so the node slips at |F_t| = mu F_n.
     Unlike velocity-regularised friction this holds a static load without creep."""
+    stick = ground.stick
+    k_g = ground.stiffness
+    c_g = ground.damping
+    mu = ground.friction
+    k_t = ground.friction_stiffness
+    c_t = ground.friction_damping
     for a in range(x.shape[0]):
         depth = -x[a, 2]
         fn = k_g * depth - c_g * vm[a, 2] if depth > 0.0 else 0.0
@@ -74,17 +130,28 @@ def update_anchors(phi, ref, anchor_creases, band, anchored):
 
 
 @njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
-def crawl_step(x, v, acc, dt, mass, gravity, bar_nodes, bar_l0, bar_ea, bar_mass, zeta,
-               hinge_nodes, hinge_k, rest_angles, energy_consistent, anchor_nodes, anchored, grip,
-               anchor_c, grip_scale, anchor_tau, stick, k_g, c_g, mu, k_t, c_t, phi, centroid,
-               strain_limit, wrap_margin, f, vm, inv, drag):
-    """One drift-kick-drift step (as kernels.dkd_step, plus the ground and the anchors) with
-    the rest angles as they are.  The anchor grips first follow ``anchored`` (first-order,
-    time constant anchor_tau); with anchor_c > 0 a grip is a tangential drag anchor_c * grip
-    on its row's nodes, integrated implicitly (stable however strong), with anchor_c = 0 an
-    engaged anchor holds its nodes fixed (ideal kinematic anchor).  Writes the mid-step fold
-    angles into phi and the centroid after the step; returns the kernel status.  f, vm (n, 3),
-    inv, drag (n,): scratch, allocated once by the caller."""
+def crawl_step(x, v, acc, dt, args, anchors, ground, work, phi, centroid, strain_limit,
+               wrap_margin):
+    """One drift-kick-drift step (as kernels.dkd_step, plus the ground and the anchors) of the
+    model ``args`` (kernels.ModelArrays) with the rest angles as they are.  The anchor grips
+    (:class:`Anchors`) first follow ``anchored`` (first-order, time constant engage_time);
+    with anchor damping c > 0 a grip is a tangential drag c * grip_scale * grip on its row's
+    nodes, integrated implicitly (stable however strong), with c = 0 an engaged anchor holds
+    its nodes fixed (ideal kinematic anchor).  ``ground``: :class:`Ground`.  Writes the
+    mid-step fold angles into phi and the centroid after the step; returns the kernel status.
+    ``work``: :class:`CrawlWork`, scratch allocated once by the caller."""
+    mass = args.mass
+    gravity = args.gravity
+    anchor_nodes = anchors.nodes
+    anchored = anchors.anchored
+    grip = anchors.grip
+    grip_scale = anchors.grip_scale
+    anchor_c = anchors.damping
+    anchor_tau = anchors.engage_time
+    f = work.f
+    vm = work.vm
+    inv = work.inv
+    drag = work.drag
     n = x.shape[0]
     rate = np.empty(0)
     for a in range(n):
@@ -106,10 +173,11 @@ def crawl_step(x, v, acc, dt, mass, gravity, bar_nodes, bar_l0, bar_ea, bar_mass
             x[a, c] += h * v[a, c]
             vm[a, c] = v[a, c] + h * acc[a, c]
             f[a, c] = mass[a] * gravity[c]
-    stats = kernels.add_element_forces(x, vm, True, bar_nodes, bar_l0, bar_ea, bar_mass, zeta,
-                                       hinge_nodes, hinge_k, rest_angles, energy_consistent,
-                                       f, phi, rate, False, rate)   # rate, ks_sum: empty
-    _ground_forces(x, vm, f, stick, k_g, c_g, mu, k_t, c_t)
+    stats = kernels.add_element_forces(x, vm, True, args.bar_nodes, args.bar_l0, args.bar_ea,
+                                       args.bar_mass, args.zeta, args.hinge_nodes, args.hinge_k,
+                                       args.rest_angles, args.energy_consistent, f, phi, rate,
+                                       False, rate)   # rate, ks_sum: empty
+    _ground_forces(x, vm, f, ground)
     tot = stats[0] + stats[1]
     cx = 0.0
     cy = 0.0
@@ -141,42 +209,39 @@ def crawl_step(x, v, acc, dt, mass, gravity, bar_nodes, bar_l0, bar_ea, bar_mass
 
 
 @njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
-def crawl_loop(x, v, acc, n_steps, dt, mass, gravity, bar_nodes, bar_l0, bar_ea, bar_mass, zeta,
-               hinge_nodes, hinge_k, rest_angles, energy_consistent,
-               fb_ids, fb_base, fb_w, fb_group, z_drive, closed, weights, sensor_ids,
-               z_prev, anchor_nodes, anchor_creases, anchor_ref, band, anchored, use_anchors,
-               capture_ref, grip, anchor_c, grip_scale, anchor_tau, stick, k_g, c_g, mu, k_t, c_t,
-               rec_phi, rec_z, rec_anchor, rec_grip, rec_centroid, rec_x, x_every,
-               strain_limit, wrap_margin):
-    """n_steps of the crawler.  Feedback crease k gets phi0 + W_fb tanh(z) with
-    z = z_drive[s] (teacher forcing: the teacher of step s, already delayed) or, when
-    ``closed``, the readout output of the previous step (z_prev, updated in place).  After
-    each step the anchoring rule (update_anchors, against ``anchor_ref``; with
-    ``capture_ref`` the first step's fold angles become the reference) sets ``anchored`` for
-    the next step, as the gait node does over DDS.  Records the mid-step sensor angles, the
-    outputs, the anchor states and grips, the centroid, and every x_every steps x.
-    Returns (status, steps done)."""
+def crawl_loop(x, v, acc, n_steps, dt, args, layout, anchors, ground, z_drive, closed, weights,
+               z_prev, use_anchors, capture_ref, record, strain_limit, wrap_margin):
+    """n_steps of the crawler (model ``args``: kernels.ModelArrays, crease ``layout``:
+    reservoir.loop.LayoutArrays, its inputs unused).  Feedback crease k gets
+    phi0 + W_fb tanh(z) with z = z_drive[s] (teacher forcing: the teacher of step s, already
+    delayed) or, when ``closed``, the readout output (``weights``) of the previous step
+    (z_prev, updated in place).  After each step the anchoring rule (update_anchors, against
+    ``anchors.ref``; with ``capture_ref`` the first step's fold angles become the reference)
+    sets ``anchors.anchored`` for the next step, as the gait node does over DDS.  Records
+    (:class:`CrawlRecord`) the mid-step sensor angles, the outputs, the anchor states and
+    grips, the centroid, and every x_every steps x.  Returns (status, steps done)."""
+    fb_ids = layout.feedback_ids
+    sensor_ids = layout.sensor_ids
+    rest_angles = args.rest_angles
+    anchor_ref = anchors.ref
+    anchored = anchors.anchored
+    rec_phi = record.phi
+    x_every = record.x_every
     n_out = z_drive.shape[1]
-    phi = np.empty(hinge_nodes.shape[0])
+    phi = np.empty(args.hinge_nodes.shape[0])
     fb_rest = np.empty(fb_ids.shape[0])
     z = np.empty(n_out)
     centroid = np.empty(3)
     n = x.shape[0]
-    f = np.empty((n, 3))
-    vm = np.empty((n, 3))
-    inv = np.empty(n)
-    drag = np.empty(n)
+    work = CrawlWork(np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n))
     for s in range(n_steps):
         zc = z_prev if closed else z_drive[s]
-        feedback_rest_angles(fb_base, fb_w, fb_group, zc, fb_rest)
+        feedback_rest_angles(layout.feedback_base, layout.feedback_w, layout.feedback_group, zc,
+                             fb_rest)
         for k in range(fb_ids.shape[0]):
             rest_angles[fb_ids[k]] = fb_rest[k]
-        status = crawl_step(x, v, acc, dt, mass, gravity, bar_nodes, bar_l0, bar_ea, bar_mass,
-                            zeta, hinge_nodes, hinge_k, rest_angles, energy_consistent,
-                            anchor_nodes, anchored, grip, anchor_c, grip_scale, anchor_tau, stick,
-                            k_g, c_g,
-                            mu, k_t, c_t, phi, centroid, strain_limit, wrap_margin,
-                            f, vm, inv, drag)
+        status = crawl_step(x, v, acc, dt, args, anchors, ground, work, phi, centroid,
+                            strain_limit, wrap_margin)
         if status != kernels.STATUS_OK:
             return status, s
         for i in range(sensor_ids.shape[0]):
@@ -185,17 +250,17 @@ def crawl_loop(x, v, acc, n_steps, dt, mass, gravity, bar_nodes, bar_l0, bar_ea,
             readout_output(weights, rec_phi[s], z)
             for j in range(n_out):
                 z_prev[j] = z[j]
-                rec_z[s, j] = z[j]
+                record.z[s, j] = z[j]
         if use_anchors:
             if capture_ref and s == 0:
                 for c in range(anchor_ref.shape[0]):
                     anchor_ref[c] = phi[c]
-            update_anchors(phi, anchor_ref, anchor_creases, band, anchored)
-        for g in range(anchor_nodes.shape[0]):
-            rec_anchor[s, g] = anchored[g]
-            rec_grip[s, g] = grip[g]
+            update_anchors(phi, anchor_ref, anchors.creases, anchors.band, anchored)
+        for g in range(anchors.nodes.shape[0]):
+            record.anchored[s, g] = anchored[g]
+            record.grip[s, g] = anchors.grip[g]
         for c in range(3):
-            rec_centroid[s, c] = centroid[c]
+            record.centroid[s, c] = centroid[c]
         if x_every > 0 and (s + 1) % x_every == 0:
-            rec_x[(s + 1) // x_every - 1] = x
+            record.x[(s + 1) // x_every - 1] = x
     return kernels.STATUS_OK, n_steps

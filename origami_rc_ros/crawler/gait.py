@@ -20,12 +20,12 @@ from ..physics import kernels
 from ..physics.errors import ParameterError, SimulationDiverged
 from ..physics.integrate import State, divergence_cause
 from ..physics.model import Materials
-from ..reservoir.loop import Reservoir
+from ..reservoir.loop import LayoutArrays, Reservoir
 from ..reservoir.readout import fit_readout, mse
 from ..reservoir.registry import TASKS
 from ..reservoir.targets import PATTERNS, limit_cycle_period
 from ..reservoir.layout import ReservoirLayout
-from .dynamics import crawl_loop, crawl_step
+from .dynamics import Anchors, CrawlRecord, CrawlWork, Ground, crawl_loop, crawl_step
 from .robot import Crawler, CrawlerDesign, build_crawler
 
 __all__ = ['GaitSettings', 'CrawlerReservoir', 'train_gait', 'run_gait', 'turn_grip',
@@ -83,7 +83,20 @@ def heading(x: np.ndarray, crawler: Crawler) -> float:
 
 
 class CrawlerReservoir:
-    """The crawler with its feedback layout, and the state it is in."""
+    """The crawler with its feedback layout, and the state it is in.
+
+    Public attributes (the arrays are updated in place by :meth:`step` and :meth:`run`):
+
+    * ``x``, ``v``, ``acc`` (n, 3): positions [m], velocities [m/s] and the last step's
+      acceleration (the damping predictor); ``t`` [s]: simulated time;
+    * ``centroid`` (3,): the nodes' mean position after the last step;
+    * ``anchored``, ``grip``, ``grip_scale``, ``anchor_ref``: the anchor state
+      (``anchors``, :class:`~.dynamics.Anchors`); ``stick``: the friction's stick points
+      (``ground``, :class:`~.dynamics.Ground`); ``capture_ref``: the next anchored run takes
+      its first sample as the anchors' reference;
+    * ``args`` (kernels.ModelArrays), ``layout_arrays`` (reservoir.loop.LayoutArrays),
+      ``work`` (:class:`~.dynamics.CrawlWork`): what the compiled kernels read, built once.
+    """
 
     def __init__(self, settings: GaitSettings | None = None, design: CrawlerDesign | None = None,
                  materials: Materials | None = None) -> None:
@@ -97,19 +110,56 @@ class CrawlerReservoir:
         self.w_fb = w
         self.sensor_ids = np.arange(self.crawler.model.n_creases, dtype=np.int64)
         m = self.crawler.model
+        c, d = self.crawler, self.crawler.design
         self.x = m.sheet.nodes.copy()
         self.v = np.zeros_like(self.x)
         self.acc = np.zeros_like(self.x)
-        self.anchored = np.zeros(self.crawler.n_anchors, dtype=np.bool_)
-        self.stick = self.x[:, :2].copy()
-        self.grip = np.zeros(self.crawler.n_anchors)
-        self.grip_scale = np.ones(self.crawler.n_anchors)     # per anchor: turning
-        self.anchor_ref = m.sheet.rest_angles.copy()
+        self.anchors = Anchors(
+            nodes=c.anchor_nodes, creases=c.anchor_creases, band=d.anchor_band,
+            damping=d.anchor_damping, engage_time=d.anchor_engage_time,
+            anchored=np.zeros(c.n_anchors, dtype=np.bool_), grip=np.zeros(c.n_anchors),
+            grip_scale=np.ones(c.n_anchors),                    # per anchor: turning
+            ref=m.sheet.rest_angles.copy())
+        self.ground = Ground(stiffness=d.ground_stiffness, damping=d.ground_damping,
+                             friction=d.friction, friction_stiffness=d.friction_stiffness,
+                             friction_damping=d.friction_damping, stick=self.x[:, :2].copy())
         self.capture_ref = True        # the next anchored run takes its first sample as reference
         self.centroid = self.x.mean(axis=0)
+        self.args = m.kernel_args()
+        self.layout_arrays = LayoutArrays(
+            input_ids=np.zeros(0, dtype=np.int64), input_base=np.zeros(0),
+            feedback_ids=fb, feedback_base=m.sheet.rest_angles[fb].copy(), feedback_w=w,
+            feedback_group=group, sensor_ids=self.sensor_ids)
         n = len(self.x)                 # step(): the kernel's scratch, allocated once
-        self._scratch = (np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n))
+        self.work = CrawlWork(f=np.empty((n, 3)), vm=np.empty((n, 3)), inv=np.empty(n),
+                              drag=np.empty(n))
         self.t = 0.0
+
+    # the anchor and ground state lives in the tuples the kernels read; these are its arrays
+    @property
+    def anchored(self) -> np.ndarray:
+        """(n_anchors,) bool: the anchors engaged for the next step (set in place)."""
+        return self.anchors.anchored
+
+    @property
+    def grip(self) -> np.ndarray:
+        """(n_anchors,) the grips in [0, 1], following ``anchored``."""
+        return self.anchors.grip
+
+    @property
+    def grip_scale(self) -> np.ndarray:
+        """(n_anchors,) grip strength per anchor (turning; set in place)."""
+        return self.anchors.grip_scale
+
+    @property
+    def anchor_ref(self) -> np.ndarray:
+        """(n_hinges,) fold angles the anchors' fold measure is taken against."""
+        return self.anchors.ref
+
+    @property
+    def stick(self) -> np.ndarray:
+        """(n, 2) the friction's stick points [m]."""
+        return self.ground.stick
 
     @staticmethod
     def _layout(c: Crawler, s: GaitSettings):
@@ -157,18 +207,12 @@ class CrawlerReservoir:
         they are in ``anchored`` / ``grip_scale`` (the simulator node's step: the gait node
         decides those).  Returns (kernel status, mid-step fold angles of every hinge); the
         centroid is in ``self.centroid``."""
-        m, s, d = self.crawler.model, self.settings, self.crawler.design
+        m, s = self.crawler.model, self.settings
         if rest_angles is not None:
             m.rest_angles[command_ids] = rest_angles
         phi = np.empty(len(m.hinge_nodes))
-        status = crawl_step(self.x, self.v, self.acc, s.dt, m.mass, m.gravity, m.bar_nodes,
-                            m.bar_l0, m.bar_ea, m.bar_mass, m.materials.zeta, m.hinge_nodes,
-                            m.hinge_k, m.rest_angles, m.energy_consistent,
-                            self.crawler.anchor_nodes, self.anchored, self.grip, d.anchor_damping,
-                            self.grip_scale, d.anchor_engage_time, self.stick, d.ground_stiffness,
-                            d.ground_damping, d.friction, d.friction_stiffness,
-                            d.friction_damping, phi, self.centroid, STRAIN_LIMIT, WRAP_MARGIN,
-                            *self._scratch)
+        status = crawl_step(self.x, self.v, self.acc, s.dt, self.args, self.anchors, self.ground,
+                            self.work, phi, self.centroid, STRAIN_LIMIT, WRAP_MARGIN)
         if status == kernels.STATUS_OK:
             self.t += s.dt
         return status, phi
@@ -187,31 +231,24 @@ class CrawlerReservoir:
         """n_steps from the current state: teacher forcing with z_drive (n_steps, 2), or the
         closed loop with weights (from z_prev); anchors: apply the anchoring rule."""
         m, s = self.crawler.model, self.settings
-        d = self.crawler.design
         closed = weights is not None
         z_drive = (np.zeros((n_steps, 2)) if z_drive is None
                    else np.ascontiguousarray(z_drive, dtype=float))
         w = (np.zeros((1 + len(self.sensor_ids), 2)) if weights is None
              else np.ascontiguousarray(weights, dtype=float))
         zp = np.zeros(2) if z_prev is None else np.array(z_prev, dtype=float)
-        rec = {'phi': np.empty((n_steps, len(self.sensor_ids))), 'z': np.zeros((n_steps, 2)),
-               'anchored': np.empty((n_steps, self.crawler.n_anchors), dtype=np.bool_),
-               'grip': np.empty((n_steps, self.crawler.n_anchors)),
-               'centroid': np.empty((n_steps, 3)),
-               'x': np.empty((n_steps // x_every if x_every else 0, m.n_nodes, 3))}
-        base = m.sheet.rest_angles[self.feedback_ids].copy()
-        sim = m.materials
+        n_anchors = self.crawler.n_anchors
+        record = CrawlRecord(
+            phi=np.empty((n_steps, len(self.sensor_ids))), z=np.zeros((n_steps, 2)),
+            anchored=np.empty((n_steps, n_anchors), dtype=np.bool_),
+            grip=np.empty((n_steps, n_anchors)), centroid=np.empty((n_steps, 3)),
+            x=np.empty((n_steps // x_every if x_every else 0, m.n_nodes, 3)), x_every=x_every)
         status, done = crawl_loop(
-            self.x, self.v, self.acc, n_steps, s.dt, m.mass, m.gravity, m.bar_nodes, m.bar_l0,
-            m.bar_ea, m.bar_mass, sim.zeta, m.hinge_nodes, m.hinge_k, m.rest_angles,
-            m.energy_consistent, self.feedback_ids, base, self.w_fb,
-            self.feedback_group, z_drive, closed, w, self.sensor_ids, zp,
-            self.crawler.anchor_nodes, self.crawler.anchor_creases, self.anchor_ref, d.anchor_band,
-            self.anchored, anchors, anchors and self.capture_ref, self.grip, d.anchor_damping,
-            self.grip_scale, d.anchor_engage_time, self.stick, d.ground_stiffness,
-            d.ground_damping, d.friction, d.friction_stiffness, d.friction_damping,
-            rec['phi'], rec['z'], rec['anchored'], rec['grip'], rec['centroid'], rec['x'], x_every,
+            self.x, self.v, self.acc, n_steps, s.dt, self.args, self.layout_arrays, self.anchors,
+            self.ground, z_drive, closed, w, zp, anchors, anchors and self.capture_ref, record,
             STRAIN_LIMIT, WRAP_MARGIN)
+        rec = record._asdict()
+        del rec['x_every']
         if status != kernels.STATUS_OK:
             raise self.diverged(status, done, self.t + done * s.dt)
         if anchors:

@@ -37,7 +37,9 @@ DEFAULT_WRAP_MARGIN = 0.02
 
 @dataclass
 class State:
-    """Nodal positions x (n, 3) [m], velocities v (n, 3) [m/s], time t [s], step count."""
+    """Nodal positions x (n, 3) [m], velocities v (n, 3) [m/s], time t [s], step count and
+    the last step's acceleration acc (n, 3) [m/s^2] (the damping predictor; None before the
+    first step, then zeros).  The integrators advance these in place."""
 
     x: np.ndarray
     v: np.ndarray
@@ -159,6 +161,17 @@ class FixedStepIntegrator:
     midpoint of the middle sub-step, which is the midpoint of the sample.
     ``backend='numba'`` (default) runs the compiled kernels; ``'numpy'`` runs the same scheme
     on the numpy reference forces (slow, for checking the compiled path).
+
+    The integrator holds no trajectory state: :meth:`step` and :meth:`run` advance the
+    :class:`State` they are given (its x, v, acc, t and step, in place).  Public attributes:
+
+    * ``model``, ``dt`` (sample period [s]), ``substeps``, ``backend``, ``strain_limit``,
+      ``wrap_margin``: as constructed;
+    * ``args``: the model's arrays as the kernels read them
+      (:class:`~.kernels.ModelArrays`, built once here; shares the model's arrays);
+    * ``work``: the compiled step's scratch (:class:`~.kernels.StepWork`, allocated once);
+    * ``phi`` (n_hinges,), ``phi_rate`` (n_creases,): the fold angles and the crease rates
+      sampled in the middle of the last :meth:`step` (not updated by :meth:`run`).
     """
 
     def __init__(self, model: Model, dt: float = 1e-3, backend: str = 'numba',
@@ -181,11 +194,10 @@ class FixedStepIntegrator:
         self.substeps = int(substeps)
         n = model.n_nodes
         self.args = model.kernel_args()
-        self._f = np.empty((n, 3))
-        self._vm = np.empty((n, 3))
-        self._scratch = np.empty(n)
-        self._phi_work = np.empty(len(model.hinge_k))
-        self._rate_work = np.empty(0)
+        self.work = kernels.StepWork(f=np.empty((n, 3)), vm=np.empty((n, 3)),
+                                     scratch=np.empty(n),
+                                     phi_work=np.empty(len(model.hinge_k)),
+                                     rate_work=np.empty(0))
         self.phi = np.empty(len(model.hinge_k))   # fold angles sampled in the last step
         self.phi_rate = np.empty(model.n_creases)   # and their rates (creases only)
 
@@ -207,11 +219,10 @@ class FixedStepIntegrator:
                 if status != kernels.STATUS_OK:
                     break
         else:
-            kernels.hold_coordinates(state.v, self.args[0])
+            kernels.hold_coordinates(state.v, self.args.inv_mass_free)
             status = kernels.sample_step(
-                state.x, state.v, state.acc, self.dt, self.substeps, self.args, self._f,
-                self._vm, self._scratch, self._phi_work, self.phi, self._rate_work,
-                self.phi_rate, True, self.strain_limit, self.wrap_margin)
+                state.x, state.v, state.acc, self.dt, self.substeps, self.args, self.work,
+                self.phi, self.phi_rate, True, self.strain_limit, self.wrap_margin)
         state.step += 1
         state.t = state.step * self.dt
         if status != kernels.STATUS_OK:
@@ -234,7 +245,7 @@ class FixedStepIntegrator:
             self.phi_rate[:] = np.einsum('kcj,kcj->k', grads[:nc], vm[m.hinge_nodes[:nc]])
         f = (kernels.conservative_forces_numpy(m, state.x)
              + kernels.damping_forces_numpy(m, state.x, vm))
-        state.acc[:] = f * self.args[0]
+        state.acc[:] = f * self.args.inv_mass_free
         state.v += dt * state.acc
         state.x += h * state.v
         return float(np.min(-f.ravel()[m.push_dofs])) if len(m.push_dofs) else math.inf
@@ -298,8 +309,10 @@ class FixedStepIntegrator:
                 done = s + 1
         else:
             status, done = kernels.run_steps(
-                state.x, state.v, state.acc, n_steps, self.dt, self.substeps, self.args, act,
-                base, offsets, sens, phi, rate, with_rates, snaps, snapshot_every,
+                state.x, state.v, state.acc, n_steps, self.dt, self.substeps, self.args,
+                kernels.Actuation(ids=act, base=base, offsets=offsets),
+                kernels.Recording(sensor_ids=sens, phi=phi, rate=rate, with_rates=with_rates,
+                                  x=snaps, x_every=snapshot_every),
                 self.strain_limit, self.wrap_margin)
             state.step = t0_step + done + (1 if status != kernels.STATUS_OK else 0)
             state.t = state.step * self.dt

@@ -15,6 +15,7 @@ force keeps only the first term (``energy_consistent=False``).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -23,7 +24,7 @@ __all__ = [
     'conservative_forces_numpy', 'damping_forces_numpy', 'potential_energy_numpy',
     'hinge_gradients_numpy', 'element_forces', 'dkd_step', 'run_steps',
     'hinge_angles_rates', 'fold_angle', 'add_node_damping', 'sample_step', 'hold_coordinates',
-    'step_status', 'ARG_REST_ANGLES',
+    'step_status', 'ModelArrays', 'StepWork', 'Actuation', 'Recording',
     'STATUS_OK', 'STATUS_NONFINITE', 'STATUS_STRAIN', 'STATUS_WRAP', 'STATUS_LIFTOFF',
 ]
 
@@ -32,8 +33,69 @@ STATUS_NONFINITE = 1
 STATUS_STRAIN = 2
 STATUS_WRAP = 3
 STATUS_LIFTOFF = 4
-# position of rest_angles in Model.kernel_args(): the loops write the actuation there
-ARG_REST_ANGLES = 13
+
+
+# ----------------------------------------------------------------------------- kernel arguments
+# The compiled kernels take these named tuples (numba reads their fields as attributes) instead
+# of long positional lists.  Built once where the model or the run is set up.
+
+class ModelArrays(NamedTuple):
+    """The model's arrays as the compiled step reads them (:meth:`Model.kernel_args`): the
+    model's own arrays, so actuation written into ``rest_angles`` by Python or by a compiled
+    loop is seen by both."""
+
+    # nodes
+    inv_mass_free: np.ndarray       # (n, 3) 1/m_p on free coordinates, 0 on held ones
+    mass: np.ndarray                # (n,) kg
+    gravity: np.ndarray             # (3,) m/s^2
+    # bars
+    bar_nodes: np.ndarray           # (n_bars, 2) int64
+    bar_l0: np.ndarray              # (n_bars,) rest lengths [m]
+    bar_ea: np.ndarray              # (n_bars,) EA [N]
+    bar_mass: np.ndarray            # (n_bars,) kg, in the per-bar damping coefficient
+    # damping
+    zeta: float                     # damping ratio
+    damping_mode: int               # 0: per bar, 1: per node (Model.damping_mode)
+    nbr_ptr: np.ndarray             # (n + 1,) int64, CSR of every node's bar neighbours
+    nbr_idx: np.ndarray             # int64
+    # hinges: the creases (ids 0 .. n_creases - 1), then the facet hinges
+    hinge_nodes: np.ndarray         # (n_hinges, 4) int64 [p, q, r, v]
+    hinge_k: np.ndarray             # (n_hinges,) N/(m rad) per unit length
+    rest_angles: np.ndarray         # (n_hinges,) current rest angles [rad], the model's array
+    energy_consistent: bool         # hinge_model 'energy' (True) or 'paper'
+    # supports
+    push_dofs: np.ndarray           # int64 indices into x.ravel() of the push-only supports
+
+
+class StepWork(NamedTuple):
+    """Scratch arrays of :func:`sample_step`, allocated once by the caller."""
+
+    f: np.ndarray                   # (n, 3) forces
+    vm: np.ndarray                  # (n, 3) predicted midpoint velocities
+    scratch: np.ndarray             # (n,) the node damping's stiffness sums (ks_sum)
+    phi_work: np.ndarray            # (n_hinges,) fold angles of the sub-steps not sampled
+    rate_work: np.ndarray           # (0,) their rates (not computed)
+
+
+class Actuation(NamedTuple):
+    """Actuated creases of a run: crease ids[k] gets the rest angle base[k] + offsets[s, k]
+    during sample s."""
+
+    ids: np.ndarray                 # (n_act,) int64 crease ids
+    base: np.ndarray                # (n_act,) rad
+    offsets: np.ndarray             # (n_steps, n_act) rad
+
+
+class Recording(NamedTuple):
+    """What :func:`run_steps` records: the sensor creases' fold angles (and rates) at the
+    midpoint of every sample, and the positions at the end of every ``x_every``-th."""
+
+    sensor_ids: np.ndarray          # (n_sensors,) int64 crease ids
+    phi: np.ndarray                 # (n_steps, n_sensors)
+    rate: np.ndarray                # (n_steps, n_sensors) or (n_steps, 0) without rates
+    with_rates: bool
+    x: np.ndarray                   # (n_steps // x_every, n, 3)
+    x_every: int                    # 0: no positions
 
 TWO_PI = 2.0 * math.pi
 # Fast-math without 'nnan'/'ninf' and without 'reassoc' (with 'nsz' it folds isfinite(x) to
@@ -379,9 +441,10 @@ def hold_coordinates(v, inv_mass_free):
 
 
 @njit(cache=True, fastmath=_FASTMATH, error_model='numpy')
-def dkd_step(x, v, acc, dt, args, f, vm, scratch, phi, rate, with_rates):
-    """One drift-kick-drift (position Verlet) step, in place on x, v and acc.  ``args`` is
-    :meth:`Model.kernel_args` (the model's arrays).
+def dkd_step(x, v, acc, dt, args, work, phi, rate, with_rates):
+    """One drift-kick-drift (position Verlet) step, in place on x, v and acc.  ``args``:
+    the model's arrays (:class:`ModelArrays`); ``work``: :class:`StepWork` (its f, vm and
+    scratch).
 
     Leaves in phi (and rate) the fold angles (and rates) at the half-step position, i.e. at
     the midpoint of the step: that is where the sensors are sampled.
@@ -393,8 +456,14 @@ def dkd_step(x, v, acc, dt, args, f, vm, scratch, phi, rate, with_rates):
     caller runs first) stays 0.  Returns (max |bar strain|, min fold-angle distance
     to 0/2 pi, all finite, min reaction of the push-only supports [N], +inf without any).
     """
-    (inv_mass_free, mass, gravity, bar_nodes, bar_l0, bar_ea, bar_mass, zeta, damping_mode,
-     nbr_ptr, nbr_idx, hinge_nodes, hinge_k, rest_angles, energy_consistent, push_dofs) = args
+    inv_mass_free = args.inv_mass_free
+    mass = args.mass
+    gravity = args.gravity
+    zeta = args.zeta
+    push_dofs = args.push_dofs
+    f = work.f
+    vm = work.vm
+    scratch = work.scratch
     n = x.shape[0]
     h = 0.5 * dt
     for a in range(n):
@@ -402,12 +471,13 @@ def dkd_step(x, v, acc, dt, args, f, vm, scratch, phi, rate, with_rates):
             x[a, c] += h * v[a, c]
             vm[a, c] = v[a, c] + h * acc[a, c]
             f[a, c] = mass[a] * gravity[c]
-    node_damping = damping_mode == 1
-    stats = add_element_forces(x, vm, not node_damping, bar_nodes, bar_l0, bar_ea, bar_mass,
-                               zeta, hinge_nodes, hinge_k, rest_angles, energy_consistent, f,
-                               phi, rate, with_rates, scratch if node_damping else scratch[:0])
+    node_damping = args.damping_mode == 1
+    stats = add_element_forces(x, vm, not node_damping, args.bar_nodes, args.bar_l0,
+                               args.bar_ea, args.bar_mass, zeta, args.hinge_nodes, args.hinge_k,
+                               args.rest_angles, args.energy_consistent, f, phi, rate,
+                               with_rates, scratch if node_damping else scratch[:0])
     if node_damping:
-        add_node_damping(vm, f, mass, zeta, nbr_ptr, nbr_idx, scratch)
+        add_node_damping(vm, f, mass, zeta, args.nbr_ptr, args.nbr_idx, scratch)
     # a push-only support (the table) holds its coordinate with the reaction -f, which must
     # not pull: a negative reaction means the node would lift off
     reaction = math.inf
@@ -437,21 +507,22 @@ def dkd_step(x, v, acc, dt, args, f, vm, scratch, phi, rate, with_rates):
 
 
 @njit(cache=True, fastmath=_FASTMATH, error_model='numpy')
-def sample_step(x, v, acc, dt, substeps, args, f, vm, scratch, phi_work, phi, rate_work, rate,
-                with_rates, strain_limit, wrap_margin):
+def sample_step(x, v, acc, dt, substeps, args, work, phi, rate, with_rates, strain_limit,
+                wrap_margin):
     """One control period (sample) of length dt as ``substeps`` (odd) DKD steps of dt/substeps
-    with the rest angles as they are.  phi (rate) gets the fold angles (rates) at the midpoint
-    of the middle sub-step, which is the midpoint of the sample, as with one step.  Returns the
-    kernel status (checked after every sub-step)."""
+    with the rest angles as they are (``args``: :class:`ModelArrays`, ``work``:
+    :class:`StepWork`).  phi (rate) gets the fold angles (rates) at the midpoint of the middle
+    sub-step, which is the midpoint of the sample, as with one step.  Returns the kernel status
+    (checked after every sub-step)."""
     h = dt / substeps
     mid = substeps // 2
     for k in range(substeps):
         if k == mid:
-            status = step_status(dkd_step(x, v, acc, h, args, f, vm, scratch, phi, rate,
-                                       with_rates), strain_limit, wrap_margin)
+            status = step_status(dkd_step(x, v, acc, h, args, work, phi, rate, with_rates),
+                                 strain_limit, wrap_margin)
         else:
-            status = step_status(dkd_step(x, v, acc, h, args, f, vm, scratch, phi_work,
-                                       rate_work, False), strain_limit, wrap_margin)
+            status = step_status(dkd_step(x, v, acc, h, args, work, work.phi_work,
+                                          work.rate_work, False), strain_limit, wrap_margin)
         if status != STATUS_OK:
             return status
     return STATUS_OK
@@ -473,39 +544,41 @@ def step_status(stats, strain_limit, wrap_margin):
 
 
 @njit(cache=True, fastmath=_FASTMATH, error_model='numpy')
-def run_steps(x, v, acc, n_steps, dt, substeps, args, act_ids, act_base, act_offsets,
-              sensor_ids, rec_phi, rec_rate, with_rates, rec_x, rec_x_every, strain_limit,
+def run_steps(x, v, acc, n_steps, dt, substeps, args, actuation, record, strain_limit,
               wrap_margin):
-    """n_steps samples (each ``substeps`` DKD steps); actuated creases ``act_ids`` get rest
-    angle act_base + act_offsets[s] during sample s.  Records the sensor angles (and rates)
-    at the midpoint of sample s into rec_phi[s] (rec_rate[s]) and, every rec_x_every samples,
-    the positions at the end of the sample into rec_x.  Returns (status, samples done)."""
-    rest_angles = args[ARG_REST_ANGLES]
+    """n_steps samples (each ``substeps`` DKD steps) of the model ``args``
+    (:class:`ModelArrays`); the creases of ``actuation`` (:class:`Actuation`) get rest angle
+    base + offsets[s] during sample s.  Records (:class:`Recording`) the sensor angles (and
+    rates) at the midpoint of sample s into record.phi[s] (record.rate[s]) and, every
+    record.x_every samples, the positions at the end of the sample into record.x.
+    Returns (status, samples done)."""
+    rest_angles = args.rest_angles
+    sensor_ids = record.sensor_ids
+    with_rates = record.with_rates
+    rec_x_every = record.x_every
+    act_ids = actuation.ids
     n = x.shape[0]
-    f = np.empty((n, 3))
-    vm = np.empty((n, 3))
-    scratch = np.empty(n)
+    work = StepWork(np.empty((n, 3)), np.empty((n, 3)), np.empty(n),
+                    np.empty(rest_angles.shape[0]), np.empty(0))
     phi = np.empty(rest_angles.shape[0])
-    phi_work = np.empty(rest_angles.shape[0])
     n_sens = sensor_ids.shape[0]
     rate = np.empty(sensor_ids.max() + 1 if n_sens > 0 and with_rates else 0)
-    rate_work = np.empty(0)
     n_act = act_ids.shape[0]
-    hold_coordinates(v, args[0])
+    hold_coordinates(v, args.inv_mass_free)
     for s in range(n_steps):
         for k in range(n_act):
-            rest_angles[act_ids[k]] = act_base[k] + act_offsets[s, k]
+            rest_angles[act_ids[k]] = actuation.base[k] + actuation.offsets[s, k]
         # always through sample_step, as the closed loop and FixedStepIntegrator.step: calling
         # dkd_step directly here was faster but not bit-identical to those paths (LLVM fuses
         # multiply-adds differently where it inlines the step; docs/BENCHMARKS.md)
-        status = sample_step(x, v, acc, dt, substeps, args, f, vm, scratch, phi_work, phi,
-                             rate_work, rate, with_rates, strain_limit, wrap_margin)
+        status = sample_step(x, v, acc, dt, substeps, args, work, phi, rate, with_rates,
+                             strain_limit, wrap_margin)
         if status != STATUS_OK:
             return status, s
         for k in range(n_sens):
-            rec_phi[s, k] = phi[sensor_ids[k]]
+            record.phi[s, k] = phi[sensor_ids[k]]
             if with_rates:
-                rec_rate[s, k] = rate[sensor_ids[k]]
+                record.rate[s, k] = rate[sensor_ids[k]]
         if rec_x_every > 0 and (s + 1) % rec_x_every == 0:
-            rec_x[(s + 1) // rec_x_every - 1, :, :] = x
+            record.x[(s + 1) // rec_x_every - 1, :, :] = x
     return STATUS_OK, n_steps

@@ -27,6 +27,7 @@ import numpy as np
 
 from .errors import ParameterError
 from .geometry import CREASE, Sheet
+from .kernels import ModelArrays
 
 __all__ = ['Materials', 'BoundaryCondition', 'Model', 'build_model', 'BOUNDARY_PRESETS',
            'DAMPING_MODELS', 'GRAVITY']
@@ -241,15 +242,19 @@ class Model:
         """0: per bar, 1: per node against the neighbours' mean velocity (kernel flag)."""
         return DAMPING_MODELS.index(self.materials.damping)
 
-    def kernel_args(self) -> tuple:
-        """The arrays the compiled step (kernels.dkd_step) reads, in its order.  They are the
-        model's own arrays (rest_angles is shared, so actuation written into the model or by
-        a compiled loop is seen by both)."""
+    def kernel_args(self) -> ModelArrays:
+        """The arrays the compiled kernels read (:class:`~.kernels.ModelArrays`).  They are
+        the model's own arrays (rest_angles is shared, so actuation written into the model or
+        by a compiled loop is seen by both); build it once, after the last change of the
+        model's arrays."""
         inv_mass_free = np.ascontiguousarray(self.free / self.mass[:, None])
-        return (inv_mass_free, self.mass, self.gravity, self.bar_nodes, self.bar_l0, self.bar_ea,
-                self.bar_mass, float(self.materials.zeta), self.damping_mode, self.nbr_ptr,
-                self.nbr_idx, self.hinge_nodes, self.hinge_k, self.rest_angles,
-                self.energy_consistent, self.push_dofs)
+        return ModelArrays(
+            inv_mass_free=inv_mass_free, mass=self.mass, gravity=self.gravity,
+            bar_nodes=self.bar_nodes, bar_l0=self.bar_l0, bar_ea=self.bar_ea,
+            bar_mass=self.bar_mass, zeta=float(self.materials.zeta),
+            damping_mode=self.damping_mode, nbr_ptr=self.nbr_ptr, nbr_idx=self.nbr_idx,
+            hinge_nodes=self.hinge_nodes, hinge_k=self.hinge_k, rest_angles=self.rest_angles,
+            energy_consistent=self.energy_consistent, push_dofs=self.push_dofs)
 
     def crease_ids(self, ids: Iterable[int], field_name: str = 'creases') -> np.ndarray:
         out = np.asarray(list(ids), dtype=np.int64)

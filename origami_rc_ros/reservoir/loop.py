@@ -11,6 +11,7 @@ the readout is fitted to exactly what it must produce in the closed loop.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -22,7 +23,7 @@ from ..physics.integrate import FixedStepIntegrator, State, divergence_cause
 from ..physics.model import Model
 from .layout import ReservoirLayout
 
-__all__ = ['Reservoir', 'readout_output', 'feedback_rest_angles']
+__all__ = ['Reservoir', 'LayoutArrays', 'readout_output', 'feedback_rest_angles']
 
 
 @njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
@@ -66,31 +67,50 @@ def _weighted_tanh(w, columns, z, out):
             out[s, k] = w[k] * math.tanh(z[s, columns[k]])
 
 
+class LayoutArrays(NamedTuple):
+    """The crease layout as the compiled loops read it (built once with the reservoir): the
+    input creases, the feedback creases (rest angle phi0 + W_fb tanh(z_group)) and the
+    sensor creases, all by crease id."""
+
+    input_ids: np.ndarray           # (N_in,) int64
+    input_base: np.ndarray          # (N_in,) their phi0 [rad]
+    feedback_ids: np.ndarray        # (N_fb,) int64
+    feedback_base: np.ndarray       # (N_fb,) their phi0 [rad]
+    feedback_w: np.ndarray          # (N_fb,) W_fb [rad]
+    feedback_group: np.ndarray      # (N_fb,) int64: the output that drives each
+    sensor_ids: np.ndarray          # (N_s,) int64
+
+
 @njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
-def _closed_loop(x, v, acc, n_steps, dt, substeps, args, in_ids, in_base, in_offsets, fb_ids,
-                 fb_base, fb_w, fb_group, weights, sensor_ids, z_prev, fail, rec_phi, rec_z,
-                 strain_limit, wrap_margin):
-    rest_angles = args[kernels.ARG_REST_ANGLES]
+def _closed_loop(x, v, acc, n_steps, dt, substeps, args, layout, in_offsets, weights, z_prev,
+                 fail, rec_phi, rec_z, strain_limit, wrap_margin):
+    """n_steps of the closed loop on the model ``args`` (kernels.ModelArrays) with the crease
+    ``layout`` (:class:`LayoutArrays`): inputs get phi0 + in_offsets[s], feedback creases
+    phi0 + W_fb tanh(z_prev) (0 where ``fail``), the readout ``weights`` give the next z_prev
+    (updated in place).  Records sensor angles and outputs; returns (status, steps done)."""
+    rest_angles = args.rest_angles
+    in_ids = layout.input_ids
+    fb_ids = layout.feedback_ids
+    sensor_ids = layout.sensor_ids
     n = x.shape[0]
-    f = np.empty((n, 3))
-    vm = np.empty((n, 3))
-    scratch = np.empty(n)
+    work = kernels.StepWork(np.empty((n, 3)), np.empty((n, 3)), np.empty(n),
+                            np.empty(rest_angles.shape[0]), np.empty(0))
     phi = np.empty(rest_angles.shape[0])
-    phi_work = np.empty(rest_angles.shape[0])
     rate = np.empty(0)
     n_out = weights.shape[1]
     n_s = sensor_ids.shape[0]
     zero = np.zeros(n_out)
     fb_rest = np.empty(fb_ids.shape[0])
-    kernels.hold_coordinates(v, args[0])
+    kernels.hold_coordinates(v, args.inv_mass_free)
     for s in range(n_steps):
         for k in range(in_ids.shape[0]):
-            rest_angles[in_ids[k]] = in_base[k] + in_offsets[s, k]
-        feedback_rest_angles(fb_base, fb_w, fb_group, zero if fail[s] else z_prev, fb_rest)
+            rest_angles[in_ids[k]] = layout.input_base[k] + in_offsets[s, k]
+        feedback_rest_angles(layout.feedback_base, layout.feedback_w, layout.feedback_group,
+                             zero if fail[s] else z_prev, fb_rest)
         for k in range(fb_ids.shape[0]):
             rest_angles[fb_ids[k]] = fb_rest[k]
-        status = kernels.sample_step(x, v, acc, dt, substeps, args, f, vm, scratch, phi_work,
-                                     phi, rate, rate, False, strain_limit, wrap_margin)
+        status = kernels.sample_step(x, v, acc, dt, substeps, args, work, phi, rate, False,
+                                     strain_limit, wrap_margin)
         if status != kernels.STATUS_OK:
             return status, s
         for i in range(n_s):
@@ -124,6 +144,11 @@ class Reservoir:
         self.w_in = np.array(layout.w_in, dtype=float)
         self.w_fb = np.array(layout.w_fb, dtype=float)
         self.feedback_group = np.array(layout.feedback_group, dtype=np.int64)
+        base = model.sheet.rest_angles
+        self.layout_arrays = LayoutArrays(
+            input_ids=self.input_ids, input_base=base[self.input_ids].copy(),
+            feedback_ids=self.feedback_ids, feedback_base=base[self.feedback_ids].copy(),
+            feedback_w=self.w_fb, feedback_group=self.feedback_group, sensor_ids=self.sensor_ids)
 
     # -- commands
     @staticmethod
@@ -222,13 +247,10 @@ class Reservoir:
         if state.acc is None:
             state.acc = np.zeros_like(state.x)
         integ = self.integrator
-        base = m.sheet.rest_angles
         status, done = _closed_loop(
             state.x, state.v, state.acc, n_steps, self.dt, integ.substeps, integ.args,
-            self.input_ids, base[self.input_ids].copy(), in_off, self.feedback_ids,
-            base[self.feedback_ids].copy(),
-            self.w_fb, self.feedback_group, weights, self.sensor_ids, zp, fail, rec_phi, rec_z,
-            integ.strain_limit, integ.wrap_margin)
+            self.layout_arrays, in_off, weights, zp, fail, rec_phi, rec_z, integ.strain_limit,
+            integ.wrap_margin)
         start = state.step
         state.step = start + done + (1 if status != kernels.STATUS_OK else 0)
         state.t = state.step * self.dt
