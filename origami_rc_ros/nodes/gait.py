@@ -42,6 +42,12 @@ __all__ = ['GaitNode', 'main']
 class GaitNode(Node):
     def __init__(self) -> None:
         super().__init__('gait')
+        self.declare_node_parameters()
+        self.build()
+        self.wire()
+
+    def declare_node_parameters(self) -> None:
+        """Every parameter, checked as at start-up."""
         self.dt = declare_dt(self, DesignConfig().simulation.dt)
         band = declare(self, 'anchor_band', CrawlerDesign().anchor_band,
                        'anchoring hysteresis: engage above +band, release below -band [rad]',
@@ -49,8 +55,9 @@ class GaitNode(Node):
         self.turn_input = declare(
             self, 'turn', 0.0, 'turning input (> 0: left): grip 1 - turn left, 1 + turn right',
             on_set=lambda v: setattr(self, 'turn_input', float(v)), float_range=(-1.0, 1.0))
-        period = declare(self, 'state_period', 0.01, 'sim seconds between CrawlerState messages',
-                         read_only=True, float_range=(1e-3, 10.0))
+        self.state_period = declare(self, 'state_period', 0.01,
+                                    'sim seconds between CrawlerState messages',
+                                    read_only=True, float_range=(1e-3, 10.0))
         self.result_file = declare(self, 'result_file', '',
                                    'write the last crawler state here (.json) at the end',
                                    read_only=True)
@@ -58,8 +65,11 @@ class GaitNode(Node):
             self, 'min_subscribers', 0, 'wait for this many anchor-command subscribers before '
             'the first command (e.g. simulator and a recorder)', read_only=True,
             int_range=(0, 1000))
-        self.crawler = build_crawler(CrawlerDesign(anchor_band=band))
         self.band = band
+
+    def build(self) -> None:
+        """The crawler's anchors and rows, the body tracker, the run's bookkeeping."""
+        self.crawler = build_crawler(CrawlerDesign(anchor_band=self.band))
         self.names = list(self.crawler.anchor_names)
         self.n_creases = self.crawler.model.n_creases
         used = sorted({int(c) for c in self.crawler.anchor_creases.ravel() if c >= 0})
@@ -75,7 +85,7 @@ class GaitNode(Node):
         self.tracker = BodyTracker(GAIT_PERIOD)
         self.first: CrawlerStateSample | None = None
         self.last: CrawlerStateSample | None = None
-        self.state_steps = max(1, int(round(period / self.dt)))
+        self.state_steps = max(1, int(round(self.state_period / self.dt)))
         self.next_command = 0
         self.last_k = -1
         self.last_pose_k = -1
@@ -84,6 +94,8 @@ class GaitNode(Node):
         self.finished = False          # set when the run is done: the spin loop ends
         self.armed = False
 
+    def wire(self) -> None:
+        """Publishers and subscriptions."""
         self.pub_anchor = self.create_publisher(AnchorState, TOPICS['anchor_commands'],
                                                 QOS_LOCKSTEP)
         self.pub_state = self.create_publisher(CrawlerState, TOPICS['crawler_state'], QOS_LOCKSTEP)
@@ -93,7 +105,7 @@ class GaitNode(Node):
         self.create_subscription(PoseStamped, TOPICS['body_pose'], self.on_pose, QOS_LOCKSTEP)
         self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
         self.create_subscription(TaskScore, TOPICS['score'], self.on_score, QOS_STATUS)
-        self.get_logger().info(f'{len(self.names)} anchors, band {band} rad, turn '
+        self.get_logger().info(f'{len(self.names)} anchors, band {self.band} rad, turn '
                                f'{self.turn_input:+g}')
 
     # -- callbacks (thin)

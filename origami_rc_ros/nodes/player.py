@@ -69,7 +69,13 @@ def message_class(msgtype: str):
 class PlayerNode(Node):
     def __init__(self) -> None:
         super().__init__('player')
-        path = declare(self, 'bag', '', 'bag to replay', read_only=True, check=bool,
+        self.declare_node_parameters()
+        self.build()
+        self.wire()
+
+    def declare_node_parameters(self) -> None:
+        """Every parameter, checked as at start-up, the replayed topics against the bag's."""
+        self.path = path = declare(self, 'bag', '', 'bag to replay', read_only=True, check=bool,
                        allowed='an existing bag')
         self.rate = declare(self, 'rate', 1.0, 'sim seconds per wall second (0: unpaced)',
                             read_only=True, float_range=(0.0, 1000.0))
@@ -97,19 +103,29 @@ class PlayerNode(Node):
             raise ParameterError('topics', missing, f'topics of the bag: {sorted(infos)}')
         self.topics = [t for t in wanted if t in infos
                        and not (self.lockstep and t == TOPICS['status'])]
+        self.infos = infos
+
+    def build(self) -> None:
+        """The run's bookkeeping (a recorded crawler run also waits for anchor commands)."""
+        self.make_clock = '/clock' not in self.topics
+        self.commands = 0
+        # a recorded crawler run: the loop also waits for the gait node's anchor commands
+        self.anchor_commands = (0 if self.lockstep and TOPICS['anchor_commands'] in self.infos
+                                else None)
+        self.samples = 0
+        self.published = 0
+
+    def wire(self) -> None:
+        """A publisher per replayed topic with the QoS the bag offered; in lockstep the
+        command subscriptions and the status."""
+        infos = self.infos
         self.pubs = {}
         for t in self.topics:
             qos = from_bag_qos(infos[t].offered_qos) or QOS_LOCKSTEP
             self.pubs[t] = self.create_publisher(message_class(infos[t].msgtype), t, qos)
         self.gate = AckGate(self)
-        self.make_clock = '/clock' not in self.topics
         self.pub_clock = (self.create_publisher(Clock, '/clock', QOS_CLOCK) if self.make_clock
                           else None)
-        self.commands = 0
-        # a recorded crawler run: the loop also waits for the gait node's anchor commands
-        self.anchor_commands = 0 if self.lockstep and TOPICS['anchor_commands'] in infos else None
-        self.samples = 0
-        self.published = 0
         if self.lockstep:
             self.create_subscription(Float64MultiArray, TOPICS['commands'], self.on_command,
                                      QOS_LOCKSTEP)
@@ -118,7 +134,7 @@ class PlayerNode(Node):
                                          self.on_anchor_command, QOS_LOCKSTEP)
             self.pub_status = self.create_publisher(SimulatorStatus, TOPICS['status'], QOS_STATUS)
         waits = 'commands and anchor commands' if self.anchor_commands is not None else 'commands'
-        self.get_logger().info(f'replaying {len(self.topics)} topics of {path} '
+        self.get_logger().info(f'replaying {len(self.topics)} topics of {self.path} '
                                + (f'in lockstep on {waits}' if self.lockstep
                                   else f'at rate {self.rate:g}'))
 

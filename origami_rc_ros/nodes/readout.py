@@ -43,6 +43,13 @@ __all__ = ['ReadoutNode', 'main']
 class ReadoutNode(Node):
     def __init__(self) -> None:
         super().__init__('readout')
+        self.declare_node_parameters()
+        self.build()
+        self.wire()
+
+    def declare_node_parameters(self) -> None:
+        """Every parameter, checked as at start-up, and the crease layout they define (the
+        command order is checked against it)."""
         design_file = declare(self, 'design_file', '', 'design YAML (empty: base design)',
                               read_only=True)
         robot = declare(self, 'robot', 'sheet', "sheet (the design file's) or crawler "
@@ -79,8 +86,8 @@ class ReadoutNode(Node):
         self.use_teacher = declare(self, 'use_teacher', True,
                                    'wait for the task node\'s TeacherSignal every step',
                                    read_only=True)
-        weights_file = declare(self, 'weights_file', '',
-                               'start in closed loop with these weights', read_only=True)
+        self.weights_file = declare(self, 'weights_file', '',
+                                    'start in closed loop with these weights', read_only=True)
         self.weights_out = declare(self, 'weights_out', '', 'save the solved readout here',
                                    read_only=True)
         self.min_subscribers = declare(
@@ -100,28 +107,38 @@ class ReadoutNode(Node):
             crawler = CrawlerReservoir(GaitSettings(seed=seed, feedback_fraction=fb_frac,
                                                     w_fb=w_fb, dt=self.dt))
             self.layout = crawler.layout()
-            self.res = Reservoir(crawler.crawler.model, self.layout, self.dt)
+            self.model = crawler.crawler.model
             self.design = crawler.crawler.design.to_dict()
         else:
-            sheet = build_sheet(self.cfg.geometry, self.cfg.imperfection)
-            self.layout = draw_layout(sheet.rest_angles[:sheet.n_creases], n_outputs=n_out,
-                                      feedback_fraction=fb_frac, input_fraction=in_frac,
-                                      sensors=sensors, w_in=w_in, w_fb=w_fb, seed=seed)
-            self.res = Reservoir(build_model(sheet, self.cfg.materials, self.cfg.boundary,
-                                             actuated=self.layout.actuated_ids), self.layout,
-                                 self.dt)
+            self.sheet = build_sheet(self.cfg.geometry, self.cfg.imperfection)
+            self.layout = draw_layout(self.sheet.rest_angles[:self.sheet.n_creases],
+                                      n_outputs=n_out, feedback_fraction=fb_frac,
+                                      input_fraction=in_frac, sensors=sensors, w_in=w_in,
+                                      w_fb=w_fb, seed=seed)
+            self.model = None
             self.design = self.cfg.to_dict()
+        self.n_out = n_out
         names = declare(self, 'command_joints', [crease_name(k) for k in self.layout.actuated_ids],
                         'command order (must be the simulator\'s command_joints)', read_only=True)
         if list(names) != [crease_name(k) for k in self.layout.actuated_ids]:
             raise ParameterError('command_joints', list(names),
                                  f'the layout\'s input + feedback creases '
                                  f'{[crease_name(k) for k in self.layout.actuated_ids]}')
+
+    def build(self) -> None:
+        """The reservoir of the layout, the loaded weights, the noise stream and the run's
+        bookkeeping."""
+        n_out = self.n_out
+        if self.model is None:
+            self.model = build_model(self.sheet, self.cfg.materials, self.cfg.boundary,
+                                     actuated=self.layout.actuated_ids)
+        self.res = Reservoir(self.model, self.layout, self.dt)
         self.sensor_names = [crease_name(k) for k in self.layout.sensor_ids]
         self.sensor_index: np.ndarray | None = None
         self.weights: np.ndarray | None = None
-        if weights_file:
-            ro = Readout.load(weights_file, design=self.design, layout=self.layout.to_dict())
+        if self.weights_file:
+            ro = Readout.load(self.weights_file, design=self.design,
+                              layout=self.layout.to_dict())
             self.weights = ro.weights
             self.scale = float(ro.meta.get('settings', {}).get('feedback_scale', self.scale))
         # the same random stream as the in-process training: teacher noise first, then the fit
@@ -139,6 +156,8 @@ class ReadoutNode(Node):
         self.finished = False          # set when the run is done: the spin loop ends
         self.start_armed = False
 
+    def wire(self) -> None:
+        """Publishers, subscriptions and the solve service."""
         self.pub_cmd = self.create_publisher(Float64MultiArray, TOPICS['commands'], QOS_LOCKSTEP)
         self.pub_out = self.create_publisher(ReadoutOutput, TOPICS['readout'], QOS_LOCKSTEP)
         self.gate = AckGate(self)

@@ -74,21 +74,35 @@ def to_bag_qos(q: QoSProfile) -> Qos:
 class RecorderNode(Node):
     def __init__(self) -> None:
         super().__init__('recorder')
-        path = declare(self, 'path', '', 'bag folder to create (must not exist)', read_only=True,
-                       check=bool, allowed='a path that does not exist yet')
-        topics = declare(self, 'topics', list(RECORDABLE), 'topics to record', read_only=True,
-                         check=lambda v: len(v) > 0 and all(t in RECORDABLE for t in v),
-                         allowed='a non-empty subset of ' + ', '.join(RECORDABLE))
-        flush = declare(self, 'flush_period_s', 1.0,
-                        'wall seconds between flushes to disk (the most a SIGKILL loses)',
-                        read_only=True, float_range=(0.01, 60.0))
+        self.declare_node_parameters()
+        self.build()
+        self.wire()
+
+    def declare_node_parameters(self) -> None:
+        """Every parameter, checked as at start-up."""
+        self.path = declare(self, 'path', '', 'bag folder to create (must not exist)',
+                            read_only=True, check=bool, allowed='a path that does not exist yet')
+        self.topics = declare(self, 'topics', list(RECORDABLE), 'topics to record',
+                              read_only=True,
+                              check=lambda v: len(v) > 0 and all(t in RECORDABLE for t in v),
+                              allowed='a non-empty subset of ' + ', '.join(RECORDABLE))
+        self.flush_period = declare(self, 'flush_period_s', 1.0,
+                                    'wall seconds between flushes to disk (the most a SIGKILL '
+                                    'loses)', read_only=True, float_range=(0.01, 60.0))
+
+    def build(self) -> None:
+        """The bag, opened (refused as a bad path if it cannot be created)."""
         try:
-            self.bag = BagWriter(path, flush_period=flush)
+            self.bag = BagWriter(self.path, flush_period=self.flush_period)
             self.bag.open()
         except BagError as exc:
-            raise ParameterError('path', path, str(exc)) from None
+            raise ParameterError('path', self.path, str(exc)) from None
         self.clock_ns = 0
         self.received = 0
+
+    def wire(self) -> None:
+        """One raw subscription per recorded topic, with its publisher's QoS."""
+        topics, path = self.topics, self.path
         for topic in topics:
             msgtype, cls, qos = RECORDABLE[topic]
             # the publisher's reliability and durability, a deep reader queue: bursts wait

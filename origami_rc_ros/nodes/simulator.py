@@ -30,7 +30,6 @@ crawler publishes no crease rates (JointState.velocity empty).
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 from collections import deque
 
 import numpy as np
@@ -47,11 +46,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 from origami_rc_ros.msg import AnchorState, SimulatorStatus
 
 from ..config import load_config
-from ..physics.analysis import settled_state
 from ..physics.errors import ParameterError, SimulationDiverged
-from ..physics.geometry import build_sheet
-from ..physics.integrate import FixedStepIntegrator, State
-from ..physics.model import build_model
+from ..plants import PLANTS, make_plant
 from .common import (ACK_EVERY, AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS,
                      crease_id, crease_name, declare, declare_dt, run_node, spin_until_finished,
                      stamp, wait_for_subscribers)
@@ -94,10 +90,17 @@ def fault_window(start_s: float, duration_s: float, dt: float) -> tuple[int, int
 class SimulatorNode(Node):
     def __init__(self) -> None:
         super().__init__('simulator')
+        self.declare_node_parameters()
+        self.build()
+        self.wire()
+
+    def declare_node_parameters(self) -> None:
+        """Every parameter, checked as at start-up; the plant's crease pattern (the sensor
+        and command creases are checked against it)."""
         design_file = declare(self, 'design_file', '',
                               'design YAML (empty: the paper base design)', read_only=True)
         self.robot = declare(self, 'robot', 'sheet', 'sheet (the design file\'s) or crawler '
-                             '(docs/CRAWLER.md)', read_only=True, choices=('sheet', 'crawler'))
+                             '(docs/CRAWLER.md)', read_only=True, choices=PLANTS)
         if self.robot == 'crawler' and design_file:
             raise ParameterError('design_file', design_file, "'' with robot = crawler")
         cfg = load_config(design_file or None)
@@ -142,15 +145,8 @@ class SimulatorNode(Node):
                                  'length of the failure [s] (0: no failure)', read_only=True,
                                  float_range=(0.0, 1e9))
         self.fault_steps = fault_window(fault_start, fault_duration, self.dt)
-        self.crawler = None
-        if self.robot == 'crawler':
-            from ..crawler.gait import CrawlerReservoir, GaitSettings, heading
-            self.crawler = CrawlerReservoir(GaitSettings(dt=self.dt))
-            self.heading = heading
-            sheet = self.crawler.crawler.model.sheet
-        else:
-            sheet = build_sheet(cfg.geometry, cfg.imperfection)
-        n = sheet.n_creases
+        self.plant = make_plant(self.robot, cfg, self.dt)
+        n = self.plant.sheet.n_creases
         sensors = declare(self, 'sensor_creases', [crease_name(k) for k in range(n)],
                           'published crease names (crease_NNN)', read_only=True,
                           check=lambda v: len(v) > 0, allowed='a non-empty list of crease names')
@@ -165,20 +161,14 @@ class SimulatorNode(Node):
             if ids.size and (ids.min() < 0 or ids.max() >= n or len(set(ids)) != len(ids)):
                 raise ParameterError(name, [crease_name(k) for k in ids],
                                      f'distinct creases crease_000 .. {crease_name(n - 1)}')
+
+    def build(self) -> None:
+        """The plant at rest, and the run's bookkeeping."""
+        self.plant.prepare(self.command_ids)
+        self.model, self.state = self.plant.model, self.plant.state
+        self.anchor_names = self.plant.anchor_names
         self.sensor_names = [crease_name(k) for k in self.sensor_ids]
-        if self.crawler is not None:
-            self.model = self.crawler.crawler.model
-            self.crawler.settle()               # at rest on the ground before step 0
-            self.state = State(x=self.crawler.x, v=self.crawler.v)
-            self.anchor_names = self.crawler.crawler.anchor_names
-        else:
-            self.model = build_model(sheet, cfg.materials, cfg.boundary, actuated=self.command_ids)
-            self.integrator = FixedStepIntegrator(
-                self.model, self.dt, strain_limit=cfg.simulation.strain_limit,
-                wrap_margin=cfg.simulation.wrap_margin,
-                substeps=replace(cfg.simulation, dt=self.dt).substeps_for(self.model))
-            self.state = settled_state(self.model)
-        self.phi0 = sheet.rest_angles[self.command_ids].copy()
+        self.phi0 = self.plant.sheet.rest_angles[self.command_ids].copy()
         self.pending: deque = deque()
         self.pending_anchors: deque = deque()
         self.missed = 0
@@ -189,6 +179,8 @@ class SimulatorNode(Node):
         self.status_message = ''
         self.fault_active = False
 
+    def wire(self) -> None:
+        """Publishers, subscriptions and the free-running timer; the first status."""
         self.pub_states = self.create_publisher(JointState, TOPICS['joint_states'], QOS_LOCKSTEP)
         self.gate = AckGate(self, every=ACK_EVERY if self.mode == 'lockstep' else 0)
         self.pub_clock = self.create_publisher(Clock, '/clock', QOS_CLOCK)
@@ -196,17 +188,16 @@ class SimulatorNode(Node):
         self.pub_markers = self.create_publisher(MarkerArray, TOPICS['markers'], QOS_MARKERS)
         self.create_subscription(Float64MultiArray, TOPICS['commands'], self.on_command,
                                  QOS_LOCKSTEP)
-        if self.crawler is not None:
+        self.pub_pose = None
+        if self.anchor_names:
             self.pub_pose = self.create_publisher(PoseStamped, TOPICS['body_pose'], QOS_LOCKSTEP)
             self.create_subscription(AnchorState, TOPICS['anchor_commands'],
                                      self.on_anchor_command, QOS_LOCKSTEP)
         self.publish_status()
         if self.mode == 'free':
             self.create_timer(self.dt / self.rtf, self.free_step)
-        what = 'two-strip crawler (settled on the ground)' if self.crawler is not None \
-            else f'{cfg.geometry.n}x{cfg.geometry.m} sheet'
         self.get_logger().info(
-            f'{what}, {len(self.sensor_ids)} sensor creases, '
+            f'{self.plant.description}, {len(self.sensor_ids)} sensor creases, '
             f'{len(self.command_ids)} commanded creases, dt = {self.dt} s, {self.mode} mode, '
             f'missing commands: {self.policy}')
 
@@ -236,16 +227,14 @@ class SimulatorNode(Node):
 
     def ready(self) -> bool:
         """Everything step k waits for has arrived (lockstep)."""
-        return bool(self.pending) and (self.crawler is None or bool(self.pending_anchors))
+        return bool(self.pending) and (not self.anchor_names or bool(self.pending_anchors))
 
     def apply_anchor_command(self) -> None:
         if self.pending_anchors:
-            anchored, grip = self.pending_anchors.popleft()
-            self.crawler.anchored[:] = anchored
-            self.crawler.grip_scale[:] = grip
+            self.plant.set_anchors(*self.pending_anchors.popleft())
             return
         if self.policy == 'zero':
-            self.crawler.anchored[:] = False
+            self.plant.release_anchors()
         self.get_logger().warn(f'no anchor command for step {self.state.step}: {self.policy}',
                                throttle_duration_sec=1.0)
 
@@ -277,21 +266,9 @@ class SimulatorNode(Node):
                                f'({self.missed} missed)', throttle_duration_sec=1.0)
         self.publish_status()
 
-    def advance(self) -> tuple[np.ndarray, np.ndarray | None]:
-        """One physics step; the mid-step fold angles and rates (None: not computed)."""
-        if self.crawler is None:
-            self.integrator.step(self.state)
-            return self.integrator.phi, self.integrator.phi_rate
-        status, phi = self.crawler.step()
-        if status:
-            raise self.crawler.diverged(status, self.state.step, self.crawler.t + self.dt)
-        self.state.step += 1
-        self.state.t = self.state.step * self.dt
-        return phi, None
-
     def step_and_publish(self) -> None:
         try:
-            phi, rate = self.advance()
+            phi, rate = self.plant.step()
         except SimulationDiverged as exc:
             self.status_state = SimulatorStatus.DIVERGED
             self.status_message = str(exc)
@@ -310,7 +287,7 @@ class SimulatorNode(Node):
             msg.position = phi[self.sensor_ids].tolist()
             msg.velocity = rate[self.sensor_ids].tolist() if rate is not None else []
         self.gate.publish(self.pub_states, msg)
-        if self.crawler is not None:
+        if self.pub_pose is not None:
             self.gate.publish(self.pub_pose, self.body_pose(t_sample))
         self.pub_clock.publish(Clock(clock=stamp(self.state.t)))
         if self.marker_period > 0 and k % max(1, int(round(self.marker_period / self.dt))) == 0:
@@ -331,7 +308,7 @@ class SimulatorNode(Node):
             if not rclpy.ok():      # Ctrl-C while waiting: the events executor just returns
                 break
             self.apply_next_command(bool(self.pending))
-            if self.crawler is not None:
+            if self.anchor_names:
                 self.apply_anchor_command()
             if self.status_state != SimulatorStatus.RUNNING:
                 self.status_state = SimulatorStatus.RUNNING
@@ -362,7 +339,7 @@ class SimulatorNode(Node):
         """The command sources whose publishers are matched on a topic step k still waits for
         (DDS drops a killed process after its lease, about 20 s with Fast DDS)."""
         topics = [] if self.pending else [TOPICS['commands']]
-        if self.crawler is not None and not self.pending_anchors:
+        if self.anchor_names and not self.pending_anchors:
             topics.append(TOPICS['anchor_commands'])
         return sorted({i.node_name for t in topics for i in self.get_publishers_info_by_topic(t)
                        if i.node_name in self.command_sources})
@@ -376,7 +353,7 @@ class SimulatorNode(Node):
             self.pending.popleft()
         if not self.update_fault() and self.pending:
             self.model.rest_angles[self.command_ids] = self.pending.popleft()
-        if self.crawler is not None and self.pending_anchors:
+        if self.anchor_names and self.pending_anchors:
             while len(self.pending_anchors) > 1:
                 self.pending_anchors.popleft()
             self.apply_anchor_command()
@@ -390,7 +367,7 @@ class SimulatorNode(Node):
             # the last samples must reach every reader before the process (and its DDS
             # writer) goes away
             pubs = [self.pub_states, self.pub_status]
-            if self.crawler is not None:
+            if self.pub_pose is not None:
                 pubs.append(self.pub_pose)
             for pub in pubs:
                 if not pub.wait_for_all_acked(Duration(seconds=10)):
@@ -431,9 +408,8 @@ class SimulatorNode(Node):
         msg = PoseStamped()
         msg.header.stamp = stamp(t_sample)
         msg.header.frame_id = 'odom'
-        c = self.crawler.centroid
+        c, h = self.plant.body_pose()
         msg.pose.position = Point(x=float(c[0]), y=float(c[1]), z=float(c[2]))
-        h = self.heading(self.crawler.x, self.crawler.crawler)
         msg.pose.orientation.z = float(np.sin(h / 2))
         msg.pose.orientation.w = float(np.cos(h / 2))
         return msg

@@ -36,6 +36,12 @@ LEAD = 200   # teacher signals published ahead of the simulator (QoS depth is 10
 class TaskNode(Node):
     def __init__(self) -> None:
         super().__init__('task')
+        self.declare_node_parameters()
+        self.build()
+        self.wire()
+
+    def declare_node_parameters(self) -> None:
+        """Every parameter, checked as at start-up (spans against each other)."""
         self.task = declare(self, 'task', 'van_der_pol', 'the task (reservoir.registry)',
                             read_only=True, choices=task_names())
         self.spec = TASKS[self.task]
@@ -61,8 +67,8 @@ class TaskNode(Node):
                                float_range=(0.0, 1e6))
         self.fit = declare(self, 'fit_s', 51.0, 'readout fit span [s]', read_only=True,
                            float_range=(1e-3, 1e6))
-        closed = declare(self, 'closed_loop_s', 10.0, 'scored closed loop [s]', read_only=True,
-                         float_range=(1e-3, 1e6))
+        self.closed = closed = declare(self, 'closed_loop_s', 10.0, 'scored closed loop [s]',
+                                       read_only=True, float_range=(1e-3, 1e6))
         self.ridge = declare(self, 'ridge', 0.0, 'ridge regularisation (0: pinv)',
                              read_only=True, float_range=(0.0, 1e9))
         self.noise = declare(self, 'state_noise', 1e-5, 'state noise of the fit [rad]',
@@ -91,8 +97,12 @@ class TaskNode(Node):
                 raise ParameterError('fault_start_s', self.fault[0],
                                      'a failure inside the closed loop '
                                      f'[{train}, {train + closed}) s')
-        self.n = int(round(train / self.dt))
-        self.m = int(round(closed / self.dt))
+        self.train = train
+
+    def build(self) -> None:
+        """The task's signals (registry) over the run, and the run's bookkeeping."""
+        self.n = int(round(self.train / self.dt))
+        self.m = int(round(self.closed / self.dt))
         fit_end = int(round((self.washout + self.fit) / self.dt))
         self.solve_step, self.solve_trigger = solve_steps(self.spec.closed_loop, self.n,
                                                           fit_end)
@@ -106,7 +116,13 @@ class TaskNode(Node):
         self.solving = False
         self.solved = False
         self.waiting_k: int | None = None
+        self.sent0 = False
+        self.done_timer = None
+        self.finished = False          # set when the run is done: the spin loop ends
+        self.next_signal = 0
 
+    def wire(self) -> None:
+        """Publishers, subscriptions and the solve client."""
         self.pub_teacher = self.create_publisher(TeacherSignal, TOPICS['teacher'], QOS_LOCKSTEP)
         self.gate = AckGate(self)
         self.pub_score = self.create_publisher(TaskScore, TOPICS['score'], QOS_STATUS)
@@ -114,10 +130,6 @@ class TaskNode(Node):
         self.create_subscription(ReadoutOutput, TOPICS['readout'], self.on_output, QOS_LOCKSTEP)
         self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
         self.solver = self.create_client(SolveReadout, TOPICS['solve'])
-        self.sent0 = False
-        self.done_timer = None
-        self.finished = False          # set when the run is done: the spin loop ends
-        self.next_signal = 0
 
     # -- callbacks
     def on_status(self, msg: SimulatorStatus) -> None:
@@ -125,7 +137,7 @@ class TaskNode(Node):
             # every sample has been sent: outputs still missing after 10 s will not come
             self.done_timer = self.create_timer(10.0, self.on_outputs_missing)
         if not self.sent0 and msg.state == SimulatorStatus.WAITING and msg.step == 0 \
-                and self.task != 'stability':
+                and self.spec.trained:
             self.sent0 = True
             start_when_matched(self, self.pub_teacher, self.min_subscribers,
                                lambda: self.publish_ahead(-1))
