@@ -1,6 +1,11 @@
 """Lockstep closed loop over DDS (issue 4): simulator and readout nodes as processes.
 
     python bench/bench_lockstep.py [--seconds 20] [--rounds 2] [--out docs/bench_lockstep.json]
+    python bench/bench_lockstep.py --ref REV [--rounds 4] [--out docs/bench_message_path.json]
+
+``--ref REV``: plain runs only, alternating the nodes of this tree with those of commit REV
+(checked out by ``git worktree`` and put first on the nodes' PYTHONPATH), so both see the same
+machine load; reports the rate ratio (the message path's speed-up).
 
 The readout runs the closed loop from weights trained in process (quick quadratic task); a
 probe node in this process only listens to joint_states and records the wall-clock arrival of
@@ -52,7 +57,7 @@ except BaseException:
 
 
 def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int,
-            bag_dir: Path | None = None) -> dict:
+            bag_dir: Path | None = None, pythonpath: str | None = None) -> dict:
     """One lockstep run of simulator and readout; ``mode`` 'recording' adds a recorder of every
     project topic, 'listener' a subscriber of the same topics that does nothing; a probe
     times the arrival of every sample."""
@@ -61,6 +66,8 @@ def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int,
 
     domain = 150 + (os.getpid() + run) % 80
     env = ros_env(domain)
+    if pythonpath:
+        env['PYTHONPATH'] = pythonpath
     names = ['simulator', 'readout']
     extra = {}
     if record:
@@ -125,12 +132,45 @@ def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int,
     return res
 
 
+def compare_ref(args, tmp: Path, pfile: Path) -> None:
+    ref_tree = tmp / 'ref'
+    subprocess.run(['git', 'worktree', 'add', '--detach', str(ref_tree), args.ref], cwd=ROOT,
+                   check=True, capture_output=True)
+    try:
+        runs = []
+        for r in range(args.rounds):
+            for which in ('ref', 'tree'):
+                res = measure(tmp, pfile, args.seconds, 'plain', len(runs),
+                              pythonpath=str(ref_tree) if which == 'ref' else None)
+                runs.append({'nodes': which, **res})
+                print(json.dumps(runs[-1]), flush=True)
+    finally:
+        subprocess.run(['git', 'worktree', 'remove', '--force', str(ref_tree)], cwd=ROOT)
+
+    def med(which: str, key: str) -> float:
+        return float(np.median([x[key] for x in runs if x['nodes'] == which]))
+    ratios = [b['steps_per_s'] / a['steps_per_s'] for a, b in zip(runs[::2], runs[1::2])]
+    out = {'command': f'python bench/bench_lockstep.py --ref {args.ref} --rounds {args.rounds}',
+           'ref': args.ref, 'seconds_per_run': args.seconds, 'runs': runs,
+           'ref_steps_per_s': med('ref', 'steps_per_s'),
+           'tree_steps_per_s': med('tree', 'steps_per_s'),
+           'ref_round_trip_median_ms': med('ref', 'round_trip_median_ms'),
+           'tree_round_trip_median_ms': med('tree', 'round_trip_median_ms'),
+           'rate_ratio_tree_over_ref_per_round': ratios,
+           'rate_ratio_tree_over_ref': float(np.median(ratios))}
+    print(json.dumps({k: v for k, v in out.items() if k != 'runs'}, indent=2))
+    if args.out:
+        Path(args.out).write_text(json.dumps(out, indent=2) + '\n')
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument('--seconds', type=float, default=20.0, help='wall seconds measured per run')
     ap.add_argument('--rounds', type=int, default=2, help='pairs of runs without / with recording')
     ap.add_argument('--bag-dir', default=None,
                     help='where the recorder writes (default: a temp dir)')
+    ap.add_argument('--ref', default=None, metavar='REV',
+                    help='compare plain runs with the nodes of this commit')
     ap.add_argument('--out', default=None)
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix='bench_lockstep_'))
@@ -143,6 +183,9 @@ def main() -> None:
     params['readout']['ros__parameters'].update({'weights_file': str(weights),
                                                  'use_teacher': False})
     pfile = write_parameters(tmp / 'p.yaml', params)
+    if args.ref:
+        compare_ref(args, tmp, pfile)
+        return
     runs = []
     for r in range(args.rounds):        # interleaved, so machine noise hits all alike
         for mode in ('plain', 'listener', 'recording'):

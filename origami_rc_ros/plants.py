@@ -42,6 +42,7 @@ class Plant(Protocol):
     dt: float
     description: str
     anchor_names: tuple[str, ...]
+    has_rates: bool                     # step() returns crease rates
 
     def prepare(self, command_ids: np.ndarray) -> None: ...
 
@@ -59,6 +60,7 @@ class SheetPlant:
     from its settled (gravity equilibrium) state."""
 
     anchor_names: tuple[str, ...] = ()
+    has_rates = True
 
     def __init__(self, design: DesignConfig, dt: float) -> None:
         self.design = design
@@ -94,6 +96,7 @@ class CrawlerPlant:
     ``GaitSettings.settle`` s before step 0.  Publishes no crease rates."""
 
     description = 'two-strip crawler (settled on the ground)'
+    has_rates = False
 
     def __init__(self, dt: float) -> None:
         from .crawler.gait import CrawlerReservoir, GaitSettings

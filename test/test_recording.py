@@ -177,12 +177,12 @@ def test_player_paces_at_the_rate_factor(tmp_path):
     domain = next_domain()
     env = ros_env(domain)
     bag = tmp_path / 'free'
-    # the recorder first: a free-running simulator waits for nobody (on a loaded machine the
-    # 1.5 s run was over before the recorder had subscribed)
+    # the free-running simulator waits for the recorder (min_subscribers): on a loaded machine
+    # the 1.5 s run was over, or 50 samples in, before the recorder had been matched
     rec = node('recorder', None, env, '-p', f'path:={bag}', '-p', "topics:=['joint_states']")
-    assert 'recording' in rec.stdout.readline()
     sim = node('simulator', None, env, '-p', f'design_file:={design}', '-p', 'mode:=free',
-               '-p', 'real_time_factor:=1.0', '-p', 'max_steps:=1500')
+               '-p', 'real_time_factor:=1.0', '-p', 'max_steps:=1500', '-p',
+               'min_subscribers:=1')
     sim.wait(timeout=120)
     time.sleep(1.0)
     stop({'recorder': rec})

@@ -26,8 +26,8 @@ from ..physics.errors import OrigamiError, ParameterError
 
 __all__ = ['TOPICS', 'QOS_LOCKSTEP', 'QOS_STATUS', 'QOS_CLOCK', 'QOS_MARKERS', 'declare',
            'crease_name', 'crease_id', 'run_node', 'spin_until_finished', 'ParameterError',
-           'stamp', 'wait_for_subscribers', 'start_when_matched', 'AckGate', 'ACK_EVERY',
-           'declare_dt', 'write_json']
+           'stamp', 'stamp_parts', 'wait_for_subscribers', 'start_when_matched', 'AckGate',
+           'ACK_EVERY', 'declare_dt', 'write_json']
 
 
 def spin_until_finished(node: Node) -> None:
@@ -77,10 +77,16 @@ QOS_MARKERS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
+def stamp_parts(t: float) -> tuple[int, int]:
+    """Sim time t [s] as a stamp's (sec, nanosec)."""
+    sec = int(np.floor(t))
+    return sec, int(round((t - sec) * 1e9)) % 1_000_000_000
+
+
 def stamp(t: float) -> Time:
     """Sim time t [s] as a message stamp."""
-    sec = int(np.floor(t))
-    return Time(sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
+    sec, nanosec = stamp_parts(t)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def write_json(path: str | Path, payload: Any, indent: int | None = None) -> None:

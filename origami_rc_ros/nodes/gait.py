@@ -34,6 +34,7 @@ from ..physics.errors import OrigamiError, ParameterError
 from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_id,
                      crease_name, declare, declare_dt, run_node, stamp, start_when_matched,
                      write_json)
+from .raw import JointStateReader
 from .readout import msg_step
 
 __all__ = ['GaitNode', 'main']
@@ -74,7 +75,8 @@ class GaitNode(Node):
         self.n_creases = self.crawler.model.n_creases
         used = sorted({int(c) for c in self.crawler.anchor_creases.ravel() if c >= 0})
         self.needed = [crease_name(c) for c in used]
-        self.index: tuple[np.ndarray, np.ndarray] | None = None
+        self.states = JointStateReader(self.dt, self.match_names)   # nodes/raw.py
+        self.crease_index = np.zeros(0, dtype=np.int64)
         self.anchored = np.zeros(len(self.names), dtype=np.bool_)
         self.ref: np.ndarray | None = None
         self.row_angles = np.full(len(self.names), math.nan)
@@ -100,7 +102,8 @@ class GaitNode(Node):
                                                 QOS_LOCKSTEP)
         self.pub_state = self.create_publisher(CrawlerState, TOPICS['crawler_state'], QOS_LOCKSTEP)
         self.gate = AckGate(self)
-        self.create_subscription(JointState, TOPICS['joint_states'], self.on_state, QOS_LOCKSTEP)
+        self.create_subscription(JointState, TOPICS['joint_states'], self.on_state, QOS_LOCKSTEP,
+                                 raw=True)
         self.create_subscription(ReadoutOutput, TOPICS['readout'], self.on_output, QOS_LOCKSTEP)
         self.create_subscription(PoseStamped, TOPICS['body_pose'], self.on_pose, QOS_LOCKSTEP)
         self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
@@ -142,16 +145,15 @@ class GaitNode(Node):
                                f'step {self.final_step} did not within 10 s (last: '
                                f'{self.last_pose_k})')
 
-    def on_state(self, msg: JointState) -> None:
-        if self.index is None:
-            self.index = self.match_names(list(msg.name))
+    def on_state(self, data: bytes) -> None:
+        k, position = self.states.read(data)
         phi = np.zeros(self.n_creases)
-        phi[self.index[1]] = np.asarray(msg.position, dtype=float)[self.index[0]]
+        phi[self.crease_index] = position
         if self.ref is None:                 # the robot at rest: the anchors' reference
             self.ref = phi.copy()
         update_anchors(phi, self.ref, self.crawler.anchor_creases, self.band, self.anchored)
         self.row_angles = (phi[self.row_creases] * self.row_mask).sum(axis=1) / self.row_count
-        self.last_k = msg_step(msg, self.dt)
+        self.last_k = k
         self.try_command()
 
     def on_output(self, msg: ReadoutOutput) -> None:
@@ -181,7 +183,9 @@ class GaitNode(Node):
         self.maybe_finish()
 
     # -- logic
-    def match_names(self, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    def match_names(self, names: list[str]) -> np.ndarray:
+        """The positions in a message with these names that hold creases of the crawler (their
+        crease ids in ``crease_index``)."""
         pos = {n: i for i, n in enumerate(names)}
         missing = [n for n in self.needed if n not in pos]
         if missing:
@@ -189,8 +193,8 @@ class GaitNode(Node):
                                  'every crease next to an anchor')
         crease = [(i, crease_id(n)) for n, i in pos.items() if n.startswith('crease_')]
         crease = [(i, c) for i, c in crease if c < self.n_creases]
-        return (np.array([c[0] for c in crease], dtype=np.int64),
-                np.array([c[1] for c in crease], dtype=np.int64))
+        self.crease_index = np.array([c[1] for c in crease], dtype=np.int64)
+        return np.array([c[0] for c in crease], dtype=np.int64)
 
     def try_command(self) -> None:
         """Anchor command k + 1 once sample k is in (command 0 at the start)."""

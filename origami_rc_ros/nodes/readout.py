@@ -21,7 +21,7 @@ import numpy as np
 from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
 from origami_rc_ros.msg import ReadoutOutput, SimulatorStatus, TaskScore, TeacherSignal
 from origami_rc_ros.srv import SolveReadout
@@ -35,6 +35,7 @@ from ..reservoir.loop import Reservoir
 from ..reservoir.readout import Readout, fit_readout, mse
 from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_name, declare,
                      declare_dt, run_node, stamp, start_when_matched)
+from .raw import JointStateReader, RawMessage
 
 __all__ = ['ReadoutNode', 'main']
 
@@ -134,7 +135,13 @@ class ReadoutNode(Node):
                                      actuated=self.layout.actuated_ids)
         self.res = Reservoir(self.model, self.layout, self.dt)
         self.sensor_names = [crease_name(k) for k in self.layout.sensor_ids]
-        self.sensor_index: np.ndarray | None = None
+        # samples read from their CDR bytes and commands sent as CDR (nodes/raw.py)
+        self.states = JointStateReader(self.res.dt, self.match_names)
+        n_cmd = len(self.layout.actuated_ids)
+        self.raw_command = RawMessage(Float64MultiArray(
+            layout=MultiArrayLayout(dim=[MultiArrayDimension(label='creases', size=n_cmd,
+                                                             stride=n_cmd)]),
+            data=[0.0] * n_cmd), ['data'], stamp=False)
         self.weights: np.ndarray | None = None
         if self.weights_file:
             ro = Readout.load(self.weights_file, design=self.design,
@@ -161,7 +168,8 @@ class ReadoutNode(Node):
         self.pub_cmd = self.create_publisher(Float64MultiArray, TOPICS['commands'], QOS_LOCKSTEP)
         self.pub_out = self.create_publisher(ReadoutOutput, TOPICS['readout'], QOS_LOCKSTEP)
         self.gate = AckGate(self)
-        self.create_subscription(JointState, TOPICS['joint_states'], self.on_state, QOS_LOCKSTEP)
+        self.create_subscription(JointState, TOPICS['joint_states'], self.on_state, QOS_LOCKSTEP,
+                                 raw=True)
         self.create_subscription(TeacherSignal, TOPICS['teacher'], self.on_teacher, QOS_LOCKSTEP)
         self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
         self.create_service(SolveReadout, TOPICS['solve'], self.on_solve)
@@ -195,11 +203,8 @@ class ReadoutNode(Node):
             self.targets[int(msg.step) - 1] = np.array(msg.teacher, dtype=float)
         self.try_command()
 
-    def on_state(self, msg: JointState) -> None:
-        if self.sensor_index is None:
-            self.sensor_index = self.match_names(list(msg.name))
-        phi = np.asarray(msg.position, dtype=float)[self.sensor_index]
-        k = msg_step(msg, self.res.dt)
+    def on_state(self, data: bytes) -> None:
+        k, phi = self.states.read(data)
         self.last_k = k
         if self.weights is None:
             self.samples[k] = phi
@@ -281,11 +286,8 @@ class ReadoutNode(Node):
                       else np.zeros(0))
             cmd_fb = (self.res.feedback_commands(z_cmd[None, :])[0]
                       if len(self.layout.feedback_ids) else np.zeros(0))
-            msg = Float64MultiArray()
-            msg.layout.dim = [MultiArrayDimension(label='creases', size=len(cmd_in) + len(cmd_fb),
-                                                  stride=len(cmd_in) + len(cmd_fb))]
-            msg.data = np.concatenate([cmd_in, cmd_fb]).tolist()
-            self.gate.publish(self.pub_cmd, msg)
+            self.gate.publish(self.pub_cmd,
+                              self.raw_command.serialize(data=np.concatenate([cmd_in, cmd_fb])))
             self.teacher.pop(k - 2, None)
             self.next_command = k + 1
 

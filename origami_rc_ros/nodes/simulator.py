@@ -38,6 +38,7 @@ from rclpy.duration import Duration
 from rclpy.experimental import EventsExecutor
 from geometry_msgs.msg import Point, PoseStamped
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Float64MultiArray
@@ -50,7 +51,8 @@ from ..physics.errors import ParameterError, SimulationDiverged
 from ..plants import PLANTS, make_plant
 from .common import (ACK_EVERY, AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS,
                      crease_id, crease_name, declare, declare_dt, run_node, spin_until_finished,
-                     stamp, wait_for_subscribers)
+                     stamp, stamp_parts, start_when_matched, wait_for_subscribers)
+from .raw import RawLayout, RawMessage
 
 __all__ = ['SimulatorNode', 'main', 'check_command', 'check_anchor_command', 'fault_window']
 
@@ -127,8 +129,8 @@ class SimulatorNode(Node):
         self.max_steps = declare(self, 'max_steps', 0, 'stop after this many steps (0: never)',
                                  read_only=True, int_range=(0, 2**62))
         self.min_subscribers = declare(
-            self, 'min_subscribers', 0, 'lockstep: wait for this many joint_states subscribers '
-            'before step 0 (e.g. a recorder, so that it misses nothing)', read_only=True,
+            self, 'min_subscribers', 0, 'wait for this many joint_states subscribers before '
+            'step 0 (e.g. a recorder, so that it misses nothing)', read_only=True,
             int_range=(0, 1000))
         self.status_linger = declare(
             self, 'status_linger', 10.0, 'after a divergence: wall seconds the node waits for a '
@@ -168,6 +170,13 @@ class SimulatorNode(Node):
         self.model, self.state = self.plant.model, self.plant.state
         self.anchor_names = self.plant.anchor_names
         self.sensor_names = [crease_name(k) for k in self.sensor_ids]
+        # the samples go out as pre-serialized CDR (nodes/raw.py): only stamp and values change
+        n_s = len(self.sensor_ids)
+        self.raw_states = RawMessage(JointState(name=self.sensor_names, position=[0.0] * n_s,
+                                                velocity=[0.0] * n_s if self.plant.has_rates
+                                                else []), ['position', 'velocity'])
+        self.zeros = np.zeros(n_s)
+        self.command_layout: RawLayout | None = None   # the command writer's, once seen
         self.phi0 = self.plant.sheet.rest_angles[self.command_ids].copy()
         self.pending: deque = deque()
         self.pending_anchors: deque = deque()
@@ -187,23 +196,25 @@ class SimulatorNode(Node):
         self.pub_status = self.create_publisher(SimulatorStatus, TOPICS['status'], QOS_STATUS)
         self.pub_markers = self.create_publisher(MarkerArray, TOPICS['markers'], QOS_MARKERS)
         self.create_subscription(Float64MultiArray, TOPICS['commands'], self.on_command,
-                                 QOS_LOCKSTEP)
+                                 QOS_LOCKSTEP, raw=True)
         self.pub_pose = None
         if self.anchor_names:
             self.pub_pose = self.create_publisher(PoseStamped, TOPICS['body_pose'], QOS_LOCKSTEP)
             self.create_subscription(AnchorState, TOPICS['anchor_commands'],
                                      self.on_anchor_command, QOS_LOCKSTEP)
         self.publish_status()
-        if self.mode == 'free':
-            self.create_timer(self.dt / self.rtf, self.free_step)
+        if self.mode == 'free':          # the recorder (min_subscribers) hears step 0 too
+            start_when_matched(self, self.pub_states, self.min_subscribers,
+                               lambda: self.create_timer(self.dt / self.rtf, self.free_step))
         self.get_logger().info(
             f'{self.plant.description}, {len(self.sensor_ids)} sensor creases, '
             f'{len(self.command_ids)} commanded creases, dt = {self.dt} s, {self.mode} mode, '
             f'missing commands: {self.policy}')
 
     # -- callbacks (thin)
-    def on_command(self, msg: Float64MultiArray) -> None:
-        why = check_command(msg.data, len(self.command_ids))
+    def on_command(self, data: bytes) -> None:
+        values = self.read_command(data)
+        why = check_command(values, len(self.command_ids))
         if why is not None:
             self.rejected += 1
             kind = why.split(' ')[1] if ' ' in why else why   # throttle each kind on its own
@@ -212,7 +223,20 @@ class SimulatorNode(Node):
                 self.last_warning[kind] = now
                 self.get_logger().warn(f'rejected command ({self.rejected} so far): {why}')
             return
-        self.pending.append(np.array(msg.data, dtype=float))
+        self.pending.append(values)
+
+    def read_command(self, data: bytes) -> np.ndarray:
+        """The command's rest angles: through the writer's CDR layout once one valid
+        command has shown it (nodes/raw.py), else through the typed message."""
+        layout = self.command_layout
+        if layout is not None and layout.matches(data):
+            return layout.read(data, 'data')
+        msg = deserialize_message(data, Float64MultiArray)
+        values = np.array(msg.data, dtype=float)
+        if layout is None and len(values) and check_command(values, len(self.command_ids)) \
+                is None:
+            self.command_layout = RawLayout(msg, ['data'], stamp=False, sample=data)
+        return values
 
     def on_anchor_command(self, msg: AnchorState) -> None:
         why = check_anchor_command(msg, self.anchor_names)
@@ -277,16 +301,14 @@ class SimulatorNode(Node):
             raise
         k = self.state.step - 1
         t_sample = (k + 0.5) * self.dt
-        msg = JointState()
-        msg.header.stamp = stamp(t_sample)
-        msg.name = self.sensor_names
         if self.fault_active:             # failed sensors read 0
-            msg.position = [0.0] * len(self.sensor_ids)
-            msg.velocity = [0.0] * len(self.sensor_ids)
+            data = self.raw_states.serialize(stamp_parts(t_sample), position=self.zeros,
+                                             velocity=self.zeros if rate is not None else ())
         else:
-            msg.position = phi[self.sensor_ids].tolist()
-            msg.velocity = rate[self.sensor_ids].tolist() if rate is not None else []
-        self.gate.publish(self.pub_states, msg)
+            data = self.raw_states.serialize(
+                stamp_parts(t_sample), position=phi[self.sensor_ids],
+                velocity=rate[self.sensor_ids] if rate is not None else ())
+        self.gate.publish(self.pub_states, data)
         if self.pub_pose is not None:
             self.gate.publish(self.pub_pose, self.body_pose(t_sample))
         self.pub_clock.publish(Clock(clock=stamp(self.state.t)))

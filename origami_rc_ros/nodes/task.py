@@ -25,7 +25,7 @@ from ..physics.errors import OrigamiError, ParameterError
 from ..reservoir.registry import CYCLES, TASKS, task_names
 from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, declare, declare_dt, run_node,
                      stamp, start_when_matched, write_json)
-from .readout import msg_step
+from .raw import stamp_step
 
 __all__ = ['TaskNode', 'main', 'solve_steps']
 
@@ -126,7 +126,9 @@ class TaskNode(Node):
         self.pub_teacher = self.create_publisher(TeacherSignal, TOPICS['teacher'], QOS_LOCKSTEP)
         self.gate = AckGate(self)
         self.pub_score = self.create_publisher(TaskScore, TOPICS['score'], QOS_STATUS)
-        self.create_subscription(JointState, TOPICS['joint_states'], self.on_state, QOS_LOCKSTEP)
+        # only the sample's step is needed: read from the raw bytes' stamp (nodes/raw.py)
+        self.create_subscription(JointState, TOPICS['joint_states'], self.on_state, QOS_LOCKSTEP,
+                                 raw=True)
         self.create_subscription(ReadoutOutput, TOPICS['readout'], self.on_output, QOS_LOCKSTEP)
         self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
         self.solver = self.create_client(SolveReadout, TOPICS['solve'])
@@ -142,8 +144,8 @@ class TaskNode(Node):
             start_when_matched(self, self.pub_teacher, self.min_subscribers,
                                lambda: self.publish_ahead(-1))
 
-    def on_state(self, msg: JointState) -> None:
-        k = msg_step(msg, self.dt)
+    def on_state(self, data: bytes) -> None:
+        k = stamp_step(data, self.dt)
         if not self.spec.trained:
             return                        # no teacher, no solve: the readout has its weights
         if k == self.solve_trigger and not self.solved and not self.solving:

@@ -1,0 +1,220 @@
+"""Lockstep messages as pre-serialized CDR: the per-step publish writes the stamp and the
+fixed-length float64 sequences into a template, and the per-step read takes them from the
+received bytes, instead of building and converting a typed message each step.
+
+Building a typed ``sensor_msgs/JointState`` of 112 creases and having rclpy serialize it cost
+tens of microseconds per step on this machine, converting one back as much again (profile in
+docs/BENCHMARKS.md); a lockstep step over DDS is about a millisecond.  The bytes are the
+message rclpy would serialize (checked at construction by deserializing the template with
+random values and comparing every field), so readers of the typed message, a recorder and
+other MCAP tools see no difference.
+"""
+
+from __future__ import annotations
+
+import struct
+from functools import lru_cache
+from typing import Any, Sequence
+
+import numpy as np
+from rclpy.serialization import deserialize_message, serialize_message
+
+from ..bag.types import project_typestore
+from ..errors import OrigamiError
+
+__all__ = ['JointStateReader', 'RawLayout', 'RawMessage', 'stamp_step']
+
+_CDR_LE = b'\x00\x01'         # the encapsulation header of little-endian plain CDR
+
+
+def _sentinels(count: int, salt: int) -> np.ndarray:
+    """Doubles whose byte pattern occurs nowhere else in a template."""
+    return 1.0e5 * (salt + 1) + np.random.default_rng(0x5EED + salt).random(count)
+
+
+class RawLayout:
+    """Where a message type's stamp and fixed-length float64 sequences sit in its CDR bytes,
+    for one instance's values of everything else (names, frame_id, sequence lengths).
+
+    ``fields``: attribute names of the float64 sequences (their lengths are those of
+    ``msg``; empty ones are left out); ``stamp``: the message has ``header.stamp``;
+    ``sample``: the bytes of ``msg`` as a writer sent them (the reference for ``matches``:
+    CDR padding bytes are whatever the writer left there), default its serialization here."""
+
+    def __init__(self, msg: Any, fields: Sequence[str], stamp: bool = True,
+                 sample: bytes | None = None) -> None:
+        self.msg_type = type(msg)
+        self.lengths = {f: len(getattr(msg, f)) for f in fields if len(getattr(msg, f))}
+        self.fields = tuple(self.lengths)
+        probe = _copy(msg)
+        for k, f in enumerate(self.fields):
+            setattr(probe, f, _sentinels(self.lengths[f], k).tolist())
+        if stamp:
+            probe.header.stamp.sec, probe.header.stamp.nanosec = 0x5A5A1234, 0x3C3C5678
+        data = _serialized(probe)
+        if data[:2] != _CDR_LE:
+            raise OrigamiError(f'{self.msg_type.__name__}: not little-endian CDR '
+                               f'(header {data[:4].hex()})')
+        self.size = len(data)
+        self.offsets = {f: _find(data, _sentinels(self.lengths[f], k).astype('<f8').tobytes(),
+                                 f) for k, f in enumerate(self.fields)}
+        self.stamp_offset = _find(data, struct.pack('<iI', 0x5A5A1234, 0x3C3C5678),
+                                  'header.stamp') if stamp else None
+        # everything but the stamp and the sequences' values: what must match on reading
+        mask = np.ones(self.size, dtype=bool)
+        for f, off in self.offsets.items():
+            mask[off:off + 8 * self.lengths[f]] = False
+        if stamp:
+            mask[self.stamp_offset:self.stamp_offset + 8] = False
+        reference = _serialized(msg) if sample is None else sample
+        if len(reference) != self.size:
+            raise OrigamiError(f'{self.msg_type.__name__}: the sample has {len(reference)} '
+                               f'bytes, the layout {self.size}')
+        # the fixed bytes as a few contiguous runs (compared as bytes: a memcmp each)
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+        self._fixed = [(int(a), int(b), bytes(reference[a:b]))
+                       for a, b in zip(edges[::2], edges[1::2])]
+
+    def matches(self, data: bytes) -> bool:
+        """Whether ``data`` has this layout: same size, and the same bytes outside the stamp
+        and the sequences' values (names, frame_id, lengths; the CDR padding bytes included,
+        which a writer of ours always leaves as in the template)."""
+        if len(data) != self.size:
+            return False
+        return all(data[a:b] == ref for a, b, ref in self._fixed)
+
+    def read(self, data: bytes, field: str) -> np.ndarray:
+        """The sequence ``field`` of ``data`` (a copy)."""
+        return np.frombuffer(data, dtype='<f8', count=self.lengths[field],
+                             offset=self.offsets[field]).astype(float)
+
+    def read_stamp(self, data: bytes) -> float:
+        sec, nanosec = struct.unpack_from('<iI', data, self.stamp_offset)
+        return sec + nanosec * 1e-9
+
+
+class RawMessage:
+    """One message type's template for publishing: ``serialize(stamp=(sec, nanosec),
+    position=array, ...)`` writes the given parts into the template and returns the bytes."""
+
+    def __init__(self, msg: Any, fields: Sequence[str], stamp: bool = True) -> None:
+        self.layout = RawLayout(msg, fields, stamp)
+        template = _serialized(msg)             # the instance's own values everywhere else
+        self.buf = bytearray(template)
+        self.views = {f: np.frombuffer(self.buf, dtype='<f8', count=n,
+                                       offset=self.layout.offsets[f])
+                      for f, n in self.layout.lengths.items()}
+        self._check(msg)
+
+    def serialize(self, stamp: tuple[int, int] | None = None, **values: np.ndarray) -> bytes:
+        if stamp is not None:
+            struct.pack_into('<iI', self.buf, self.layout.stamp_offset, *stamp)
+        for f, v in values.items():
+            if f in self.views:
+                self.views[f][:] = v
+            elif len(v):
+                raise OrigamiError(f'{self.layout.msg_type.__name__}.{f}: {len(v)} values for '
+                                   'an empty sequence of the template')
+        return bytes(self.buf)
+
+    def _check(self, msg: Any) -> None:
+        """Random values through the template equal the typed message's round trip."""
+        rng = np.random.default_rng(1)
+        values = {f: rng.standard_normal(n) for f, n in self.layout.lengths.items()}
+        stamp = (123456, 987654321) if self.layout.stamp_offset is not None else None
+        data = self.serialize(stamp, **values)
+        back = deserialize_message(data, self.layout.msg_type)
+        want = _copy(msg)
+        for f, v in values.items():
+            setattr(want, f, v.tolist())
+        if stamp is not None:
+            want.header.stamp.sec, want.header.stamp.nanosec = stamp
+        if back != want:
+            raise OrigamiError(f'{self.layout.msg_type.__name__}: the CDR template does not '
+                               'round-trip')
+        self.serialize(stamp and (0, 0), **{f: np.zeros(n)
+                                            for f, n in self.layout.lengths.items()})
+
+
+def stamp_step(data: bytes, dt: float) -> int:
+    """Step k of a stamped message's raw bytes, from its stamp t = (k + 1/2) dt.  The header
+    is a message's first field, so its stamp is at bytes 4-12 of any CDR writer's message."""
+    sec, nanosec = struct.unpack_from('<iI', data, 4)
+    return int(round((sec + nanosec * 1e-9) / dt - 0.5))
+
+
+class JointStateReader:
+    """The sample step and positions of raw JointState bytes: from the writer's layout when
+    the bytes have it (our simulator's template, or a bag of it replayed), else through the
+    typed message (any other writer).  ``match_names(names)`` maps a message's names to the
+    indices of the wanted creases (and refuses names it cannot use); it runs on the first
+    message and on every message whose names differ from the layout's."""
+
+    def __init__(self, dt: float, match_names) -> None:
+        from sensor_msgs.msg import JointState
+        self.msg_type = JointState
+        self.dt = dt
+        self.match_names = match_names
+        self.layout: RawLayout | None = None
+        self.index: np.ndarray | None = None
+        self.fast = 0                     # messages read through the layout
+        self.typed = 0                    # and through the typed message
+
+    def read(self, data: bytes) -> tuple[int, np.ndarray]:
+        """(step, the wanted creases' positions in match_names' order)."""
+        if self.layout is not None and self.layout.matches(data):
+            self.fast += 1
+            return stamp_step(data, self.dt), self.layout.read(data, 'position')[self.index]
+        msg = deserialize_message(data, self.msg_type)
+        self.typed += 1
+        names = list(msg.name)
+        if self.layout is None or names != self.names:
+            self.index = self.match_names(names)
+            self.names = names
+        position = np.asarray(msg.position, dtype=float)
+        if len(position) != len(names):
+            raise OrigamiError(f'joint_states: {len(position)} positions for {len(names)} '
+                               'names')
+        if self.layout is None and len(position):
+            self.layout = RawLayout(msg, ['position', 'velocity'], sample=data)
+        return stamp_step(data, self.dt), position[self.index]
+
+
+def _copy(msg: Any) -> Any:
+    return deserialize_message(serialize_message(msg), type(msg))
+
+
+@lru_cache(maxsize=1)
+def _typestore():
+    return project_typestore()
+
+
+def _serialized(msg: Any) -> bytes:
+    """The message's CDR, exactly as long as the message, with zero padding.  rclpy's
+    serialize_message is not: for some types (sensor_msgs/JointState: 4 bytes with
+    velocities, 8 without) it returns bytes of its buffer past the message's end, which a raw
+    publish would send and a strict CDR reader (rosbags: "CDR message size mismatch")
+    refuses, and its padding bytes are whatever the buffer held.  So the message is read
+    back by rosbags at the length where rosbags' serializer ends, and rosbags' bytes are
+    used (deterministic padding: the same run writes the same bag)."""
+    data = serialize_message(msg)
+    cls = type(msg)
+    typename = f'{cls.__module__.split(".")[0]}/msg/{cls.__name__}'
+    store = _typestore()
+    for cut in range(16):
+        head = data[:len(data) - cut]
+        try:
+            parsed = store.deserialize_cdr(head, typename)
+        except Exception:       # noqa: BLE001 - too long or too short: try the next length
+            continue
+        again = bytes(store.serialize_cdr(parsed, typename))
+        if len(again) == len(head):
+            return again
+    raise OrigamiError(f'{typename}: could not find the end of its CDR serialization')
+
+
+def _find(data: bytes, pattern: bytes, what: str) -> int:
+    at = data.find(pattern)
+    if at < 0 or data.find(pattern, at + 1) >= 0:
+        raise OrigamiError(f'CDR template: {what} not found once')
+    return at
