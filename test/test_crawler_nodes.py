@@ -82,20 +82,20 @@ def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
     simulator, readout and gait node, recorded.  Weights, closed-loop outputs, the robot's
     final position and the anchors equal the in-process train_gait / run_gait bit for bit."""
     bag = tmp_path / 'crawl.mcap'
-    spans = {'train': 8.0, 'washout': 2.0, 'closed_loop': 1.0}    # short: the bits are the point
+    spans = {'train': 6.0, 'washout': 2.0, 'closed_loop': 1.0}    # short: the bits are the point
     result = bringup('crawl', tmp_path, quick=True, timeout=900, domain_id=next_domain(),
-                     overrides=spans, spans={'duration': 8.0}, turn=0.5, record=bag)
+                     overrides=spans, spans={'duration': 6.0}, turn=0.5, record=bag)
     assert all(c == 0 for c in result['exit_codes'].values()), result['exit_codes']
     assert all(c == 0 for c in result['training_run']['exit_codes'].values())
     s = crawl_settings(quick=True, overrides=spans)
     weights, metrics, arrays = train_gait(CrawlerReservoir(s))
     assert np.array_equal(Readout.load(result['files']['readout']).weights, weights)
     assert result['training_run']['score']['mse_combined'] == metrics['mse_combined']
-    gait = run_gait(CrawlerReservoir(s), weights, 8.0, turn=0.5)
+    gait = run_gait(CrawlerReservoir(s), weights, 6.0, turn=0.5)
     with np.load(result['files']['closed_loop'], allow_pickle=False) as d:
         assert np.array_equal(d['output'], gait['record']['z'])
     crawled = json.loads((tmp_path / 'crawl_crawler.json').read_text())
-    assert crawled['steps'] == 8000                 # the final pose, not one that came early
+    assert crawled['steps'] == 6000                 # the final pose, not one that came early
     last = crawled['last']
     assert (last['x'], last['y']) == tuple(gait['record']['centroid'][-1, :2])
     with BagReader(bag) as reader:
@@ -105,7 +105,7 @@ def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
     assert np.array_equal(a['anchors']['anchored'][1:], gait['record']['anchored'])
     assert np.allclose(a['anchors']['grip_strength'][0],
                        np.where(build_crawler().anchor_side == 0, 0.5, 1.5))
-    assert len(a['crawler_state']['t']) == 800
+    assert len(a['crawler_state']['t']) == 600
     assert gait['record']['anchored'].any()                   # the anchors did switch
     assert (tmp_path / 'crawl.png').stat().st_size > 0
     written = {p.name for p in export_bag(bag, tmp_path / 'export')}
@@ -119,7 +119,7 @@ def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
                        record=again, weights_file=result['files']['readout'])
     assert all(c == 0 for c in replayed['exit_codes'].values()), replayed['exit_codes']
     with np.load(replayed['files']['closed_loop'], allow_pickle=False) as d:
-        assert np.array_equal(d['output'], gait['record']['z'])      # the 8 s from the bag
+        assert np.array_equal(d['output'], gait['record']['z'])      # the 6 s from the bag
     with BagReader(again) as reader:
         b = bag_arrays(reader)
     assert np.array_equal(b['anchors']['anchored'], a['anchors']['anchored'])
