@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import os
 import subprocess
 import sys
@@ -50,6 +52,21 @@ def _shm_clean() -> None:
     tool = Path(sys.executable).with_name('fastdds')
     if tool.exists():
         subprocess.run([str(tool), 'shm', 'clean'], capture_output=True, timeout=60)
+
+
+def test_solve_request_with_non_finite_spans_is_refused_not_a_crash():
+    """SolveReadout with washout_s = NaN or fit_s = inf crashed the readout with a traceback
+    (issue 13); it is answered with success = false and the field."""
+    from origami_rc_ros.nodes.readout import check_solve_request
+    assert check_solve_request(15.0, 51.0, 0.0, -1.0) is None
+    for args, field in (((math.nan, 51.0, 0.0, 0.0), 'washout_s'),
+                        ((15.0, math.inf, 0.0, 0.0), 'fit_s'),
+                        ((-1.0, 51.0, 0.0, 0.0), 'washout_s'),
+                        ((15.0, 0.0, 0.0, 0.0), 'fit_s'),
+                        ((15.0, 51.0, math.nan, 0.0), 'ridge'),
+                        ((15.0, 51.0, 0.0, math.inf), 'noise')):
+        why = check_solve_request(*args)
+        assert why is not None and why.startswith(field) and 'allowed' in why, (args, why)
 
 
 def test_check_command_rules():

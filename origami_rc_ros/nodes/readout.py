@@ -37,7 +37,7 @@ from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_name, dec
                      declare_dt, run_node, stamp, start_when_matched)
 from .raw import JointStateReader, RawMessage
 
-__all__ = ['ReadoutNode', 'main']
+__all__ = ['ReadoutNode', 'check_solve_request', 'main']
 
 
 
@@ -214,6 +214,12 @@ class ReadoutNode(Node):
         self.try_command()
 
     def on_solve(self, request: SolveReadout.Request, response: SolveReadout.Response):
+        why = check_solve_request(request.washout_s, request.fit_s, request.ridge, request.noise)
+        if why is not None:               # refused, not a crash: the node keeps its state
+            response.success = False
+            response.message = why
+            self.get_logger().warn(f'SolveReadout refused: {why}')
+            return response
         dt = self.res.dt
         w0, w1 = (int(round(request.washout_s / dt)),
                   int(round((request.washout_s + request.fit_s) / dt)))
@@ -299,6 +305,19 @@ class ReadoutNode(Node):
         msg.phase = math.nan
         msg.closed_loop = closed
         self.gate.publish(self.pub_out, msg)
+
+
+def check_solve_request(washout_s: float, fit_s: float, ridge: float,
+                        noise: float) -> str | None:
+    """Why a SolveReadout request cannot be used, or None (pure: tested without ROS)."""
+    for name, value, ok, allowed in (
+            ('washout_s', washout_s, math.isfinite(washout_s) and washout_s >= 0, '>= 0 s'),
+            ('fit_s', fit_s, math.isfinite(fit_s) and fit_s > 0, '> 0 s'),
+            ('ridge', ridge, math.isfinite(ridge), 'finite (<= 0: pseudo-inverse)'),
+            ('noise', noise, math.isfinite(noise), 'finite (< 0: the node\'s state_noise)')):
+        if not ok:
+            return f'{name} = {value!r} is invalid: allowed {allowed}'
+    return None
 
 
 def msg_step(msg: JointState, dt: float) -> int:
