@@ -156,6 +156,7 @@ class JointStateReader:
         self.dt = dt
         self.match_names = match_names
         self.layout: RawLayout | None = None
+        self.names: list[str] | None = None   # of the last message read by name
         self.index: np.ndarray | None = None
         self.fast = 0                     # messages read through the layout
         self.typed = 0                    # and through the typed message
@@ -168,7 +169,7 @@ class JointStateReader:
         msg = deserialize_message(data, self.msg_type)
         self.typed += 1
         names = list(msg.name)
-        if self.layout is None or names != self.names:
+        if names != self.names:
             self.index = self.match_names(names)
             self.names = names
         position = np.asarray(msg.position, dtype=float)
