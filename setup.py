@@ -15,6 +15,7 @@ setup(
     name='origami_rc_ros',
     version=_version,
     packages=find_packages(include=['origami_rc_ros', 'origami_rc_ros.*']),
+    package_data={'origami_rc_ros.dds': ['*.xml']},
     zip_safe=False,
     maintainer='origami_rc_ros developers',
     maintainer_email='origami-rc-ros@example.com',

@@ -2,10 +2,15 @@
 
     python bench/bench_lockstep.py [--seconds 20] [--rounds 2] [--out docs/bench_lockstep.json]
     python bench/bench_lockstep.py --ref REV [--rounds 4] [--out docs/bench_message_path.json]
+    python bench/bench_lockstep.py --transports [--rounds 3] [--out docs/bench_transports.json]
 
 ``--ref REV``: plain runs only, alternating the nodes of this tree with those of commit REV
 (checked out by ``git worktree`` and put first on the nodes' PYTHONPATH), so both see the same
 machine load; reports the rate ratio (the message path's speed-up).
+``--transports``: plain runs alternating the DDS set-ups of the nodes (docs/NODES.md,
+"Isolation"): ROS 2's LOCALHOST discovery range (shared memory and UDP on every interface,
+the set-up before the loopback profile), the shipped loopback profile (shared memory and UDP
+on 127.0.0.1) and the same without shared memory (UDP on 127.0.0.1 only).
 
 The readout runs the closed loop from weights trained in process (quick quadratic task); a
 probe node in this process only listens to joint_states and records the wall-clock arrival of
@@ -57,7 +62,8 @@ except BaseException:
 
 
 def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int,
-            bag_dir: Path | None = None, pythonpath: str | None = None) -> dict:
+            bag_dir: Path | None = None, pythonpath: str | None = None,
+            env_extra: dict | None = None) -> dict:
     """One lockstep run of simulator and readout; ``mode`` 'recording' adds a recorder of every
     project topic, 'listener' a subscriber of the same topics that does nothing; a probe
     times the arrival of every sample."""
@@ -68,6 +74,8 @@ def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int,
     env = ros_env(domain)
     if pythonpath:
         env['PYTHONPATH'] = pythonpath
+    if env_extra:
+        env = _with(env, env_extra)
     names = ['simulator', 'readout']
     extra = {}
     if record:
@@ -86,7 +94,7 @@ def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int,
         procs['listener'] = subprocess.Popen([sys.executable, '-c', LISTENER], env=env, cwd=ROOT,
                                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         time.sleep(2.0)
-    os.environ.update({'ROS_DOMAIN_ID': str(domain), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    os.environ.update(ros_env(domain))   # the nodes' domain and loopback-only DDS
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
@@ -109,6 +117,7 @@ def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int,
                 t_end = time.monotonic() + 2.0 + seconds     # 2 s warm-up
             if t_end is not None and time.monotonic() > t_end:
                 break
+        executor.shutdown()
         node.destroy_node()
     finally:
         rclpy.try_shutdown()
@@ -130,6 +139,47 @@ def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int,
             res['recorded_joint_states'] = sum(t.count for t in reader.topics()
                                                if t.topic == 'joint_states')
     return res
+
+
+def _with(env: dict, extra: dict) -> dict:
+    """``env`` with ``extra`` (a value None removes the variable)."""
+    out = {k: v for k, v in env.items() if extra.get(k, '') is not None}
+    out.update({k: v for k, v in extra.items() if v is not None})
+    return out
+
+
+def compare_transports(args, tmp: Path, pfile: Path) -> None:
+    from origami_rc_ros.dds import LOOPBACK_PROFILE, PROFILE_VARIABLES
+    udp_only = tmp / 'loopback_udp_only.xml'
+    text = LOOPBACK_PROFILE.read_text()
+    text = text.replace('<transport_id>origami_rc_shm</transport_id>\n        ', '')
+    assert 'origami_rc_shm</transport_id>\n        <transport_id>origami_rc_loopback' not in text
+    udp_only.write_text(text)
+    setups = {
+        'localhost_range': {'ORIGAMI_RC_DDS': 'network', 'ROS_AUTOMATIC_DISCOVERY_RANGE':
+                            'LOCALHOST', **{v: None for v in PROFILE_VARIABLES}},
+        'loopback_profile': {},
+        'loopback_udp_only': {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT',
+                              **{v: str(udp_only) for v in PROFILE_VARIABLES}},
+    }
+    runs = []
+    for r in range(args.rounds):
+        for name, extra in setups.items():
+            res = measure(tmp, pfile, args.seconds, 'plain', len(runs), env_extra=extra or None)
+            runs.append({'setup': name, **res})
+            print(json.dumps(runs[-1]), flush=True)
+    out = {'command': f'python bench/bench_lockstep.py --transports --rounds {args.rounds}',
+           'seconds_per_run': args.seconds, 'runs': runs}
+    for name in setups:
+        mine = [x for x in runs if x['setup'] == name]
+        out[name] = {k: float(np.median([x[k] for x in mine]))
+                     for k in ('steps_per_s', 'round_trip_median_ms', 'round_trip_p99_ms')}
+        out[name]['rate_over_localhost_range_per_round'] = [
+            a['steps_per_s'] / b['steps_per_s'] for a, b in
+            zip(mine, [x for x in runs if x['setup'] == 'localhost_range'])]
+    print(json.dumps({k: v for k, v in out.items() if k != 'runs'}, indent=2))
+    if args.out:
+        Path(args.out).write_text(json.dumps(out, indent=2) + '\n')
 
 
 def compare_ref(args, tmp: Path, pfile: Path) -> None:
@@ -171,6 +221,8 @@ def main() -> None:
                     help='where the recorder writes (default: a temp dir)')
     ap.add_argument('--ref', default=None, metavar='REV',
                     help='compare plain runs with the nodes of this commit')
+    ap.add_argument('--transports', action='store_true',
+                    help='compare the DDS set-ups (LOCALHOST range, loopback profile, UDP only)')
     ap.add_argument('--out', default=None)
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix='bench_lockstep_'))
@@ -185,6 +237,9 @@ def main() -> None:
     pfile = write_parameters(tmp / 'p.yaml', params)
     if args.ref:
         compare_ref(args, tmp, pfile)
+        return
+    if args.transports:
+        compare_transports(args, tmp, pfile)
         return
     runs = []
     for r in range(args.rounds):        # interleaved, so machine noise hits all alike

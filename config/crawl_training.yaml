@@ -30,6 +30,7 @@ simulator:
     - crease_033
     marker_period: 0.1
     min_subscribers: 3
+    max_command_deviation: 0.6
 readout:
   ros__parameters:
     robot: crawler

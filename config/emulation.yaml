@@ -28,6 +28,7 @@ simulator:
     marker_period: 0.1
     fault_start_s: 0.0
     fault_duration_s: 0.0
+    max_command_deviation: 0.6
 readout:
   ros__parameters:
     design_file: ''

@@ -45,6 +45,7 @@ simulator:
     marker_period: 0.1
     fault_start_s: 0.0
     fault_duration_s: 0.0
+    max_command_deviation: 1.0
 readout:
   ros__parameters:
     design_file: ''

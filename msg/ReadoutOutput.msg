@@ -23,3 +23,9 @@ float64 phase
 # True when z*(t) is fed back into the feedback creases (closed loop / generation), false during
 # teacher forcing.
 bool closed_loop
+
+# Messages the readout has refused so far in this run: sensor samples it cannot use (names
+# without the layout's creases, positions missing or not finite, undecodable) or that are not
+# the next step's (a duplicate, one out of order, a second publisher's on joint_states), and
+# teacher signals for a step already given.  Non-zero makes the task's score invalid.
+uint64 refused_messages

@@ -17,8 +17,18 @@ float64 sim_time
 # One of the state constants above.
 uint8 state
 
-# Steps at which no fresh actuation command had arrived and missing_command_policy applied.
+# Steps at which no fresh actuation command had arrived and missing_command_policy applied
+# (lockstep: only once no command source was alive, or the command was lost).
 uint64 missed_commands
+
+# Commands refused: malformed (length, NaN/Inf, an unsafe rest angle) or, in lockstep, out of
+# sequence (a duplicate, a command for another step, a second publisher's: the DDS
+# publication sequence number tells which step a command is for).
+uint64 refused_commands
+
+# Of the refused commands, those that arrived after their step had been taken with
+# missing_command_policy.
+uint64 late_commands
 
 # What the simulator does when no command has arrived within command_timeout: "hold" (keep the
 # last command) or "zero" (no actuation: rest angles back to phi0).

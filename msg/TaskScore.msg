@@ -27,3 +27,10 @@ bool final
 # seconds from the end of the failure to the first one-period window on the cycle.
 bool recovered
 float64 recovery_time_s
+
+# False when the run was not the run that was asked for: in lockstep a step ran without its
+# command, a command was refused (a duplicate, one for another step, a second publisher's) or
+# came late, or no simulator status covered the scored span.  The score is then not a result
+# of the design (invalid_reason says why); the task node exits 4.
+bool valid
+string invalid_reason

@@ -1,8 +1,9 @@
 """Design files: geometry, materials, boundary condition, imperfection and simulation settings.
 
-YAML (read with ``yaml.safe_load``), every section optional, defaults = the paper's base
-design (``config/base_design.yaml`` lists them all).  Unknown sections or keys are errors
-naming the key, so a typo never silently falls back to a default.
+YAML (read by ``yaml_files.load_yaml_file``: safe, size-limited, no aliases or duplicate
+keys), every section optional, defaults = the paper's base design (``config/base_design.yaml``
+lists them all).  Unknown sections or keys are errors naming the key, so a typo never silently
+falls back to a default.
 """
 
 from __future__ import annotations
@@ -11,16 +12,18 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from .physics.errors import ParameterError
 from .physics.geometry import Imperfection, MiuraDesign
 from .physics.integrate import DEFAULT_STRAIN_LIMIT, DEFAULT_WRAP_MARGIN
 from .physics.model import BoundaryCondition, Materials
+from .yaml_files import load_yaml_file
 
-__all__ = ['SimulationSettings', 'DesignConfig', 'load_config', 'INTEGRATORS']
+__all__ = ['SimulationSettings', 'DesignConfig', 'load_config', 'INTEGRATORS', 'DT_RANGE']
 
 INTEGRATORS = ('verlet', 'rk45')
+# the sample (control) period: the paper's 1 ms, down to 10 us (sub-stepping covers stiffer
+# designs, so a shorter period only multiplies the steps), up to 10 ms (100 Hz control)
+DT_RANGE = (1e-5, 0.01)
 
 
 @dataclass(frozen=True)
@@ -40,6 +43,9 @@ class SimulationSettings:
             if isinstance(value, bool) or not isinstance(value, (int, float)) \
                     or not value == value or value <= 0 or value == float('inf'):
                 raise ParameterError(f'simulation.{name}', value, '> 0 (finite)')
+        if not DT_RANGE[0] <= self.dt <= DT_RANGE[1]:
+            raise ParameterError('simulation.dt', self.dt,
+                                 f'[{DT_RANGE[0]:g}, {DT_RANGE[1]:g}] s')
         if self.integrator not in INTEGRATORS:
             raise ParameterError('simulation.integrator', self.integrator, f'one of {INTEGRATORS}')
         if self.substeps != 'auto' and (isinstance(self.substeps, bool)
@@ -112,7 +118,12 @@ class DesignConfig:
                 raise ParameterError(f'{name}.{bad[0]}', section[bad[0]],
                                      f'keys {sorted(allowed)}')
             if name == 'boundary' and 'extra_fixed' in section:
-                section = {**section, 'extra_fixed': tuple(section['extra_fixed'] or ())}
+                ids = section['extra_fixed'] or ()
+                if not isinstance(ids, (list, tuple)) or not all(
+                        isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in ids):
+                    raise ParameterError('boundary.extra_fixed', ids,
+                                         'a list of node ids (integers >= 0)')
+                section = {**section, 'extra_fixed': tuple(ids)}
             if name == 'imperfection':
                 missing = sorted({'chi', 'length'} - set(section))
                 if missing:
@@ -125,11 +136,4 @@ def load_config(path: str | Path | None) -> DesignConfig:
     """Reads a design YAML file (None: the paper's base design)."""
     if path is None:
         return DesignConfig()
-    p = Path(path)
-    if not p.is_file():
-        raise ParameterError('config', str(p), 'an existing YAML file')
-    try:
-        data = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as exc:
-        raise ParameterError('config', str(p), f'valid YAML ({exc})') from None
-    return DesignConfig.from_dict(data)
+    return DesignConfig.from_dict(load_yaml_file(path, 'config'))

@@ -3,7 +3,8 @@ OrigamiError; the bag subpackage adds its own below it (bag/errors.py)."""
 
 from __future__ import annotations
 
-__all__ = ['OrigamiError', 'ParameterError', 'SimulationDiverged', 'EquilibriumError']
+__all__ = ['OrigamiError', 'ParameterError', 'SimulationDiverged', 'EquilibriumError',
+           'InvalidRun', 'MessageRefused']
 
 
 class OrigamiError(Exception):
@@ -33,3 +34,18 @@ class SimulationDiverged(OrigamiError, RuntimeError):
 
 class EquilibriumError(OrigamiError, RuntimeError):
     """No (stable) static equilibrium was found."""
+
+
+class InvalidRun(OrigamiError, RuntimeError):
+    """A run finished, but not as asked (a lockstep command missed, refused or late): its
+    score is written and marked invalid; the reasons are in the message."""
+
+    def __init__(self, what: str, problems: list[str], result: object = None) -> None:
+        self.problems = problems
+        self.result = result          # what the run produced, for a caller that reports it
+        super().__init__(f'{what}: INVALID RUN: ' + '; '.join(problems))
+
+
+class MessageRefused(OrigamiError, ValueError):
+    """A message a node cannot use (wrong names or lengths, non-finite values, undecodable):
+    the node refuses it with a warning, counts it, and goes on."""

@@ -11,7 +11,10 @@ from origami_rc_ros.cli.main import main
 def cli(capsys):
     """Runs `origami-rc ARGS` in process; returns (exit code, stdout, stderr)."""
     def run(args):
-        code = main([str(a) for a in args])
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as exc:          # argparse refused an option (exit 2)
+            code = exc.code
         out = capsys.readouterr()
         return code, out.out, out.err
     return run

@@ -49,7 +49,7 @@ def output(k: int, z, closed=True, dt: float = 1e-3) -> bytes:
     Header = STORE.types['std_msgs/msg/Header']
     msg = RO(header=Header(stamp=_stamp((k + 0.5) * dt), frame_id=''), step=k,
              output=np.asarray(z, dtype=np.float64), reference=np.array([], dtype=np.float64),
-             phase=float('nan'), closed_loop=closed)
+             phase=float('nan'), closed_loop=closed, refused_messages=0)
     return bytes(STORE.serialize_cdr(msg, 'origami_rc_ros/msg/ReadoutOutput'))
 
 

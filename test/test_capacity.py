@@ -153,4 +153,5 @@ def test_cli_small_sheet_end_to_end(tmp_path, cli):
 def test_cli_bad_arguments_name_the_field(args, field, cli, tmp_path):
     code, _, err = cli(['capacity', '--size', 4, '--out-dir', tmp_path] + args)
     assert code == 2
-    assert f'{field} = ' in err and 'allowed' in err
+    # argparse's range check (argument --hold: ...) or the capacity settings' (--hold = ...)
+    assert (f'{field} = ' in err or f'argument {field}: ' in err) and 'allowed' in err, err

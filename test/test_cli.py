@@ -6,6 +6,7 @@ import json
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -104,26 +105,106 @@ def test_simulate_rk45_matches_fixed_step(tmp_path, cli):
 
 
 @pytest.mark.parametrize('args, field', [
-    (['geometry', '--gamma', 95], 'geometry.gamma_deg'),
-    (['geometry', '--theta', 0], 'geometry.theta_deg'),
-    (['geometry', '--size', 1], 'geometry.n'),
-    (['geometry', '--a', 0], 'geometry.a'),
-    (['geometry', '--b', 'nan'], 'geometry.b'),
-    (['modes', '--mass', -0.007], 'materials.node_mass'),
-    (['modes', '--zeta', 'nan'], 'materials.zeta'),
+    (['geometry', '--gamma', 95], '--gamma'),
+    (['geometry', '--theta', 0], '--theta'),
+    (['geometry', '--size', 1], '--size'),
+    (['geometry', '--a', 0], '--a'),
+    (['geometry', '--b', 'nan'], '--b'),
+    (['modes', '--mass', -0.007], '--mass'),
+    (['modes', '--zeta', 'nan'], '--zeta'),
     (['modes', '--boundary', 'glued'], 'boundary.preset'),
     (['modes', '--k', 0], '--k'),
-    (['simulate', '--dt', 0], 'simulation.dt'),
-    (['simulate', '--dt', 'nan'], 'simulation.dt'),
+    (['simulate', '--dt', 0], '--dt'),
+    (['simulate', '--dt', 'nan'], '--dt'),
     (['simulate', '--duration', -1], '--duration'),
     (['simulate', '--input', 'sine', '--input-creases', '0,500'], '--input-creases'),
     (['simulate', '--input', 'sine', '--input-weight', 4.0], '--input-weight'),
+    # issue 13: tracebacks or silent acceptance at filing
+    (['simulate', '--duration', '1e9'], '--duration'),
+    (['simulate', '--duration', '1e6', '--size', '60'], '--duration'),    # memory: this design
+    (['simulate', '--dt', '1e-12'], '--dt'),
+    (['geometry', '--size', '300'], '--size'),
+    (['simulate', '--seed', '-1'], '--seed'),
+    (['task', 'stability', '--pattern', 'van_der_pol', '--duration', 'nan'], '--duration'),
+    (['task', 'quadratic', '--seed', '-1'], '--seed'),
+    (['task', 'quadratic', '--train', '1e9'], '--train'),
+    (['task', 'quadratic', '--train', '1e6'], '--train + --closed-loop'),    # memory
+    (['geometry', '--a', '1e300'], '--a'),
+    (['simulate', '--input', 'sine', '--amplitude', 'inf'], '--amplitude'),
+    (['bringup', 'crawl', '--turn', '5'], '--turn'),
+    (['crawl', '--turn', '5'], '--turn'),
+    (['bringup', 'van_der_pol', '--write-config', 'x.yaml', '--duration', '-10'], '--duration'),
+    (['sweep', 'mass', '--jobs', '0'], '--jobs'),
+    (['capacity', '--p-value', '2'], '--p-value'),
 ])
 def test_bad_input_names_field_and_range(args, field, cli):
+    """Every bad value stops the command at once with exit 2 and one line naming the option
+    and the allowed range, before anything is computed."""
+    t0 = time.monotonic()
     code, out, err = cli(args)
-    assert code == 2
-    assert field in err and 'allowed' in err
-    assert 'Traceback' not in err
+    assert code == 2, (code, out, err)
+    assert field in err and 'allowed' in err, err
+    assert 'Traceback' not in err and len(err.strip().splitlines()) == 1, err
+    assert time.monotonic() - t0 < 20          # refused up front, not after a run
+
+
+def test_unwritable_outputs_are_refused_before_the_run(tmp_path, cli):
+    """At filing an unwritable --json or --out-dir failed with a traceback after the whole
+    computation."""
+    for args, field in ((['--json', '/proc/origami/x.json'], '--json'),
+                        (['--out-dir', '/proc/origami'], '--out-dir')):
+        t0 = time.monotonic()
+        code, _, err = cli(['simulate', '--duration', '1000', *args])
+        assert code == 2 and field in err and 'writable' in err, err
+        assert time.monotonic() - t0 < 5
+    code, _, err = cli(['bringup', 'van_der_pol', '--record', '/proc/origami/run.mcap'])
+    assert code == 2 and '--record' in err, err
+
+
+def test_truncated_weights_and_garbage_sweep_log_are_refused(tmp_path, cli):
+    from origami_rc_ros.reservoir.readout import Readout
+    good = Readout(weights=np.zeros((3, 2)), layout={'sensor_ids': [0, 1], 'n_outputs': 2},
+                   design={}, task='pattern:van_der_pol').save(tmp_path / 'w.npz')
+    data = Path(good).read_bytes()
+    for cut in (10, len(data) // 2, len(data) - 5):
+        bad = tmp_path / f'cut{cut}.npz'
+        bad.write_bytes(data[:cut])
+        code, _, err = cli(['task', 'stability', '--pattern', 'van_der_pol', '--weights', bad])
+        assert code == 2 and 'weights' in err and 'Traceback' not in err, err
+    log = tmp_path / 'sweep' / 'mass.jsonl'
+    log.parent.mkdir()
+    for garbage in (b'5\n{"index": 0}\n', b'\xff\xfe\x00garbage\n', b'[1, 2]\n\n'):
+        log.write_bytes(garbage)
+        code, _, err = cli(['sweep', 'mass', '--resume', '--designs', '1', '--quick',
+                            '--out-dir', tmp_path / 'sweep'])
+        assert code == 2 and '--resume' in err and 'Traceback' not in err, (garbage, err)
+
+
+def test_write_config_keeps_the_turn(tmp_path, cli):
+    """At filing `bringup crawl --write-config` dropped --turn."""
+    out = tmp_path / 'crawl.yaml'
+    assert cli(['bringup', 'crawl', '--weights', 'w.npz', '--turn', '0.5', '--write-config',
+                out])[0] == 0
+    assert yaml.safe_load(out.read_text())['gait']['ros__parameters']['turn'] == 0.5
+
+
+def test_an_invalid_run_exits_4_with_its_result(tmp_path, cli, monkeypatch):
+    """bringup of a run whose score is marked invalid (lockstep integrity) prints the result,
+    writes --json and exits 4."""
+    import origami_rc_ros.bringup as B
+    from origami_rc_ros.errors import InvalidRun
+    result = {'task': 'van_der_pol', 'domain_id': 7, 'wall_s': 1.0, 'exit_codes': {'task': 4},
+              'files': {}, 'score': {'mse_combined': 1.0, 'mse': [1.0, 0.5], 'steps_scored': 10,
+                                     'valid': False, 'invalid': ['3 command(s) refused']}}
+
+    def fake(*args, **kwargs):
+        raise InvalidRun('bringup van_der_pol', ['3 command(s) refused'], result)
+    monkeypatch.setattr(B, 'bringup', fake)
+    code, out, err = cli(['bringup', 'van_der_pol', '--json', tmp_path / 'r.json',
+                          '--out-dir', tmp_path])
+    assert code == 4 and 'INVALID RUN' in err and '3 command(s) refused' in err, err
+    assert 'closed-loop MSE 1.000e+00' in out
+    assert json.loads((tmp_path / 'r.json').read_text())['score']['valid'] is False
 
 
 def test_bad_yaml_key_and_file(tmp_path, cli):

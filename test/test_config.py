@@ -65,3 +65,54 @@ def test_yaml_is_read_safely(tmp_path):
     path.write_text('geometry: !!python/object/apply:os.system ["echo pwned"]\n')
     with pytest.raises(ParameterError, match='valid YAML'):
         load_config(path)
+
+
+@pytest.mark.parametrize('content, rule', [
+    (b'\x00\x01\x02binary\xff', 'UTF-8'),
+    ('geometry: {n: 9}\n# caf\xe9\n'.encode('latin-1'), 'UTF-8'),
+    (b'a: ' + b'[' * 200 + b']' * 200 + b'\n', 'nested'),
+    (b'geometry: {n: 9, n: 5}\n', 'duplicate key'),
+    (b'geometry: &g {n: 9}\nmaterials: *g\n', 'anchor'),
+    # a "billion laughs": at filing it expanded until MemoryError after 70-80 s
+    (b'a: &a ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]\n'
+     + b''.join(f'{c}: &{c} [{",".join([f"*{p}"] * 9)}]\n'.encode()
+                for p, c in zip('abcdefgh', 'bcdefghi'))
+     + b'geometry: {n: *i}\n', 'anchor'),
+    (b'boundary: {extra_fixed: 5}\n', 'boundary.extra_fixed'),
+])
+def test_hostile_yaml_is_refused_in_one_line(tmp_path, content, rule):
+    """Binary, non-UTF-8, deeply nested, duplicate keys, aliases and a wrong type each give
+    one ParameterError naming the rule, at once, without echoing an expanded value."""
+    import time
+    path = tmp_path / 'design.yaml'
+    path.write_bytes(content)
+    t0 = time.monotonic()
+    with pytest.raises(ParameterError) as info:
+        load_config(path)
+    msg = str(info.value)
+    assert rule in msg and 'allowed' in msg, msg
+    assert len(msg) < 400 and '\n' not in msg and time.monotonic() - t0 < 1.0
+
+
+def test_oversized_yaml_is_refused_before_reading(tmp_path):
+    from origami_rc_ros.yaml_files import MAX_BYTES
+    path = tmp_path / 'big.yaml'
+    with open(path, 'wb') as f:            # sparse: 100 MB at filing ran for minutes
+        f.truncate(100 * 2**20)
+    with pytest.raises(ParameterError, match=f'at most {MAX_BYTES} bytes'):
+        load_config(path)
+    path.write_text('geometry: {n: 5}\n' + '#' * 100 + '\n')
+    assert load_config(path).geometry.n == 5      # a normal file with comments reads
+
+
+@pytest.mark.parametrize('data, field', [
+    ({'geometry': {'a': 1e300}}, 'geometry.a'),          # NaN in the JSON at filing
+    ({'geometry': {'n': 300}}, 'geometry.n'),
+    ({'materials': {'node_mass': 1e9}}, 'materials.node_mass'),
+    ({'materials': {'gravity': 1e6}}, 'materials.gravity'),
+    ({'simulation': {'dt': 1e-12}}, 'simulation.dt'),
+])
+def test_physical_ranges(data, field):
+    with pytest.raises(ParameterError) as info:
+        DesignConfig.from_dict(data)
+    assert field in str(info.value) and 'allowed' in str(info.value)

@@ -149,7 +149,7 @@ def test_gait_node_turn_changed_while_running():
     names = [crease_name(k) for k in range(crawler.model.n_creases)]
     domain = next_domain()
     gait = node('gait', None, ros_env(domain))
-    os.environ.update({'ROS_DOMAIN_ID': str(domain), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    os.environ.update(ros_env(domain))   # the nodes' domain and loopback-only DDS
     rclpy.init()
     commands: list[AnchorState] = []
     try:

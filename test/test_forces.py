@@ -294,12 +294,14 @@ def test_damping_coefficient_per_bar():
 # ----------------------------------------------------------------------------- validation
 
 @pytest.mark.parametrize('kwargs, field, allowed', [
-    ({'node_mass': -1.0}, 'materials.node_mass', '> 0'),
-    ({'node_mass': 0.0}, 'materials.node_mass', '> 0'),
+    ({'node_mass': -1.0}, 'materials.node_mass', '(0, 10] kg'),
+    ({'node_mass': 0.0}, 'materials.node_mass', '(0, 10] kg'),
+    ({'node_mass': 100.0}, 'materials.node_mass', '(0, 10] kg'),
     ({'k_crease': float('nan')}, 'materials.k_crease', 'finite'),
-    ({'k_s': 0.0}, 'materials.k_s', '> 0'),
-    ({'k_facet': -1.0}, 'materials.k_facet', '>= 0'),
-    ({'zeta': -0.1}, 'materials.zeta', '>= 0'),
+    ({'k_s': 0.0}, 'materials.k_s', '(0, 1e+06] N/m'),
+    ({'k_facet': -1.0}, 'materials.k_facet', '[0, 10000]'),
+    ({'zeta': -0.1}, 'materials.zeta', '[0, 10]'),
+    ({'gravity': 1e3}, 'materials.gravity', '[0, 100] m/s^2'),
     ({'gravity': float('inf')}, 'materials.gravity', 'finite'),
     ({'hinge_model': 'magic'}, 'materials.hinge_model', 'energy'),
 ])

@@ -358,15 +358,17 @@ def test_imperfect_sheet_is_stress_free_in_its_built_shape():
 # ----------------------------------------------------------------------------- validation
 
 @pytest.mark.parametrize('kwargs, field, allowed', [
-    ({'n': 1}, 'geometry.n', '>= 2'),
-    ({'m': 0}, 'geometry.m', '>= 2'),
+    ({'n': 1}, 'geometry.n', '[2, 100]'),
+    ({'m': 0}, 'geometry.m', '[2, 100]'),
+    ({'m': 101}, 'geometry.m', '[2, 100]'),
     ({'n': 3.0}, 'geometry.n', 'integer'),
     ({'gamma_deg': 90.0}, 'geometry.gamma_deg', '(0, 90)'),
     ({'gamma_deg': 0.0}, 'geometry.gamma_deg', '(0, 90)'),
     ({'theta_deg': 0.0}, 'geometry.theta_deg', '(0, 90)'),
     ({'theta_deg': 95.0}, 'geometry.theta_deg', '(0, 90)'),
-    ({'a': 0.0}, 'geometry.a', '> 0'),
-    ({'b': -1.0}, 'geometry.b', '> 0'),
+    ({'a': 0.0}, 'geometry.a', '[1e-06, 100] m'),
+    ({'b': -1.0}, 'geometry.b', '[1e-06, 100] m'),
+    ({'a': 1e300}, 'geometry.a', '[1e-06, 100] m'),
     ({'a': float('nan')}, 'geometry.a', 'finite'),
     ({'b': float('inf')}, 'geometry.b', 'finite'),
 ])

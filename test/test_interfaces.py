@@ -29,10 +29,12 @@ SRC = Path(__file__).resolve().parent.parent        # msg/ and srv/ at the root
 
 EXPECTED_FIELDS = {
     ReadoutOutput: {'header': 'std_msgs/Header', 'step': 'uint64', 'output': 'sequence<double>',
-                    'reference': 'sequence<double>', 'phase': 'double', 'closed_loop': 'boolean'},
+                    'reference': 'sequence<double>', 'phase': 'double', 'closed_loop': 'boolean',
+                    'refused_messages': 'uint64'},
     TaskScore: {'header': 'std_msgs/Header', 'task': 'string', 'mse': 'sequence<double>',
                 'mse_combined': 'double', 'steps_scored': 'uint64', 'final': 'boolean',
-                'recovered': 'boolean', 'recovery_time_s': 'double'},
+                'recovered': 'boolean', 'recovery_time_s': 'double', 'valid': 'boolean',
+                'invalid_reason': 'string'},
     TeacherSignal: {'header': 'std_msgs/Header', 'step': 'uint64', 'teacher': 'sequence<double>',
                     'input': 'sequence<double>', 'reference': 'sequence<double>',
                     'phase': 'uint8'},
@@ -44,6 +46,7 @@ EXPECTED_FIELDS = {
                    'gait_phase': 'double', 'cycles': 'double', 'anchored': 'sequence<boolean>'},
     SimulatorStatus: {'header': 'std_msgs/Header', 'step': 'uint64', 'sim_time': 'double',
                       'state': 'uint8', 'missed_commands': 'uint64',
+                      'refused_commands': 'uint64', 'late_commands': 'uint64',
                       'missing_command_policy': 'string', 'fault_active': 'boolean',
                       'message': 'string'},
     SolveReadout.Request: {'washout_s': 'double', 'fit_s': 'double', 'ridge': 'double',
@@ -182,12 +185,12 @@ def test_installed_definitions_are_the_sources():
 @pytest.fixture
 def ros_env(monkeypatch):
     """An isolated DDS domain for this test process and its children."""
-    env = {'ROS_DOMAIN_ID': str(100 + os.getpid() % 100),
-           'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
-    for k, v in env.items():
-        monkeypatch.setenv(k, v)
+    from origami_rc_ros.dds import isolated_env
     monkeypatch.delenv('ROS_STATIC_PEERS', raising=False)
     monkeypatch.delenv('ROS_LOCALHOST_ONLY', raising=False)
+    env = isolated_env({**os.environ, 'ROS_DOMAIN_ID': str(100 + os.getpid() % 100)})
+    for k, v in env.items():
+        monkeypatch.setenv(k, v)
     return env
 
 

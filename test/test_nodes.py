@@ -74,6 +74,13 @@ def test_check_command_rules():
     assert 'expected 3' in check_command([1.0, 2.0], 3)
     assert 'NaN' in check_command([1.0, float('nan')], 2)
     assert 'outside' in check_command([1.0, 7.0], 2)
+    # every angle 1e-9 rad passed the old (0, 2 pi) check and tore the sheet (exit 3)
+    why = check_command([1e-9, 2.0], 2)
+    assert 'outside [0.1, 2 pi - 0.1]' in why and 'flat' in why, why
+    phi0 = np.array([1.0, 5.0])
+    assert check_command([1.5, 4.5], 2, phi0, 0.6) is None
+    why = check_command([1.0, 4.3], 2, phi0, 0.6)
+    assert 'value 1' in why and 'max_command_deviation = 0.6' in why, why
 
 
 def test_bad_parameter_stops_node_with_message():
@@ -197,12 +204,18 @@ def test_stability_over_dds_is_bit_identical_to_in_process(tmp_path):
     assert all(code == 0 for code in result['exit_codes'].values()), result['exit_codes']
 
 
-def test_slow_readout_is_waited_for_not_held(tmp_path):
-    """The readout starts 2 s after the simulator began waiting for the first command, and is
-    SIGSTOPped for 2.5 s mid-training: both longer than command_timeout (1 s).  The simulator
-    waits while the readout is alive, so nothing is missed and the score stays bit-identical to
-    the in-process run (before: the first command was missed, the simulator ran on with RUNNING
-    and readout and task never started)."""
+def _cpu_hog(n: int = 2) -> list[subprocess.Popen]:
+    """n busy processes: a machine loaded beyond its cores (2 here)."""
+    return [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(n)]
+
+
+def test_slow_readout_beside_a_cpu_hog_is_waited_for_not_held(tmp_path):
+    """Two busy processes load the 2 cores for the whole run; the readout starts 2 s after the
+    simulator began waiting for the first command and is SIGSTOPped for 12 s mid-training:
+    both longer than command_timeout (1 s).  The simulator waits while the readout is alive, so
+    nothing is missed and the score stays bit-identical to the in-process run and valid (at
+    filing: a readout stopped 12 s beyond a 10 s timeout cost one command, MSE 80.8 instead of
+    93.78, exit 0; on a loaded machine bringup scored 0.396 instead of 4.04e-4)."""
     import json
     import signal
     from origami_rc_ros.msg import SimulatorStatus
@@ -216,6 +229,7 @@ def test_slow_readout_is_waited_for_not_held(tmp_path):
     pfile = write_parameters(tmp_path / 'p.yaml', params)
     domain = next_domain()
     env = ros_env(domain)
+    hog = _cpu_hog()
     procs = {'simulator': node('simulator', pfile, env)}
     try:
         _listen(domain, SimulatorStatus, TOPICS['status'], QOS_STATUS,
@@ -223,12 +237,16 @@ def test_slow_readout_is_waited_for_not_held(tmp_path):
         time.sleep(2.0)
         procs['readout'] = node('readout', pfile, env)
         procs['task'] = node('task', pfile, env)
-        time.sleep(8.0)                           # start-up, discovery, the first steps
+        _listen(domain, SimulatorStatus, TOPICS['status'], QOS_STATUS,
+                lambda g: any(m.state == SimulatorStatus.RUNNING and m.step > 0 for m in g),
+                timeout=180)
         procs['readout'].send_signal(signal.SIGSTOP)
-        time.sleep(2.5)
+        time.sleep(12.0)
         procs['readout'].send_signal(signal.SIGCONT)
-        out, _ = procs['task'].communicate(timeout=180)
+        out, _ = procs['task'].communicate(timeout=400)
     finally:
+        for p in hog:
+            p.kill()
         if 'readout' in procs:
             procs['readout'].send_signal(signal.SIGCONT)
         codes = stop(procs, natural=30.0)
@@ -236,9 +254,75 @@ def test_slow_readout_is_waited_for_not_held(tmp_path):
     local = pattern_generation('van_der_pol', load_config(design),
                                task_settings('van_der_pol', overrides=spans))
     sim_log = procs['simulator'].stdout.read()
-    assert 'no command for step' not in sim_log, sim_log[-2000:]
+    assert 'waiting for readout (alive)' in sim_log, sim_log[-2000:]   # the stop was felt
+    assert 'no command for step' not in sim_log, sim_log[-2000:]       # and waited out
     assert score['mse'] == local.metrics['mse']          # bit for bit: nothing was held
+    assert score['valid'] is True and score['lockstep'] == {
+        'missed_commands': 0, 'refused_commands': 0, 'late_commands': 0}, score
     assert all(c == 0 for c in codes.values()), (codes, sim_log[-2000:])
+
+
+FIGHTER = """
+import json, os, sys, time, rclpy
+from std_msgs.msg import Float64MultiArray
+from origami_rc_ros.msg import SimulatorStatus
+from origami_rc_ros.nodes.common import QOS_LOCKSTEP, QOS_STATUS, TOPICS
+phi0, n_commands = json.loads(sys.argv[1]), int(sys.argv[2])
+rclpy.init()
+node = rclpy.create_node('fighter')
+running = []
+node.create_subscription(SimulatorStatus, TOPICS['status'],
+                         lambda m: running.append(m.state == SimulatorStatus.RUNNING), QOS_STATUS)
+pub = node.create_publisher(Float64MultiArray, TOPICS['commands'], QOS_LOCKSTEP)
+while not any(running):
+    rclpy.spin_once(node, timeout_sec=0.05)
+for i in range(n_commands):          # valid commands: the right length, angles near phi0
+    pub.publish(Float64MultiArray(data=[p + 0.2 * (-1) ** i for p in phi0]))
+    time.sleep(0.001)
+pub.wait_for_all_acked(rclpy.duration.Duration(seconds=30))
+print('fighter: published', n_commands, flush=True)
+node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+def test_a_fighting_publisher_makes_the_run_invalid_not_a_different_score(tmp_path):
+    """A second process publishes 300 valid commands on the command topic during training.
+    The simulator tells them from the readout's by their DDS sequence numbers and refuses
+    them; the score is marked invalid with the cause, the task node exits 4 and bringup raises
+    InvalidRun (the CLI exits 4).  At filing every exit code was 0 and the MSE was 254.6
+    instead of 93.78."""
+    from origami_rc_ros.errors import InvalidRun
+
+    design = tmp_path / 'small.yaml'
+    design.write_text('geometry: {n: 5, m: 5}\n')
+    spans = {'train': 12.0, 'washout': 2.0, 'fit': 8.0, 'closed_loop': 3.0}
+    domain = next_domain()
+    import json
+    from origami_rc_ros.physics.geometry import build_sheet
+    joints = node_parameters('van_der_pol', str(design), overrides=spans)[
+        'simulator']['ros__parameters']['command_joints']
+    cfg = load_config(design)
+    rest = build_sheet(cfg.geometry, cfg.imperfection).rest_angles
+    phi0 = [float(rest[int(j[7:])]) for j in joints]
+    fighter = subprocess.Popen([sys.executable, '-c', FIGHTER, json.dumps(phi0), '300'],
+                               env=ros_env(domain), stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+    try:
+        with pytest.raises(InvalidRun) as exc:
+            bringup('van_der_pol', tmp_path, str(design), timeout=600, domain_id=domain,
+                    overrides=spans)
+    finally:
+        codes = stop({'fighter': fighter}, natural=30.0)
+    assert 'published 300' in fighter.stdout.read() and codes['fighter'] == 0
+    result = exc.value.result
+    score = result['score']
+    assert score['valid'] is False and score['lockstep']['refused_commands'] >= 1, score
+    assert any('refused' in p for p in score['invalid']), score['invalid']
+    assert 'INVALID RUN' in str(exc.value)
+    assert result['exit_codes']['task'] == 4, result['exit_codes']
+    sim_log = (tmp_path / 'simulator.log').read_text()
+    assert 'refused command' in sim_log and 'fighter' in sim_log, sim_log[-2000:]
 
 
 def test_readout_killed_mid_run_simulator_applies_policy(tmp_path):
@@ -264,7 +348,7 @@ def test_readout_killed_mid_run_simulator_applies_policy(tmp_path):
     joints = params['simulator']['ros__parameters']['command_joints']
     sim = node('simulator', pfile, env)
     readout = node('readout', pfile, env)
-    os.environ.update({'ROS_DOMAIN_ID': str(domain), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    os.environ.update(ros_env(domain))   # the nodes' domain and loopback-only DDS
     rclpy.init()
     statuses = []
     try:
@@ -295,7 +379,7 @@ def test_readout_killed_mid_run_simulator_applies_policy(tmp_path):
         codes = stop({'simulator': sim, 'readout': readout})
         _shm_clean()                                     # the killed readout's segments
     out = sim.stdout.read()
-    assert 'rejected command' in out and 'expected' in out and 'NaN' in out
+    assert 'refused command' in out and 'expected' in out and 'NaN' in out
     assert 'no command for step' in out and 'zero' in out
     assert codes['simulator'] in (0, -2), out
 
@@ -312,7 +396,7 @@ def _listen(domain: int, topic_type, topic: str, qos, until, timeout: float = 60
             start=None):
     """Collects messages of one topic in this process until ``until(messages)`` holds;
     ``start()``, if given, runs once the subscription exists (a node that may die at once)."""
-    os.environ.update({'ROS_DOMAIN_ID': str(domain), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    os.environ.update(ros_env(domain))   # the nodes' domain and loopback-only DDS
     rclpy.init()
     got = []
     try:
@@ -448,7 +532,7 @@ def test_parameter_set_takes_effect_or_is_refused():
 
     domain = next_domain()
     sim = node('simulator', None, ros_env(domain), '-p', 'start_timeout:=120.0')
-    os.environ.update({'ROS_DOMAIN_ID': str(domain), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    os.environ.update(ros_env(domain))   # the nodes' domain and loopback-only DDS
     rclpy.init()
     statuses: list = []
     try:
@@ -497,3 +581,209 @@ def test_parameter_set_takes_effect_or_is_refused():
         rclpy.try_shutdown()
         codes = stop({'simulator': sim})
     assert codes['simulator'] == 0, codes          # Ctrl-C while waiting: a clean exit
+
+
+def _running(domain: int, timeout: float = 180.0) -> None:
+    """Returns once the simulator of ``domain`` reports RUNNING past step 0."""
+    from origami_rc_ros.msg import SimulatorStatus
+    from origami_rc_ros.nodes.common import QOS_STATUS, TOPICS
+    _listen(domain, SimulatorStatus, TOPICS['status'], QOS_STATUS,
+            lambda g: any(m.state == SimulatorStatus.RUNNING and m.step > 0 for m in g),
+            timeout=timeout)
+
+
+def _quiet_exit(name: str, code: int, out: str) -> None:
+    assert code == 0, (name, code, out[-3000:])
+    for bad in ('Traceback', 'Segmentation', 'RCLError', 'InvalidHandle'):
+        assert bad not in out, (name, bad, out[-3000:])
+
+
+@pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])
+def test_a_signal_to_every_node_at_once_ends_them_cleanly(tmp_path, sig):
+    """As `ros2 launch` does on Ctrl-C: SIGINT (or SIGTERM, as a supervisor sends) to
+    simulator, readout and task at the same moment, mid-training.  Every node exits 0 without
+    a traceback or a segfault, and no Fast DDS segment is left in /dev/shm (at filing: the task
+    node died with RCLError 'publisher's context is invalid' 3 of 3 times, once simulator and
+    readout segfaulted)."""
+    import signal
+    design = tmp_path / 'small.yaml'
+    design.write_text('geometry: {n: 5, m: 5}\n')
+    params = node_parameters('van_der_pol', str(design),
+                             overrides={'train': 30.0, 'washout': 2.0, 'fit': 20.0,
+                                        'closed_loop': 3.0})
+    pfile = write_parameters(tmp_path / 'p.yaml', params)
+    domain = next_domain()
+    env = ros_env(domain)
+    shm_before = _shm_files()
+    procs = {n: node(n, pfile, env) for n in ('simulator', 'readout', 'task')}
+    try:
+        _running(domain)
+        time.sleep(1.0 + np.random.default_rng(domain).uniform(0, 2))   # a moment mid-run
+        for p in procs.values():
+            p.send_signal(getattr(signal, sig))
+        outs = {n: p.communicate(timeout=60)[0] for n, p in procs.items()}
+    finally:
+        codes = stop(procs)
+    for n in procs:
+        _quiet_exit(n, codes[n], outs[n])
+    assert not _shm_files() - shm_before, sorted(_shm_files() - shm_before)
+
+
+def test_free_running_simulator_ends_cleanly_on_sigint(tmp_path):
+    """SIGINT to a free-running simulator, 4 times at different moments (1 of 4 ended in a
+    traceback at filing)."""
+    import signal
+    params = node_parameters('quadratic', quick=True)
+    params['simulator']['ros__parameters'].update({'mode': 'free', 'max_steps': 0})
+    pfile = write_parameters(tmp_path / 'p.yaml', params)
+    env = ros_env(next_domain())
+    for delay in (0.5, 1.5, 3.0, 4.5):
+        sim = node('simulator', pfile, env)
+        deadline = time.monotonic() + 60
+        while 'free mode' not in (line := sim.stdout.readline()):
+            assert line and time.monotonic() < deadline, 'simulator did not start'
+        time.sleep(delay)
+        sim.send_signal(signal.SIGINT)
+        out, _ = sim.communicate(timeout=30)
+        _quiet_exit(f'simulator after {delay} s', sim.returncode, out)
+
+
+def test_a_killed_task_node_leaves_no_traceback_and_no_shared_memory(tmp_path):
+    """The task node is SIGKILLed mid-run; simulator and readout are then stopped with SIGINT
+    as bringup stops them: both exit 0 without a traceback, and bringup's stop() removes the
+    dead node's shared memory (26 Fast DDS files were left in /dev/shm at filing)."""
+    import signal
+    design = tmp_path / 'small.yaml'
+    design.write_text('geometry: {n: 5, m: 5}\n')
+    params = node_parameters('van_der_pol', str(design),
+                             overrides={'train': 30.0, 'washout': 2.0, 'fit': 20.0,
+                                        'closed_loop': 3.0})
+    pfile = write_parameters(tmp_path / 'p.yaml', params)
+    domain = next_domain()
+    env = ros_env(domain)
+    shm_before = _shm_files()
+    procs = {n: node(n, pfile, env) for n in ('simulator', 'readout', 'task')}
+    try:
+        _running(domain)
+        procs['task'].send_signal(signal.SIGKILL)
+        procs['task'].wait(timeout=10)
+        time.sleep(1.0)
+        for n in ('simulator', 'readout'):
+            procs[n].send_signal(signal.SIGINT)
+        outs = {n: procs[n].communicate(timeout=60)[0] for n in ('simulator', 'readout')}
+    finally:
+        codes = stop(procs)           # the SIGKILLed task: stop() cleans its segments
+    assert codes['task'] == -9
+    for n in ('simulator', 'readout'):
+        _quiet_exit(n, codes[n], outs[n])
+    assert not _shm_files() - shm_before, sorted(_shm_files() - shm_before)
+
+
+def _udp_sockets(pid: int) -> list[str]:
+    out = subprocess.run(['ss', '-uanpH'], capture_output=True, text=True, check=True).stdout
+    return [ln.split()[3] for ln in out.splitlines() if f'pid={pid},' in ln]
+
+
+@pytest.mark.skipif(not Path('/usr/bin/ss').exists() and not Path('/usr/sbin/ss').exists(),
+                    reason='needs ss (iproute2) to list sockets')
+def test_nodes_bind_the_loopback_interface_only(tmp_path):
+    """Every UDP socket of a node is bound to 127.0.0.1 (at filing: 0.0.0.0 and the eth0
+    address, "localhost only" being discovery only)."""
+    params = node_parameters('quadratic', quick=True)
+    pfile = write_parameters(tmp_path / 'p.yaml', params)
+    sim = node('simulator', pfile, ros_env(next_domain()))
+    try:
+        deadline = time.monotonic() + 60
+        while 'lockstep mode' not in (line := sim.stdout.readline()):
+            assert line and time.monotonic() < deadline, 'simulator did not start'
+        time.sleep(1.0)
+        sockets = _udp_sockets(sim.pid)
+    finally:
+        stop({'simulator': sim})
+    assert sockets, 'no UDP socket found'
+    assert all(s.startswith('127.0.0.1:') for s in sockets), sockets
+
+
+ATTACKER = """
+import sys, time, rclpy
+from std_msgs.msg import Float64MultiArray
+from origami_rc_ros.nodes.common import QOS_LOCKSTEP, TOPICS
+rclpy.init()
+node = rclpy.create_node('attacker')
+pub = node.create_publisher(Float64MultiArray, TOPICS['commands'], QOS_LOCKSTEP)
+deadline = time.monotonic() + float(sys.argv[2])
+while time.monotonic() < deadline and pub.get_subscription_count() == 0:
+    rclpy.spin_once(node, timeout_sec=0.1)
+matched = pub.get_subscription_count()
+for _ in range(50):
+    pub.publish(Float64MultiArray(data=[2.0] * int(sys.argv[1])))
+print('attacker matched', matched, flush=True)
+node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+def _netns(name: str, host_ip: str, ns_ip: str):
+    """A network namespace joined to this one by a veth pair; None where the machine does not
+    allow one (no CAP_NET_ADMIN, no iproute2)."""
+    cmds = [['ip', 'netns', 'add', name],
+            ['ip', 'link', 'add', f'{name}h', 'type', 'veth', 'peer', 'name', f'{name}n'],
+            ['ip', 'link', 'set', f'{name}n', 'netns', name],
+            ['ip', 'addr', 'add', f'{host_ip}/30', 'dev', f'{name}h'],
+            ['ip', 'link', 'set', f'{name}h', 'up'],
+            ['ip', 'netns', 'exec', name, 'ip', 'addr', 'add', f'{ns_ip}/30', 'dev', f'{name}n'],
+            ['ip', 'netns', 'exec', name, 'ip', 'link', 'set', f'{name}n', 'up'],
+            ['ip', 'netns', 'exec', name, 'ip', 'link', 'set', 'lo', 'up']]
+    for c in cmds:
+        r = subprocess.run(c, capture_output=True, text=True)
+        if r.returncode != 0:
+            _netns_remove(name)
+            return f'{" ".join(c)}: {r.stderr.strip()}'
+    return None
+
+
+def _netns_remove(name: str) -> None:
+    subprocess.run(['ip', 'link', 'del', f'{name}h'], capture_output=True)
+    subprocess.run(['ip', 'netns', 'del', name], capture_output=True)
+
+
+def test_a_publisher_in_another_network_namespace_cannot_reach_the_nodes(tmp_path):
+    """A namespace joined to this one by a veth pair, its publisher pointed at this side's
+    address (static peers, SUBNET discovery, no isolation): it never matches the simulator's
+    command subscription and the simulator never hears a command (at filing such a publisher
+    found the simulator and stopped it with one command)."""
+    import shutil
+    from origami_rc_ros.msg import SimulatorStatus
+    from origami_rc_ros.nodes.common import QOS_STATUS, TOPICS
+    if shutil.which('ip') is None:
+        pytest.skip('needs iproute2 (ip netns) to create a network namespace')
+    name = f'orc{os.getpid() % 10000}'
+    host_ip, ns_ip = '10.213.77.1', '10.213.77.2'
+    why = _netns(name, host_ip, ns_ip)
+    if why is not None:
+        pytest.skip(f'this machine does not allow a network namespace: {why}')
+    params = node_parameters('quadratic', quick=True)
+    joints = params['simulator']['ros__parameters']['command_joints']
+    pfile = write_parameters(tmp_path / 'p.yaml', params)
+    domain = next_domain()
+    sim = node('simulator', pfile, ros_env(domain))
+    try:
+        deadline = time.monotonic() + 60
+        while 'lockstep mode' not in (line := sim.stdout.readline()):
+            assert line and time.monotonic() < deadline, 'simulator did not start'
+        attacker_env = {**os.environ, 'ROS_DOMAIN_ID': str(domain), 'ORIGAMI_RC_DDS': 'network',
+                        'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET', 'ROS_STATIC_PEERS': host_ip}
+        for var in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE'):
+            attacker_env.pop(var, None)
+        attack = subprocess.run(['ip', 'netns', 'exec', name, sys.executable, '-c', ATTACKER,
+                                 str(len(joints)), '15'], env=attacker_env, capture_output=True,
+                                text=True, timeout=120, cwd=ROOT)
+        statuses = _listen(domain, SimulatorStatus, TOPICS['status'], QOS_STATUS,
+                           lambda g: bool(g), timeout=30)
+    finally:
+        stop({'simulator': sim})
+        _netns_remove(name)
+    assert 'attacker matched 0' in attack.stdout, attack.stdout + attack.stderr
+    last = statuses[-1]
+    assert last.state == SimulatorStatus.WAITING and last.step == 0
+    assert last.refused_commands == 0 and last.missed_commands == 0

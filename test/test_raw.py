@@ -11,7 +11,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
 from origami_rc_ros.bag.types import project_typestore
-from origami_rc_ros.errors import OrigamiError, ParameterError
+from origami_rc_ros.errors import MessageRefused, OrigamiError, ParameterError
 from origami_rc_ros.nodes.common import stamp, stamp_parts
 from origami_rc_ros.nodes.raw import JointStateReader, RawLayout, RawMessage, stamp_step
 
@@ -90,11 +90,19 @@ def test_reader_takes_the_fast_path_only_on_the_writers_layout():
     msg.header.stamp = stamp(5.5e-3)
     step, phi = reader.read(serialize_message(msg))
     assert step == 5 and np.array_equal(phi, p[[3, 0, 7]]) and len(calls) == 2
-    # names without the sensor creases: refused with the field, not misread
+    # names without the sensor creases: refused with the field, not misread (the caller
+    # counts it and goes on: at filing such a message made readout and gait exit 2)
     bad = JointState(name=['a', 'b', 'c'], position=[1.0, 2.0, 3.0])
-    with pytest.raises(ParameterError, match='joint_states.name'):
+    with pytest.raises(MessageRefused, match='joint_states.name'):
         reader.read(serialize_message(bad))
-    # fewer positions than names: a clear error, not an IndexError
+    # fewer positions than names: a clear refusal, not an IndexError
     short = JointState(name=[f'crease_{k:03d}' for k in range(n)], position=[1.0] * 5)
-    with pytest.raises(OrigamiError, match='5 positions for 12 names'):
+    with pytest.raises(MessageRefused, match='5 positions for 12 names'):
         reader.read(serialize_message(short))
+    # non-finite positions, on the fast path too, and bytes that are no JointState
+    with pytest.raises(MessageRefused, match='NaN or Inf'):
+        reader.read(raw.serialize(stamp_parts(0.0105), position=p * np.nan, velocity=p))
+    with pytest.raises(MessageRefused, match='undecodable'):
+        reader.read(b'\x00\x01\x00\x00' + bytes(range(40)))
+    step, phi = reader.read(raw.serialize(stamp_parts(0.0115), position=p, velocity=p))
+    assert step == 11 and np.array_equal(phi, p[[3, 0, 7]])          # and it goes on

@@ -223,3 +223,43 @@ def test_bad_bag_parameters_stop_nodes_with_message(tmp_path):
         out, _ = p.communicate(timeout=60)
         assert p.returncode == 2, out
         assert 'invalid parameter' in out and words in out and 'Traceback' not in out, out
+
+
+def test_a_full_disk_stops_the_recorder_with_a_message_and_a_recoverable_bag(tmp_path):
+    """The recorder's file size limit (RLIMIT_FSIZE, as a full disk: the write fails) is
+    reached while it records a free-running simulator: it logs why, exits 3 without a
+    traceback (at filing: an OSError traceback), and `bag recover` reads what was flushed."""
+    import resource
+    import subprocess
+    import sys
+    from rosgraph_msgs.msg import Clock
+    from origami_rc_ros.nodes.common import QOS_CLOCK
+    from test_nodes import ROOT
+
+    def limit_file_size():              # in the recorder, before exec: 3 MB per file
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)     # EFBIG instead of a kill
+        resource.setrlimit(resource.RLIMIT_FSIZE, (3 << 20, 3 << 20))
+
+    design = tmp_path / 'small.yaml'
+    design.write_text('geometry: {n: 5, m: 5}\n')
+    domain = next_domain()
+    env = ros_env(domain)
+    bag = tmp_path / 'full'
+    sim = node('simulator', None, env, '-p', f'design_file:={design}', '-p', 'mode:=free',
+               '-p', 'real_time_factor:=2.0')
+    rec = subprocess.Popen([sys.executable, '-m', 'origami_rc_ros.nodes.recorder', '--ros-args',
+                            '-p', f'path:={bag}'], env=env, stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True, cwd=ROOT,
+                           preexec_fn=limit_file_size)
+    try:
+        assert 'recording' in rec.stdout.readline()
+        _listen(domain, Clock, '/clock', QOS_CLOCK, seconds_after_first(0.5))
+        out, _ = rec.communicate(timeout=120)          # it stops by itself at the limit
+    finally:
+        stop({'simulator': sim, 'recorder': rec})
+    assert rec.returncode == 3, out[-2000:]
+    assert 'Traceback' not in out and 'File too large' in out and 'bag recover' in out, out
+    rep = recover_bag(bag)
+    with AnyReader([Path(rep['output'])]) as reader:
+        n_js = sum(c.msgcount for c in reader.connections if c.topic == 'joint_states')
+    assert n_js > 100, rep

@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..errors import OrigamiError
 
 __all__ = ['BagError', 'BagNotFoundError', 'BagExistsError', 'BagIncompleteError',
-           'ForeignFileError']
+           'ForeignFileError', 'BagWriteError']
 
 
 class BagError(OrigamiError):
@@ -26,3 +26,8 @@ class BagIncompleteError(BagError):
 
 class ForeignFileError(BagError):
     """The path is neither a rosbag2 bag nor an MCAP file."""
+
+
+class BagWriteError(BagError):
+    """Writing failed (a full disk, a file size limit, an I/O error): the bag holds what was
+    flushed before, readable after ``origami-rc bag recover``."""

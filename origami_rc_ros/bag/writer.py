@@ -18,7 +18,7 @@ from typing import Sequence
 from rosbags.interfaces import Connection, Qos
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from .errors import BagError, BagExistsError
+from .errors import BagError, BagExistsError, BagWriteError
 from .types import project_typestore
 
 __all__ = ['BagWriter', 'BAG_VERSION', 'header_stamp_ns']
@@ -73,7 +73,10 @@ class BagWriter:
         self.close()
 
     def open(self) -> None:
-        self._writer.open()
+        try:
+            self._writer.open()
+        except OSError as exc:            # e.g. a path under /proc, a read-only folder
+            raise BagError(f'cannot create the bag {self.path}: {exc.strerror}') from None
         self._next_flush = time.monotonic() + self.flush_period
 
     def add_topic(self, topic: str, msgtype: str, qos: Sequence[Qos] = ()) -> Connection:
@@ -91,12 +94,19 @@ class BagWriter:
         return topic in self._connections
 
     def write(self, topic: str, log_time_ns: int, data: bytes | memoryview) -> None:
-        self._writer.write(self._connections[topic], int(log_time_ns), data)
-        self.counts[topic] += 1
-        now = time.monotonic()
-        if now >= self._next_flush:
-            self.flush()
-            self._next_flush = now + self.flush_period
+        try:
+            self._writer.write(self._connections[topic], int(log_time_ns), data)
+            self.counts[topic] += 1
+            now = time.monotonic()
+            if now >= self._next_flush:
+                self.flush()
+                self._next_flush = now + self.flush_period
+        except OSError as exc:            # a full disk: what was flushed stays readable
+            raise BagWriteError(
+                f'writing {self.path} failed after {sum(self.counts.values())} messages: '
+                f'{exc.strerror}; the bag holds what was flushed before (at most '
+                f'{self.flush_period:g} s is lost): `origami-rc bag recover {self.path}`') \
+                from None
 
     def flush(self) -> None:
         """Closes the open MCAP chunk and pushes it to disk, so that a killed recorder loses
@@ -110,5 +120,12 @@ class BagWriter:
         storage.bio.flush()
 
     def close(self) -> None:
+        """Writes the MCAP summary and metadata.yaml; BagWriteError if the disk refuses them
+        (the bag is then one that ``bag recover`` repairs)."""
         if self._writer.storage is not None:
-            self._writer.close()
+            try:
+                self._writer.close()
+            except OSError as exc:
+                self._writer.storage = None
+                raise BagWriteError(f'closing {self.path} failed: {exc.strerror}; '
+                                    f'`origami-rc bag recover {self.path}` repairs it') from None

@@ -5,10 +5,10 @@ figures."""
 from .parameters import (NODES, crawl_parameters, crawl_settings, launch_parameters,
                          node_parameters, task_settings, write_parameters)
 from .run import bringup
-from .supervisor import log_tails, node_command, ros_env, stop
+from .supervisor import clean_shared_memory, log_tails, node_command, ros_env, stop
 
 __all__ = [
     'NODES', 'bringup', 'crawl_parameters',
     'crawl_settings', 'launch_parameters', 'log_tails', 'node_command', 'node_parameters',
-    'ros_env', 'stop', 'task_settings', 'write_parameters',
+    'ros_env', 'stop', 'task_settings', 'write_parameters', 'clean_shared_memory',
 ]

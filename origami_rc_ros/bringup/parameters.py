@@ -52,7 +52,8 @@ def crawl_parameters(task: str, quick: bool = False, *, weights_file: str = '',
         'simulator': {'ros__parameters': {
             'robot': 'crawler', 'dt': s.dt, 'mode': 'lockstep', 'command_timeout': 10.0,
             'missing_command_policy': 'hold', 'max_steps': n_train + n_closed,
-            'command_joints': list(joints), 'marker_period': 0.1, 'min_subscribers': 3}},
+            'command_joints': list(joints), 'marker_period': 0.1, 'min_subscribers': 3,
+            'max_command_deviation': command_deviation(s.w_fb)}},
         'readout': {'ros__parameters': {
             'robot': 'crawler', 'dt': s.dt, 'n_outputs': 2, 'layout_seed': s.seed,
             'feedback_fraction': s.feedback_fraction, 'input_fraction': 0.0, 'sensors': 'all',
@@ -77,6 +78,14 @@ def task_settings(task: str, quick: bool = False, overrides: dict[str, Any] | No
     overrides = overrides or {}
     return replace(default_settings(task, quick=quick, sensors=overrides.get('sensors', 'all'),
                                     pattern=pattern), **overrides)
+
+
+def command_deviation(*w: float) -> float:
+    """The simulator's max_command_deviation for a readout with these weight scales: the
+    default, or the readout's reach phi0 +- w where that is larger (the same run as in
+    process, which does not limit the commands)."""
+    from ..nodes.lockstep import MAX_COMMAND_DEVIATION
+    return float(min(max(MAX_COMMAND_DEVIATION, *w), np.pi))
 
 
 def node_parameters(task: str, design_file: str = '', quick: bool = False,
@@ -127,7 +136,8 @@ def node_parameters(task: str, design_file: str = '', quick: bool = False,
             'design_file': design_file, 'dt': s.dt, 'mode': 'lockstep', 'command_timeout': 10.0,
             'missing_command_policy': 'hold', 'max_steps': n_train + n_closed,
             'command_joints': list(joints), 'marker_period': 0.1,
-            'fault_start_s': fault[0], 'fault_duration_s': fault[1]}},
+            'fault_start_s': fault[0], 'fault_duration_s': fault[1],
+            'max_command_deviation': command_deviation(s.w_fb, s.w_in)}},
         'readout': {'ros__parameters': {
             'design_file': design_file, 'dt': s.dt, 'n_outputs': spec.n_outputs,
             'layout_seed': s.seed,

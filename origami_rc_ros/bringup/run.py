@@ -5,7 +5,9 @@
 score, stops the other two with SIGINT (then SIGTERM/SIGKILL if they linger) and checks that
 every child has ended.  Each run gets its own ROS_DOMAIN_ID unless one is set, with discovery
 limited to localhost.  Results come back through the files the nodes write (score, closed-loop
-outputs, readout, crawler state), never from their output.
+outputs, readout, crawler state), never from their output.  A run whose score is marked
+invalid (a lockstep command missed, refused or late: nodes/lockstep.py) raises InvalidRun
+with the result attached; the CLI prints it and exits 4.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..errors import OrigamiError, ParameterError
+from ..errors import InvalidRun, OrigamiError, ParameterError
 from ..reservoir.registry import get_task
 from .parameters import crawl_settings, node_parameters, write_parameters
 from .plots import plot_closed_loop
@@ -46,6 +48,9 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
         # readout that drove it
         raise ParameterError('replay', str(replay), 'a crawl bag with the weights_file '
                              '(--weights) of the readout that was recorded')
+    if weights_file:                    # a truncated or foreign file: refused before any node
+        from ..reservoir.readout import Readout
+        Readout.load(weights_file)
     if crawler and replay is not None and 'duration' not in (spans or {}):
         # the gait from rest lasts as long as the recording
         from ..bag import BagReader
@@ -136,7 +141,8 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
             logs['recorder'].write(procs['recorder'].stdout.read())
         for f in logs.values():
             f.close()
-    if procs['task'].returncode != 0 or not score_file.is_file():
+    # exit 4: the run ended and was scored, but is invalid (the score says why)
+    if procs['task'].returncode not in (0, 4) or not score_file.is_file():
         failed = [k for k, c in codes.items() if c != 0] or ['task']
         raise OrigamiError(f'bringup {task}: task node exited {procs["task"].returncode} '
                            f'without a score; exit codes {codes}; logs in {out_dir}'
@@ -150,6 +156,11 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
     if crawler:
         result['crawler'] = json.loads(crawl_file.read_text()) if crawl_file.is_file() else None
         files['crawler'] = str(crawl_file)
+        refused = (result['crawler'] or {}).get('refused_messages', 0)
+        if refused:                  # the gait ran on fewer samples than the simulator sent
+            score['valid'] = False
+            score.setdefault('invalid', []).append(f'the gait node refused {refused} '
+                                                   'message(s)')
     if record is not None:
         files['bag'] = str(Path(record).resolve())
         if crawler and not spec.trained:          # the gait from rest
@@ -164,4 +175,8 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
                 title=f'crawl over DDS (from the bag): {1e3 * dist:.1f} mm'))
     if first is not None:
         result['training_run'] = first
+    if not score.get('valid', False):
+        raise InvalidRun(f'bringup {task}', score.get('invalid', ['the task node exited '
+                                                              f'{procs["task"].returncode}']),
+                         result)
     return result

@@ -6,6 +6,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from .args import real
+
 __all__ = ['add_bag_parsers']
 
 
@@ -77,14 +79,15 @@ def add_bag_parsers(sub, add_json) -> None:
     p = sub.add_parser('record', help='record the project topics into an MCAP bag (recorder node)')
     p.add_argument('path', help='bag folder to create')
     p.add_argument('--topics', nargs='+', help='subset of topics (default: all project topics)')
-    p.add_argument('--flush-period', type=float, default=1.0,
+    p.add_argument('--flush-period', type=real(0.01, 3600.0, unit='s'), default=1.0,
                    help='wall s between flushes to disk: the most a SIGKILL loses')
     add_json(p)
     p.set_defaults(func=cmd_record)
 
     p = sub.add_parser('replay', help='publish a bag back on DDS (player node)')
     p.add_argument('path')
-    p.add_argument('--rate', type=float, default=1.0, help='sim s per wall s (0: unpaced)')
+    p.add_argument('--rate', type=real(0.0, 1e6), default=1.0,
+                   help='sim s per wall s (0: unpaced)')
     p.add_argument('--lockstep', action='store_true',
                    help='take the simulator\'s place: sample k after the k-th command')
     p.add_argument('--topics', nargs='+', help='topics to replay (default: the simulator\'s)')

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from ..physics.errors import ParameterError
+from .args import SEED, integer, real
 
 __all__ = ['add_capacity_parser', 'cmd_capacity']
 
@@ -31,37 +32,40 @@ def add_capacity_parser(sub, design_options, json_option) -> None:
     p = sub.add_parser('capacity', help='information processing capacity (Dambre et al. 2012): '
                                         'memory and nonlinear capacities against N_s')
     g = p.add_argument_group('input and estimate (defaults: docs/RESERVOIR.md)')
-    g.add_argument('--hold', type=float, help=f"s each input sample is held (default {d['hold']}, "
-                                              'a whole number of time steps)')
-    g.add_argument('--samples', type=int, help=f"input samples evaluated (default {d['samples']})")
-    g.add_argument('--washout', type=int,
+    g.add_argument('--hold', type=real(1e-5, 100.0, unit='s'),
+                   help=f"s each input sample is held (default {d['hold']}, "
+                        'a whole number of time steps)')
+    g.add_argument('--samples', type=integer(10, 10**7),
+                   help=f"input samples evaluated (default {d['samples']})")
+    g.add_argument('--washout', type=integer(0, 10**6),
                    help=f"input samples discarded first (default {d['washout']})")
-    g.add_argument('--max-degree', type=int,
+    g.add_argument('--max-degree', type=integer(1, 20),
                    help=f"highest total degree (default {d['max_degree']})")
     g.add_argument('--max-delay', metavar='D1,D2,...',
                    help='oldest delay searched per degree (default '
                         '400,100,40,20,12,...; capped by the washout)')
-    g.add_argument('--patience', type=int,
+    g.add_argument('--patience', type=integer(1, 1000),
                    help=f"zero layers in a row that end a degree (default {d['patience']})")
-    g.add_argument('--p-value', type=float,
+    g.add_argument('--p-value', type=real(0.0, 1.0, open_lo=True, open_hi=True),
                    help=f"chi^2 threshold probability (default {d['p_value']})")
-    g.add_argument('--threshold-factor', type=float,
+    g.add_argument('--threshold-factor', type=real(0.0, 1e6),
                    help=f"times the chi^2 threshold (default {d['threshold_factor']})")
-    g.add_argument('--shuffles', type=int,
+    g.add_argument('--shuffles', type=integer(0, 10**4),
                    help=f"shuffled targets for the empirical threshold (default {d['shuffles']})")
     g.add_argument('--no-bias-correction', action='store_true',
                    help='count the raw estimates above the threshold')
-    g.add_argument('--state-noise', type=float,
+    g.add_argument('--state-noise', type=real(0.0, 1.0, unit='rad'),
                    help=f"uniform state noise amplitude [rad] (default {d['state_noise']})")
-    g.add_argument('--input-fraction', type=float,
+    g.add_argument('--input-fraction', type=real(0.0, 1.0, open_lo=True),
                    help=f"input creases as a fraction of N (default {d['input_fraction']})")
-    g.add_argument('--w-in', type=float, help=f"input weight scale [rad] (default {d['w_in']})")
+    g.add_argument('--w-in', type=real(0.0, 3.14, unit='rad'),
+                   help=f"input weight scale [rad] (default {d['w_in']})")
     g.add_argument('--sensors', help="'all' (default), 'actuated' or a fraction of N")
-    g.add_argument('--seed', type=int,
+    g.add_argument('--seed', type=SEED,
                    help='crease layout seed (default 0, the emulation task\'s)')
-    g.add_argument('--input-seed', type=int,
+    g.add_argument('--input-seed', type=SEED,
                    help=f"input sequence seed (default {d['input_seed']})")
-    g.add_argument('--noise-seed', type=int,
+    g.add_argument('--noise-seed', type=SEED,
                    help=f"noise and shuffle seed (default {d['noise_seed']})")
     g.add_argument('--plot', nargs='+', metavar='JSON',
                    help='only plot these --json results of earlier runs side by side')

@@ -10,16 +10,19 @@ from typing import Any
 
 import numpy as np
 
+from .args import DURATION, SEED, check_run_memory, real
+
 __all__ = ['add_crawl_parser', 'cmd_crawl']
 
 
 def add_crawl_parser(sub, json_option) -> None:
     p = sub.add_parser('crawl', help='the earthworm-like crawler: train (100 s teacher forcing) '
                                      'and crawl from total rest, in process')
-    p.add_argument('--duration', type=float, default=40.0, help='gait from rest [s] (default 40)')
-    p.add_argument('--turn', type=float, default=0.0,
+    p.add_argument('--duration', type=DURATION, default=40.0,
+                   help='gait from rest [s] (default 40)')
+    p.add_argument('--turn', type=real(-1.0, 1.0), default=0.0,
                    help='turning input in [-1, 1] (> 0: left), sets the two sides\' grip')
-    p.add_argument('--layout-seed', type=int, default=0, help='feedback crease draw (default 0)')
+    p.add_argument('--layout-seed', type=SEED, default=0, help='feedback crease draw (default 0)')
     p.add_argument('--out-dir', default='out/crawl')
     json_option(p)
     p.set_defaults(func=cmd_crawl)
@@ -37,6 +40,8 @@ def cmd_crawl(args: argparse.Namespace) -> dict[str, Any]:
     t0 = time.perf_counter()
     s = GaitSettings(seed=args.layout_seed)
     res = CrawlerReservoir(s)
+    # the gait keeps every node position per step (x_every=1), plus angles and outputs
+    check_run_memory('--duration', args.duration, s.dt, 3 * res.crawler.model.sheet.n_nodes + 64)
     weights, train, _ = train_gait(res)
     res = CrawlerReservoir(s)
     g = run_gait(res, weights, args.duration, turn=args.turn, x_every=1)

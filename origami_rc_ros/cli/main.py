@@ -18,10 +18,13 @@ from typing import Any, Sequence
 import numpy as np
 
 from .. import __version__
-from ..config import INTEGRATORS, DesignConfig, load_config
+from ..config import DT_RANGE, INTEGRATORS, DesignConfig, load_config
+from ..errors import InvalidRun
 from ..physics.errors import OrigamiError, ParameterError
-from ..physics.model import BOUNDARY_PRESETS, DAMPING_MODELS
+from ..physics.geometry import CREASE_LENGTH, MAX_SIDE
+from ..physics.model import BOUNDARY_PRESETS, DAMPING_MODELS, MATERIAL_LIMITS
 from ..reservoir.registry import CYCLES, TASKS, task_names
+from .args import DURATION, SEED, Parser, check_run_memory, check_writable, integer, real
 
 __all__ = ['main', 'build_parser']
 
@@ -31,22 +34,27 @@ __all__ = ['main', 'build_parser']
 def _design_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group('design (override the YAML file; defaults: paper Table 1)')
     g.add_argument('--config', metavar='YAML', help='design file (see config/base_design.yaml)')
-    g.add_argument('--n', type=int, help='nodes along x (>= 2)')
-    g.add_argument('--m', type=int, help='nodes along y (>= 2)')
-    g.add_argument('--size', type=int, help='n = m = SIZE')
-    g.add_argument('--a', type=float, help='crease length a [m]')
-    g.add_argument('--b', type=float, help='crease length b [m]')
-    g.add_argument('--gamma', type=float, dest='gamma_deg', help='sector angle [deg], (0, 90)')
-    g.add_argument('--theta', type=float, dest='theta_deg', help='fold angle [deg], (0, 90)')
-    g.add_argument('--mass', type=float, dest='node_mass', help='nodal mass [kg]')
-    g.add_argument('--zeta', type=float, help='damping ratio')
-    g.add_argument('--gravity', type=float, help='gravity [m/s^2] along -z (0: none)')
+    side = integer(2, MAX_SIDE)
+    g.add_argument('--n', type=side, help=f'nodes along x, [2, {MAX_SIDE}]')
+    g.add_argument('--m', type=side, help=f'nodes along y, [2, {MAX_SIDE}]')
+    g.add_argument('--size', type=side, help='n = m = SIZE')
+    length = real(*CREASE_LENGTH, unit='m')
+    g.add_argument('--a', type=length, help='crease length a [m]')
+    g.add_argument('--b', type=length, help='crease length b [m]')
+    angle = real(0.0, 90.0, open_lo=True, open_hi=True, unit='deg')
+    g.add_argument('--gamma', type=angle, dest='gamma_deg', help='sector angle [deg], (0, 90)')
+    g.add_argument('--theta', type=angle, dest='theta_deg', help='fold angle [deg], (0, 90)')
+    g.add_argument('--mass', type=real(0.0, MATERIAL_LIMITS['node_mass'], open_lo=True,
+                                       unit='kg'), dest='node_mass', help='nodal mass [kg]')
+    g.add_argument('--zeta', type=real(0.0, MATERIAL_LIMITS['zeta']), help='damping ratio')
+    g.add_argument('--gravity', type=real(0.0, MATERIAL_LIMITS['gravity'], unit='m/s^2'),
+                   help='gravity [m/s^2] along -z (0: none)')
     g.add_argument('--hinge-model', choices=('energy', 'paper'))
     g.add_argument('--damping', choices=DAMPING_MODELS,
                    help="'bar': per bar (Origami Simulator), 'node': the paper's v_avg form")
     g.add_argument('--boundary', dest='preset',
                    help=' | '.join(BOUNDARY_PRESETS))
-    g.add_argument('--dt', type=float, help='sample (control) period [s]')
+    g.add_argument('--dt', type=real(*DT_RANGE, unit='s'), help='sample (control) period [s]')
     g.add_argument('--substeps', type=_substeps_arg,
                    help="DKD steps per sample: 'auto' (from omega_max) or an odd integer")
 
@@ -216,13 +224,9 @@ def cmd_simulate(args: argparse.Namespace) -> dict[str, Any]:
 
     cfg = _design(args)
     sim = cfg.simulation
-    if not (args.duration > 0 and math.isfinite(args.duration)):
-        raise ParameterError('--duration', args.duration, '> 0 s')
-    if not (args.perturb >= 0 and math.isfinite(args.perturb)):
-        raise ParameterError('--perturb', args.perturb, '>= 0 m')
-    if not math.isfinite(args.input_weight):
-        raise ParameterError('--input-weight', args.input_weight, 'a finite value in rad')
     base = _model(cfg)
+    # every step keeps the fold angle and rate of every hinge
+    check_run_memory('--duration', args.duration, sim.dt, 2 * len(base.sheet.hinges))
     n_creases = base.n_creases
     ids = _parse_ids(args.input_creases, '--input-creases')
     if args.input != 'none' and ids is None:
@@ -377,7 +381,7 @@ def _plot_simulation(path: Path, traj, model, act: np.ndarray, x_end: np.ndarray
 # ----------------------------------------------------------------------------- entry point
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog='origami-rc', description=__doc__.splitlines()[0])
+    parser = Parser(prog='origami-rc', description=__doc__.splitlines()[0])
     parser.add_argument('--version', action='version', version=f'origami-rc {__version__}')
     sub = parser.add_subparsers(dest='command', required=True)
 
@@ -388,7 +392,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser('modes', help='lowest natural frequencies')
     _design_options(p)
-    p.add_argument('--k', type=int, default=10, help='number of modes (default 10)')
+    p.add_argument('--k', type=integer(1, 10000), default=10,
+                   help='number of modes (default 10)')
     p.add_argument('--free', action='store_true', help='free-free (ignore the boundary condition)')
     p.add_argument('--at', choices=('rest', 'equilibrium'), default='equilibrium',
                    help='linearise around the rest shape or the gravity equilibrium (default)')
@@ -397,22 +402,24 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser('simulate', help='simulate T seconds, print figures, write npz and a plot')
     _design_options(p)
-    p.add_argument('--duration', type=float, default=10.0, help='simulated time T [s]')
+    p.add_argument('--duration', type=DURATION, default=10.0, help='simulated time T [s]')
     p.add_argument('--integrator', choices=INTEGRATORS)
     p.add_argument('--start', choices=('equilibrium', 'rest-shape'), default='equilibrium',
                    help='start at rest in the gravity equilibrium (default) or the rest shape')
-    p.add_argument('--perturb', type=float, default=0.0,
+    p.add_argument('--perturb', type=real(0.0, 1.0, unit='m'), default=0.0,
                    help='random nodal displacement of the start state, std [m]')
-    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--seed', type=SEED, default=0)
     p.add_argument('--input', choices=('none', 'emulation', 'sine'), default='none',
                    help="signal u(t) on input creases, actuated as W tanh(u) + phi0 "
                         "('emulation' = Table 2's u(t))")
     p.add_argument('--input-creases', metavar='IDS', help='comma-separated crease ids')
-    p.add_argument('--input-fraction', type=float, default=0.15,
+    p.add_argument('--input-fraction', type=real(0.0, 1.0, open_lo=True), default=0.15,
                    help='random input creases as a fraction of N when no ids are given')
-    p.add_argument('--input-weight', type=float, default=0.5, help='W [rad]')
-    p.add_argument('--amplitude', type=float, default=1.0, help="'sine' amplitude")
-    p.add_argument('--frequency', type=float, default=1.0, help="'sine' frequency [Hz]")
+    p.add_argument('--input-weight', type=real(-np.pi, np.pi, unit='rad'), default=0.5,
+                   help='W [rad]')
+    p.add_argument('--amplitude', type=real(-1e6, 1e6), default=1.0, help="'sine' amplitude")
+    p.add_argument('--frequency', type=real(0.0, 1e4, unit='Hz'), default=1.0,
+                   help="'sine' frequency [Hz]")
     p.add_argument('--out-dir', default='out/simulate')
     p.add_argument('--json', metavar='PATH')
     p.set_defaults(func=cmd_simulate)
@@ -441,17 +448,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help='failure_recovery, stability: the target cycle (default van_der_pol)')
     p.add_argument('--weights', metavar='NPZ', default='',
                    help='stability, crawl: trained readout (default: train over DDS first)')
-    p.add_argument('--duration', type=float, default=None,
+    p.add_argument('--duration', type=DURATION, default=None,
                    help='stability: closed loop from total rest [s] (default 1000, --quick 200); '
                         'crawl: gait from rest (default 40, --quick 12)')
-    p.add_argument('--turn', type=float, default=0.0,
+    p.add_argument('--turn', type=real(-1.0, 1.0), default=0.0,
                    help='crawl: turning input in [-1, 1] (> 0: left)')
     p.add_argument('--sensor-set', choices=('all', 'feedback'), default='all',
                    help='failure_recovery: N_s = N or only the feedback creases')
-    p.add_argument('--failure', type=float, nargs=3, metavar=('BEFORE', 'OUTAGE', 'AFTER'),
-                   default=None, help='failure_recovery spans [s] (default 20 10 40)')
+    p.add_argument('--failure', type=real(0.0, 1e6, unit='s'), nargs=3,
+                   metavar=('BEFORE', 'OUTAGE', 'AFTER'), default=None,
+                   help='failure_recovery spans [s] (default 20 10 40)')
     p.add_argument('--out-dir', default=None)
-    p.add_argument('--timeout', type=float, default=1800.0, help='wall seconds for the whole run')
+    p.add_argument('--timeout', type=real(1.0, 1e7, unit='s'), default=1800.0,
+                   help='wall seconds for the whole run')
     p.add_argument('--record', metavar='BAG', help='record every project topic into this MCAP bag')
     p.add_argument('--replay', metavar='BAG',
                    help='a player replays this bag in the simulator\'s place (lockstep); '
@@ -475,12 +484,20 @@ def cmd_bringup(args: argparse.Namespace) -> dict[str, Any]:
     if args.write_config:
         path = write_parameters(Path(args.write_config),
                                 node_parameters(args.name, args.config, args.quick, overrides,
-                                                **extra))
+                                                turn=args.turn, **extra))
         print(f'wrote {path}')
         return {'parameters': str(path)}
+    if args.duration is not None:        # the task node keeps every closed-loop output
+        check_run_memory('--duration', args.duration, 1e-3, 16)
     out = Path(args.out_dir or f'out/bringup/{args.name}')
-    result = bringup(args.name, out, args.config, args.quick, args.timeout, None, overrides,
-                     record=args.record, replay=args.replay, turn=args.turn, **extra)
+    invalid = None
+    try:
+        result = bringup(args.name, out, args.config, args.quick, args.timeout, None, overrides,
+                         record=args.record, replay=args.replay, turn=args.turn, **extra)
+    except InvalidRun as exc:        # scored, but not the run asked for: shown, then exit 4
+        if not isinstance(exc.result, dict) or exc.result.get('task') != args.name:
+            raise
+        result, invalid = exc.result, exc
     sc = result['score']
     if 'training_run' in result:
         tr = result['training_run']
@@ -517,18 +534,41 @@ def cmd_bringup(args: argparse.Namespace) -> dict[str, Any]:
     for key, f in result['files'].items():
         # the readout of a run with --weights was read, not written
         print(f"{'read' if key == 'readout' and args.weights else 'wrote'} {f}")
+    if invalid is not None:
+        raise invalid
     return result
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Every path the command will write is writable, checked before it computes anything
+    (at filing an unwritable --json or --out-dir failed only after the run)."""
+    check_writable(getattr(args, 'json', None), '--json')
+    check_writable(getattr(args, 'write_config', None), '--write-config')
+    if getattr(args, 'out_dir', None):
+        check_writable(args.out_dir, '--out-dir', directory=True)
+    if getattr(args, 'record', None):          # a bag folder is created there
+        check_writable(Path(args.record).resolve().parent, '--record', directory=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        _check_outputs(args)
         result = args.func(args, _design(args)) if getattr(args, 'needs_design', False) \
             else args.func(args)
         _write_json(args.json, result)
+    except InvalidRun as exc:    # the run ended, but not as asked: its result, marked
+        if isinstance(exc.result, dict):
+            _write_json(args.json, exc.result)
+        print(f'origami-rc: error: {exc}', file=sys.stderr)
+        return 4
     except OrigamiError as exc:
         print(f'origami-rc: error: {exc}', file=sys.stderr)
+        return 2
+    except MemoryError:          # a last resort: the sizes the CLI checks should not get here
+        print('origami-rc: error: out of memory: a shorter run or a smaller design fits',
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

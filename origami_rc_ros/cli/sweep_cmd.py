@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from ..physics.errors import ParameterError
+from .args import integer
 
 __all__ = ['add_sweep_parser', 'cmd_sweep']
 
@@ -29,15 +30,15 @@ def add_sweep_parser(sub, design_options, json_option) -> None:
                                      'actuator and sensor counts')
     p.add_argument('studies', nargs='+', metavar='STUDY',
                    help=f"one or more of {', '.join(STUDIES)}, or 'all'")
-    p.add_argument('--designs', type=int, default=None,
+    p.add_argument('--designs', type=integer(1, 100000), default=None,
                    help='random designs per group (default: the paper\'s, 72 or 24)')
-    p.add_argument('--grid', type=int, default=10,
+    p.add_argument('--grid', type=integer(1, 1000), default=10,
                    help='geometry: a/b and gamma values per fold angle (default 10: 100 designs)')
     p.add_argument('--tasks', nargs='+', default=None, metavar='TASK',
                    help='quadratic and/or van_der_pol (default both; geometry: quadratic)')
     p.add_argument('--quick', action='store_true',
                    help='shorter training (50 s, 10 s washout, 30 s fit) for a fast look')
-    p.add_argument('--jobs', type=int, default=os.cpu_count() or 1,
+    p.add_argument('--jobs', type=integer(1, 4096), default=os.cpu_count() or 1,
                    help='worker processes (default: all cores)')
     p.add_argument('--resume', action='store_true',
                    help='keep the designs already in STUDY.jsonl and run only the others')
@@ -105,11 +106,21 @@ def _resume(log: Path, cases) -> dict[int, dict[str, Any]]:
         return {}
     want = {c.index: c for c in cases}
     have = {}
-    for line in log.read_text().splitlines():
+    try:
+        lines = log.read_bytes().decode('utf-8').splitlines()
+    except UnicodeDecodeError as exc:
+        raise ParameterError('--resume', str(log), f'a sweep log of JSON lines (byte {exc.start}'
+                             ' is not UTF-8)') from None
+    for i, line in enumerate(lines):
         try:
             r = json.loads(line)
-        except json.JSONDecodeError:      # a line cut short by an interruption
-            continue
+        except json.JSONDecodeError:
+            if i == len(lines) - 1:       # the last line, cut short by an interruption
+                continue
+            r = None
+        if not isinstance(r, dict) or not isinstance(r.get('index'), int):
+            raise ParameterError('--resume', str(log), f'a sweep log written by origami-rc sweep '
+                                 f'(line {i + 1} is not one of its results)')
         c = want.get(r.get('index'))
         if c is not None and r.get('task') == c.task and r.get('group') == c.group \
                 and all(r.get(k) == v for k, v in c.params.items()):

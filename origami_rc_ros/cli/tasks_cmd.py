@@ -13,6 +13,7 @@ import numpy as np
 
 from ..physics.errors import ParameterError
 from ..reservoir.registry import CYCLES, TASKS, task_names
+from .args import DURATION, SEED, check_run_memory, integer, real
 
 __all__ = ['add_task_parsers']
 
@@ -36,6 +37,11 @@ def run_named_task(task: str, args: argparse.Namespace, design):
     if kind == 'stability' and not args.pattern:
         raise ParameterError('--pattern', None, f'one of {", ".join(CYCLES)}')
     s = replace(_settings(args, task), dt=design.simulation.dt)   # --dt / the design file's dt
+    # the runs keep every sampled crease angle (and teacher, output) per step: checked before
+    # anything is computed (at filing --duration 1e9 died in a MemoryError traceback)
+    span = s.train + s.closed_loop + (getattr(args, 'duration', None) or 0.0)
+    check_run_memory('--train + --closed-loop + --duration', span, s.dt,
+                     2 * design.geometry.n_creases + 8)
     if kind == 'pattern':
         return T.pattern_generation(task, design, s)
     seeds = getattr(args, 'seeds', None)
@@ -65,21 +71,21 @@ def run_named_task(task: str, args: argparse.Namespace, design):
 def _task_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group('reservoir and training (defaults: docs/RESERVOIR.md)')
     g.add_argument('--quick', action='store_true', help='shorter spans (a smoke run)')
-    g.add_argument('--seed', type=int, help='crease layout and weights seed')
-    g.add_argument('--noise-seed', type=int)
-    g.add_argument('--train', type=float, help='teacher-forced run [s]')
-    g.add_argument('--washout', type=float, help='[s]')
-    g.add_argument('--fit', type=float, help='span used for the readout [s]')
-    g.add_argument('--closed-loop', type=float, help='closed-loop span scored by the MSE [s]')
-    g.add_argument('--state-noise', type=float)
-    g.add_argument('--teacher-noise', type=float)
-    g.add_argument('--ridge', type=float)
-    g.add_argument('--feedback-scale', type=float)
-    g.add_argument('--w-fb', type=float)
-    g.add_argument('--w-in', type=float)
-    g.add_argument('--feedback-fraction', type=float)
-    g.add_argument('--input-fraction', type=float)
-    g.add_argument('--seeds', type=int, metavar='N',
+    g.add_argument('--seed', type=SEED, help='crease layout and weights seed')
+    g.add_argument('--noise-seed', type=SEED)
+    g.add_argument('--train', type=DURATION, help='teacher-forced run [s]')
+    g.add_argument('--washout', type=real(0.0, 1e6, unit='s'), help='[s]')
+    g.add_argument('--fit', type=DURATION, help='span used for the readout [s]')
+    g.add_argument('--closed-loop', type=DURATION, help='closed-loop span scored by the MSE [s]')
+    g.add_argument('--state-noise', type=real(0.0, 1.0, unit='rad'))
+    g.add_argument('--teacher-noise', type=real(0.0, 10.0))
+    g.add_argument('--ridge', type=real(0.0, 1e9))
+    g.add_argument('--feedback-scale', type=real(1e-6, 1e6))
+    g.add_argument('--w-fb', type=real(0.0, 3.14, unit='rad'))
+    g.add_argument('--w-in', type=real(0.0, 3.14, unit='rad'))
+    g.add_argument('--feedback-fraction', type=real(0.0, 1.0))
+    g.add_argument('--input-fraction', type=real(0.0, 1.0))
+    g.add_argument('--seeds', type=integer(1, 1000), metavar='N',
                    help='emulation: also run N crease layouts and N noise seeds and report mean, '
                         'std, min and max of MSE and NMSE per target (Fig. 3(c) error bars)')
     g.add_argument('--out-dir', default=None)
@@ -292,7 +298,7 @@ def add_task_parsers(sub, design_options, json_option) -> None:
                         '(default van_der_pol)')
     p.add_argument('--sensor-set', choices=('all', 'feedback'), default='all',
                    help='failure_recovery: N_s = N or only the feedback creases')
-    p.add_argument('--duration', type=float,
+    p.add_argument('--duration', type=DURATION,
                    help='stability: closed loop from rest [s]; modulation: closed-loop span '
                         'scored after the training [s] (default 125, --quick 100)')
     p.add_argument('--weights', metavar='NPZ',

@@ -18,16 +18,21 @@ from rclpy.experimental import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.type_support import check_is_valid_msg_type
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from ..config import DT_RANGE
+from ..dds import apply_isolation
+from ..errors import InvalidRun
 from ..physics.errors import OrigamiError, ParameterError
 
 __all__ = ['TOPICS', 'QOS_LOCKSTEP', 'QOS_STATUS', 'QOS_CLOCK', 'QOS_MARKERS', 'declare',
            'crease_name', 'crease_id', 'run_node', 'spin_until_finished', 'ParameterError',
            'stamp', 'stamp_parts', 'wait_for_subscribers', 'start_when_matched', 'AckGate',
-           'ACK_EVERY', 'declare_dt', 'write_json']
+           'ACK_EVERY', 'declare_dt', 'write_json', 'SequencedReader',
+           'ReaderWaitSet', 'reject_unknown_parameters']
 
 
 def spin_until_finished(node: Node) -> None:
@@ -36,7 +41,7 @@ def spin_until_finished(node: Node) -> None:
     set in Python on every wake-up (docs/BENCHMARKS.md, "Executors").  spin_once in a loop,
     since EventsExecutor.spin() runs no timers in this rclpy (Jazzy wheels).  An exception
     from a callback ends the spin with it."""
-    executor = EventsExecutor(context=node.context)
+    executor = node.loop_executor = EventsExecutor(context=node.context)   # run_node ends it
     executor.add_node(node)
     while rclpy.ok(context=node.context) and not getattr(node, 'finished', False):
         executor.spin_once(timeout_sec=0.1)
@@ -151,6 +156,60 @@ class AckGate:
         return True
 
 
+class SequencedReader:
+    """A subscription read by its owner, with each sample's DDS publication sequence number.
+
+    rclpy's events executor calls no subscription callback that takes the message info (the
+    Jazzy wheels fail with "null argument to internal routine"), and the sequence number is
+    what tells the lockstep loop which command drives which step (nodes/lockstep.py).  So this
+    reader is an rcl subscription of the node that no executor knows: the owner waits on it
+    (:class:`ReaderWaitSet`) and takes its samples (``take``).  It is a subscription of the
+    node in the ROS graph like any other."""
+
+    def __init__(self, node: Node, msg_type, topic: str, qos: QoSProfile,
+                 raw: bool = True) -> None:
+        check_is_valid_msg_type(msg_type)       # imports the type support
+        self.msg_type = msg_type
+        self.raw = raw
+        with node.handle:
+            self.handle = _rclpy.Subscription(node.handle, msg_type, topic,
+                                              qos.get_c_qos_profile())
+
+    def take(self) -> list[tuple[Any, int]]:
+        """Every sample that has arrived, as (message or CDR bytes, publication sequence
+        number), oldest first."""
+        out = []
+        while True:
+            with self.handle:
+                got = self.handle.take_message(self.msg_type, self.raw)
+            if got is None:
+                return out
+            out.append((got[0], int(got[1]['publication_sequence_number'])))
+
+    def destroy(self) -> None:
+        self.handle.destroy_when_not_in_use()
+
+
+class ReaderWaitSet:
+    """An rcl wait set of a few SequencedReaders: ``wait`` returns once one of them has a
+    sample or after the timeout."""
+
+    def __init__(self, node: Node, readers: list[SequencedReader]) -> None:
+        self.readers = readers
+        self.handle = _rclpy.WaitSet(len(readers), 0, 0, 0, 0, 0, node.context.handle)
+
+    def wait(self, timeout_sec: float) -> None:
+        with self.handle:
+            self.handle.clear_entities()
+            for r in self.readers:
+                with r.handle:
+                    self.handle.add_subscription(r.handle)
+            self.handle.wait(int(timeout_sec * 1e9))
+
+    def destroy(self) -> None:
+        self.handle.destroy_when_not_in_use()
+
+
 def start_when_matched(node: Node, pub, n: int, start: Callable[[], None]) -> None:
     """Calls ``start`` once ``pub`` has ``n`` matched subscriptions, checked now and every
     20 ms: the callback-driven counterpart of wait_for_subscribers."""
@@ -212,7 +271,23 @@ def declare(node: Node, name: str, default: Any, description: str, *, read_only:
     return value
 
 
-DT_RANGE = (1e-5, 0.01)
+
+
+# parameters every rclpy node has (or that a launch file may give every node)
+STANDARD_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+
+
+def reject_unknown_parameters(node: Node) -> None:
+    """A parameter given to the node (params file, -p) that it does not declare is an error
+    naming it: rclpy ignores it silently, so a typo ran the defaults (issue 13)."""
+    declared = set(node._parameters)
+    unknown = sorted(n for n in node._parameter_overrides
+                     if n not in declared and n not in STANDARD_PARAMETERS
+                     and not n.startswith('qos_overrides.'))
+    if unknown:
+        raise ParameterError(unknown[0], node._parameter_overrides[unknown[0]].value,
+                             f'a parameter of the {node.get_name()} node (`ros2 param list`); '
+                             f'{len(unknown)} unknown: {", ".join(unknown[:5])}')
 
 
 def declare_dt(node: Node, default: float) -> float:
@@ -275,11 +350,19 @@ def _allowed(float_range, int_range, choices, allowed) -> str:
 def run_node(factory: Callable[[], Node], spin: Callable[[Node], None] | None = None,
              args: list[str] | None = None, *, rclpy_signal_handlers: bool = True) -> int:
     """rclpy.init, build the node, spin (or run its own loop), shut down; exit codes:
-    0 done, 2 bad parameter (logged), 3 simulation diverged or other origami error.
+    0 done, 2 bad parameter (logged), 3 simulation diverged or other origami error, 4 the run
+    ended but is invalid (a lockstep command missed, refused or late; its score says so).
     ``rclpy_signal_handlers=False``: the caller handles SIGINT and SIGTERM itself (the
     recorder, which drains its queues before the context goes down)."""
-    rclpy.init(args=args, signal_handler_options=None if rclpy_signal_handlers
-               else SignalHandlerOptions.NO)
+    apply_isolation()            # DDS on the loopback interface only (origami_rc_ros.dds)
+    try:
+        rclpy.init(args=args, signal_handler_options=None if rclpy_signal_handlers
+                   else SignalHandlerOptions.NO)
+    except (_rclpy.RCLError, RuntimeError, ValueError) as exc:
+        # a malformed --params-file or --ros-args: rcl's own message, in one line
+        print(f'invalid arguments: {" ".join(str(exc).split())[:300]}', file=sys.stderr,
+              flush=True)
+        return 2
     node = None
     code = 0
     try:
@@ -291,21 +374,46 @@ def run_node(factory: Callable[[], Node], spin: Callable[[Node], None] | None = 
     except ParameterError as exc:
         _log(node, f'invalid parameter: {exc}')
         code = 2
+    except InvalidRun as exc:    # the result is written, marked invalid
+        _log(node, str(exc))
+        code = 4
     except OrigamiError as exc:
         _log(node, str(exc))
         code = 3
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except _rclpy.RCLError:
+    except (_rclpy.RCLError, _rclpy.InvalidHandle):
         # Ctrl-C or SIGTERM between a check of the context and a publish: rclpy refuses the
         # call on the shut-down context, which is the requested end, not a failure
         if node is None or node.context.ok():
             raise
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        shut_down(node)
     return code
+
+
+def shut_down(node: Node | None) -> None:
+    """The end of every node, also after Ctrl-C or a neighbour's death: the executor lets go
+    of the node before the node is destroyed (an events executor that still held the node's
+    entities while they were destroyed segfaulted, rclpy#1644), and nothing in the teardown
+    of a context that is already shut down turns the exit into a traceback."""
+    if node is not None:
+        executor = getattr(node, 'loop_executor', None)
+        if executor is not None:
+            for step in (lambda: executor.remove_node(node), executor.shutdown):
+                try:
+                    step()
+                except Exception:        # noqa: BLE001 - already gone with the context
+                    pass
+            node.loop_executor = None
+        try:
+            node.destroy_node()
+        except (_rclpy.RCLError, _rclpy.InvalidHandle, RuntimeError) as exc:
+            if node.context.ok():
+                raise
+            print(f'{node.get_name()}: shut down ({exc.__class__.__name__} while '
+                  'destroying the node on a closed context)', file=sys.stderr, flush=True)
+    rclpy.try_shutdown()
 
 
 def _log(node: Node | None, text: str) -> None:

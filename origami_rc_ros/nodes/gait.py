@@ -30,10 +30,11 @@ from ..crawler.dynamics import update_anchors
 from ..crawler.gait import GAIT_PERIOD, turn_grip
 from ..crawler.robot import CrawlerDesign, build_crawler
 from ..crawler.state import BodyTracker, CrawlerStateSample
+from ..errors import MessageRefused
 from ..physics.errors import OrigamiError, ParameterError
 from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_id,
                      crease_name, declare, declare_dt, run_node, stamp, start_when_matched,
-                     write_json)
+                     write_json, reject_unknown_parameters)
 from .raw import JointStateReader
 from .readout import msg_step
 
@@ -67,6 +68,7 @@ class GaitNode(Node):
             'the first command (e.g. simulator and a recorder)', read_only=True,
             int_range=(0, 1000))
         self.band = band
+        reject_unknown_parameters(self)
 
     def build(self) -> None:
         """The crawler's anchors and rows, the body tracker, the run's bookkeeping."""
@@ -94,6 +96,7 @@ class GaitNode(Node):
         self.final_step: int | None = None   # the last sample of the run (from the final score)
         self.started = False
         self.finished = False          # set when the run is done: the spin loop ends
+        self.refused = 0               # messages refused
         self.armed = False
 
     def wire(self) -> None:
@@ -134,7 +137,8 @@ class GaitNode(Node):
         if self.finished or self.final_step is None or self.last_pose_k < self.final_step:
             return
         if self.result_file and self.last is not None:
-            write_result(self.result_file, self.first, self.last, self.final_step + 1)
+            write_result(self.result_file, self.first, self.last, self.final_step + 1,
+                         self.refused)
         for pub in (self.pub_anchor, self.pub_state):
             pub.wait_for_all_acked(Duration(seconds=10))
         self.finished = True
@@ -146,7 +150,15 @@ class GaitNode(Node):
                                f'{self.last_pose_k})')
 
     def on_state(self, data: bytes) -> None:
-        k, position = self.states.read(data)
+        try:
+            k, position = self.states.read(data)
+        except MessageRefused as exc:
+            self.refuse(str(exc))
+            return
+        if k != self.last_k + 1:
+            self.refuse(f'joint_states: sample for step {k} after step {self.last_k} (a '
+                        'duplicate or a second publisher)')
+            return
         phi = np.zeros(self.n_creases)
         phi[self.crease_index] = position
         if self.ref is None:                 # the robot at rest: the anchors' reference
@@ -183,6 +195,13 @@ class GaitNode(Node):
         self.maybe_finish()
 
     # -- logic
+    def refuse(self, why: str) -> None:
+        """A message the gait cannot use: warned, counted (the result file's
+        ``refused_messages``: bringup marks the run invalid), never the end of the node."""
+        self.refused += 1
+        self.get_logger().warn(f'refused message ({self.refused} so far): {why}',
+                               throttle_duration_sec=1.0)
+
     def match_names(self, names: list[str]) -> np.ndarray:
         """The positions in a message with these names that hold creases of the crawler (their
         crease ids in ``crease_index``)."""
@@ -210,12 +229,13 @@ class GaitNode(Node):
 
 
 def write_result(path: str, first: CrawlerStateSample, last: CrawlerStateSample,
-                 steps: int) -> None:
+                 steps: int, refused: int = 0) -> None:
     """The run's crawler figures as JSON."""
     from dataclasses import asdict
     out = {'steps': steps, 'first': asdict(first), 'last': asdict(last),
            'distance_m': last.distance,
-           'heading_change_deg': math.degrees(last.heading - first.heading)}
+           'heading_change_deg': math.degrees(last.heading - first.heading),
+           'refused_messages': refused}
     write_json(path, out, indent=2)
 
 

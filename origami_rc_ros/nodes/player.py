@@ -32,7 +32,7 @@ from ..bag import BagReader
 from ..bag.errors import BagError
 from ..physics.errors import OrigamiError, ParameterError
 from .common import (AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_STATUS, TOPICS, declare, run_node,
-                     stamp, wait_for_subscribers)
+                     stamp, wait_for_subscribers, reject_unknown_parameters)
 
 __all__ = ['PlayerNode', 'main', 'from_bag_qos']
 
@@ -104,6 +104,7 @@ class PlayerNode(Node):
         self.topics = [t for t in wanted if t in infos
                        and not (self.lockstep and t == TOPICS['status'])]
         self.infos = infos
+        reject_unknown_parameters(self)
 
     def build(self) -> None:
         """The run's bookkeeping (a recorded crawler run also waits for anchor commands)."""

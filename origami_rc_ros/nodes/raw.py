@@ -20,7 +20,7 @@ import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
 
 from ..bag.types import project_typestore
-from ..errors import OrigamiError
+from ..errors import MessageRefused, OrigamiError
 
 __all__ = ['JointStateReader', 'RawLayout', 'RawMessage', 'stamp_step']
 
@@ -157,28 +157,47 @@ class JointStateReader:
         self.match_names = match_names
         self.layout: RawLayout | None = None
         self.names: list[str] | None = None   # of the last message read by name
-        self.index: np.ndarray | None = None
+        self.index: np.ndarray | None = None       # for the names of the last typed read
+        self.layout_index: np.ndarray | None = None   # for the layout's names
         self.fast = 0                     # messages read through the layout
         self.typed = 0                    # and through the typed message
 
     def read(self, data: bytes) -> tuple[int, np.ndarray]:
-        """(step, the wanted creases' positions in match_names' order)."""
+        """(step, the wanted creases' positions in match_names' order); MessageRefused for a
+        message that cannot be used (undecodable, names match_names refuses, positions
+        missing or not finite): the caller counts it and goes on."""
         if self.layout is not None and self.layout.matches(data):
             self.fast += 1
-            return stamp_step(data, self.dt), self.layout.read(data, 'position')[self.index]
-        msg = deserialize_message(data, self.msg_type)
+            position = self.layout.read(data, 'position')[self.layout_index]
+        else:
+            position = self.read_typed(data)
+        if not np.all(np.isfinite(position)):
+            raise MessageRefused('joint_states: a position is NaN or Inf')
+        return stamp_step(data, self.dt), position
+
+    def read_typed(self, data: bytes) -> np.ndarray:
+        try:
+            msg = deserialize_message(data, self.msg_type)
+        except Exception as exc:      # noqa: BLE001 - whatever the bytes were, they are refused
+            raise MessageRefused(f'joint_states: undecodable ({exc.__class__.__name__})') \
+                from None
         self.typed += 1
         names = list(msg.name)
-        if names != self.names:
-            self.index = self.match_names(names)
-            self.names = names
         position = np.asarray(msg.position, dtype=float)
         if len(position) != len(names):
-            raise OrigamiError(f'joint_states: {len(position)} positions for {len(names)} '
-                               'names')
+            raise MessageRefused(f'joint_states: {len(position)} positions for {len(names)} '
+                                 'names')
+        if names != self.names:
+            try:
+                index = self.match_names(names)
+            except OrigamiError as exc:
+                raise MessageRefused(f'joint_states: {exc}') from None
+            self.index, self.names = index, names
         if self.layout is None and len(position):
+            # the fast path reads by this writer's names, whatever other writers send later
             self.layout = RawLayout(msg, ['position', 'velocity'], sample=data)
-        return stamp_step(data, self.dt), position[self.index]
+            self.layout_index = self.index
+        return position[self.index]
 
 
 def _copy(msg: Any) -> Any:

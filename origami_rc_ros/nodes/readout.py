@@ -10,7 +10,11 @@ the SolveReadout service fits the weights and switches to the closed loop.  With
 
 Lockstep: command k + 1 is published as soon as sample k (and, when a task node drives the
 run, TeacherSignal k + 1) have arrived.  The first command goes out when the simulator reports
-that it waits at step 0.
+that it waits at step 0.  No message ends the node: a sample it cannot use (names without the
+layout's creases, missing or non-finite positions) or that is not the next step's (a
+duplicate, a second publisher's on joint_states), and a second teacher signal for a step, are
+refused with a throttled warning and counted in every ReadoutOutput (``refused_messages``),
+which makes the task's score invalid.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from origami_rc_ros.msg import ReadoutOutput, SimulatorStatus, TaskScore, Teache
 from origami_rc_ros.srv import SolveReadout
 
 from ..config import load_config
+from ..errors import MessageRefused
 from ..physics.errors import ParameterError
 from ..physics.geometry import build_sheet
 from ..physics.model import build_model
@@ -34,10 +39,10 @@ from ..reservoir.layout import draw_layout
 from ..reservoir.loop import Reservoir
 from ..reservoir.readout import Readout, fit_readout, mse
 from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_name, declare,
-                     declare_dt, run_node, stamp, start_when_matched)
+                     declare_dt, run_node, stamp, start_when_matched, reject_unknown_parameters)
 from .raw import JointStateReader, RawMessage
 
-__all__ = ['ReadoutNode', 'check_solve_request', 'main']
+__all__ = ['ReadoutNode', 'check_solve_request', 'check_teacher', 'main']
 
 
 
@@ -83,7 +88,7 @@ class ReadoutNode(Node):
         self.noise_seed = declare(self, 'noise_seed', 1, 'noise seed', read_only=True,
                                   int_range=(0, 2**31 - 1))
         self.train_steps = declare(self, 'train_steps', 100000, 'teacher-forced steps',
-                                   read_only=True, int_range=(1, 2**40))
+                                   read_only=True, int_range=(1, 10**7))
         self.use_teacher = declare(self, 'use_teacher', True,
                                    'wait for the task node\'s TeacherSignal every step',
                                    read_only=True)
@@ -125,6 +130,7 @@ class ReadoutNode(Node):
             raise ParameterError('command_joints', list(names),
                                  f'the layout\'s input + feedback creases '
                                  f'{[crease_name(k) for k in self.layout.actuated_ids]}')
+        reject_unknown_parameters(self)
 
     def build(self) -> None:
         """The reservoir of the layout, the loaded weights, the noise stream and the run's
@@ -157,6 +163,7 @@ class ReadoutNode(Node):
         self.teacher: dict[int, TeacherSignal] = {}
         self.samples: dict[int, np.ndarray] = {}     # training samples (until solved)
         self.last_k = -1
+        self.refused = 0               # messages refused (ReadoutOutput.refused_messages)
         self.z_last = np.zeros(n_out)
         self.next_command = 0
         self.started = False
@@ -198,13 +205,26 @@ class ReadoutNode(Node):
             self.finished = True
 
     def on_teacher(self, msg: TeacherSignal) -> None:
-        self.teacher[int(msg.step)] = msg
+        k = int(msg.step)
+        why = check_teacher(msg, k < self.next_command or k in self.teacher, self.n_out)
+        if why is not None:
+            self.refuse(why)
+            return
+        self.teacher[k] = msg
         if msg.step >= 1 and len(msg.teacher) and self.weights is None:
             self.targets[int(msg.step) - 1] = np.array(msg.teacher, dtype=float)
         self.try_command()
 
     def on_state(self, data: bytes) -> None:
-        k, phi = self.states.read(data)
+        try:
+            k, phi = self.states.read(data)
+        except MessageRefused as exc:
+            self.refuse(str(exc))
+            return
+        if k != self.last_k + 1:
+            self.refuse(f'joint_states: sample for step {k} after step {self.last_k} (a '
+                        'duplicate or a second publisher)')
+            return
         self.last_k = k
         if self.weights is None:
             self.samples[k] = phi
@@ -256,6 +276,11 @@ class ReadoutNode(Node):
         return response
 
     # -- logic
+    def refuse(self, why: str) -> None:
+        self.refused += 1
+        self.get_logger().warn(f'refused message ({self.refused} so far): {why}',
+                               throttle_duration_sec=1.0)
+
     def match_names(self, names: list[str]) -> np.ndarray:
         pos = {n: i for i, n in enumerate(names)}
         missing = [n for n in self.sensor_names if n not in pos]
@@ -304,6 +329,7 @@ class ReadoutNode(Node):
         msg.output = z.tolist()
         msg.phase = math.nan
         msg.closed_loop = closed
+        msg.refused_messages = self.refused
         self.gate.publish(self.pub_out, msg)
 
 
@@ -317,6 +343,20 @@ def check_solve_request(washout_s: float, fit_s: float, ridge: float,
             ('noise', noise, math.isfinite(noise), 'finite (< 0: the node\'s state_noise)')):
         if not ok:
             return f'{name} = {value!r} is invalid: allowed {allowed}'
+    return None
+
+
+def check_teacher(msg: TeacherSignal, seen: bool, n_outputs: int) -> str | None:
+    """Why a teacher signal cannot be used, or None (pure: tested without ROS): one for a
+    step already given (or commanded), or with values of the wrong length or not finite."""
+    if seen:
+        return f'teacher signal for step {msg.step} again (a second publisher on the topic?)'
+    for name, values, n in (('teacher', msg.teacher, n_outputs),
+                            ('reference', msg.reference, n_outputs), ('input', msg.input, None)):
+        if len(values) and n is not None and len(values) != n:
+            return f'teacher signal {name} has {len(values)} values, expected {n} (n_outputs)'
+        if not all(math.isfinite(v) for v in values):
+            return f'teacher signal {name} is NaN or Inf'
     return None
 
 

@@ -31,10 +31,10 @@ from origami_rc_ros.msg import (AnchorState, CrawlerState, ReadoutOutput, Simula
                                 TaskScore, TeacherSignal)
 
 from ..bag import BagWriter, header_stamp_ns
-from ..bag.errors import BagError
+from ..bag.errors import BagError, BagWriteError
 from ..physics.errors import ParameterError
 from .common import (QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS, declare,
-                     run_node)
+                     run_node, reject_unknown_parameters)
 
 __all__ = ['RecorderNode', 'RECORDABLE', 'main', 'to_bag_qos']
 
@@ -89,6 +89,7 @@ class RecorderNode(Node):
         self.flush_period = declare(self, 'flush_period_s', 1.0,
                                     'wall seconds between flushes to disk (the most a SIGKILL '
                                     'loses)', read_only=True, float_range=(0.01, 60.0))
+        reject_unknown_parameters(self)
 
     def build(self) -> None:
         """The bag, opened (refused as a bad path if it cannot be created)."""
@@ -99,6 +100,7 @@ class RecorderNode(Node):
             raise ParameterError('path', self.path, str(exc)) from None
         self.clock_ns = 0
         self.received = 0
+        self.failed: BagError | None = None     # a write the disk refused: recording ends
 
     def wire(self) -> None:
         """One raw subscription per recorded topic, with its publisher's QoS."""
@@ -116,6 +118,15 @@ class RecorderNode(Node):
 
     # -- callbacks (thin)
     def on_message(self, topic: str, msgtype: str, data: bytes) -> None:
+        if self.failed is not None:
+            return
+        try:
+            self.record(topic, msgtype, data)
+        except BagWriteError as exc:       # a full disk: stop, keep what is on disk
+            self.failed = exc
+            self.get_logger().error(str(exc))
+
+    def record(self, topic: str, msgtype: str, data: bytes) -> None:
         if not self.bag.has_topic(topic):
             self.bag.add_topic(topic, msgtype, self.offered_qos(topic))
         stamp = header_stamp_ns(msgtype, data)
@@ -132,9 +143,13 @@ class RecorderNode(Node):
 
     def destroy_node(self) -> None:
         if getattr(self, 'bag', None) is not None:
-            self.bag.close()
             counts = ', '.join(f'{t} {n}' for t, n in self.bag.counts.items())
-            print(f'closed {self.bag.path}: {counts}', flush=True)
+            try:
+                self.bag.close()
+                print(f'closed {self.bag.path}: {counts}', flush=True)
+            except BagWriteError as exc:
+                self.get_logger().error(str(exc))
+                print(f'not closed {self.bag.path}: {exc}', flush=True)
             self.bag = None
         super().destroy_node()
 
@@ -159,10 +174,12 @@ def record_until(stop: threading.Event):
     then what is still queued (until 0.3 s pass without a message, at most 30 s) before the
     bag is closed."""
     def spin(node: RecorderNode) -> None:
-        executor = EventsExecutor()
+        executor = node.loop_executor = EventsExecutor()      # run_node ends it
         executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
+        while not stop.is_set() and rclpy.ok() and node.failed is None:
             executor.spin_once(timeout_sec=0.1)
+        if node.failed is not None:       # exit 3 with the cause (the bag is recoverable)
+            raise node.failed
         quiet_since, last = time.monotonic(), node.received
         deadline = time.monotonic() + 30.0
         while time.monotonic() - quiet_since < 0.3 and time.monotonic() < deadline:
@@ -174,7 +191,8 @@ def record_until(stop: threading.Event):
 
 def main(args=None) -> int:
     """Records until SIGINT or SIGTERM, which only end the loop (no rclpy signal handler: the
-    context must stay up to drain the queues).  Exit codes as run_node: 0, 2 bad parameter."""
+    context must stay up to drain the queues).  Exit codes as run_node: 0, 2 bad parameter, 3
+    a write the disk refused (the bag keeps what was flushed: `origami-rc bag recover`)."""
     lower_priority()
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -7,11 +7,17 @@ rest angles [rad] in the order of the read-only parameter ``command_joints``: th
 forward_command_controller convention), publishes /clock, a latched SimulatorStatus and a
 MarkerArray of the sheet at a low rate.
 
-Lockstep (default): step k runs only once the command for step k has arrived (the n-th
-command received drives step n); after ``command_timeout`` s of wall time without it the
-``missing_command_policy`` applies: ``hold`` (keep the last command) or ``zero`` (no actuation:
-rest angles back to phi0, as in the paper's failure test).  Free running: steps on a wall-clock
-timer at ``real_time_factor`` x real time with the newest command.
+Lockstep (default): step k runs only once the command for step k has arrived.  Which command
+that is, the DDS publication sequence number says (nodes/lockstep.py): the readout's k-th
+sample after its first; duplicates, commands for other steps and a second publisher's are
+refused and counted (SimulatorStatus.refused_commands, late_commands).  While a command source
+(``command_sources``) is alive the simulator waits for it however long it takes; only once none
+is (or the command was lost) does the ``missing_command_policy`` apply after
+``command_timeout`` s: ``hold`` (keep the last command) or ``zero`` (no actuation: rest angles
+back to phi0, as in the paper's failure test), counted as missed.  A run with a missed, refused
+or late command is marked invalid by the task node.  The status goes out on every change and
+once a second.  Free running: steps on a wall-clock timer at ``real_time_factor`` x real time
+with the newest command.
 
 Fault injection (the paper's failure test): for ``fault_duration_s`` s of sim time from
 ``fault_start_s`` on, commands are dropped (rest angles phi0: no actuation) and every sensor
@@ -50,23 +56,13 @@ from ..config import load_config
 from ..physics.errors import ParameterError, SimulationDiverged
 from ..plants import PLANTS, make_plant
 from .common import (ACK_EVERY, AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS,
-                     crease_id, crease_name, declare, declare_dt, run_node, spin_until_finished,
-                     stamp, stamp_parts, start_when_matched, wait_for_subscribers)
+                     ReaderWaitSet, SequencedReader, crease_id, crease_name, declare, declare_dt,
+                     run_node, spin_until_finished, stamp, stamp_parts, start_when_matched,
+                     wait_for_subscribers, reject_unknown_parameters)
+from .lockstep import MAX_COMMAND_DEVIATION, CommandSequence, check_command
 from .raw import RawLayout, RawMessage
 
 __all__ = ['SimulatorNode', 'main', 'check_command', 'check_anchor_command', 'fault_window']
-
-
-def check_command(data, n_expected: int) -> str | None:
-    """Why a command is rejected, or None if it is usable (pure: tested without ROS)."""
-    if len(data) != n_expected:
-        return f'command has {len(data)} values, expected {n_expected} (command_joints)'
-    arr = np.asarray(data, dtype=float)
-    if not np.all(np.isfinite(arr)):
-        return 'command contains NaN or Inf'
-    if np.any(arr <= 0.0) or np.any(arr >= 2 * np.pi):
-        return 'command rest angle outside (0, 2 pi) rad'
-    return None
 
 
 def check_anchor_command(msg: AnchorState, names: tuple[str, ...]) -> str | None:
@@ -126,6 +122,10 @@ class SimulatorNode(Node):
         self.policy = declare(self, 'missing_command_policy', 'hold',
                               'hold: keep the last command; zero: rest angles back to phi0',
                               on_set=self.set_policy, choices=('hold', 'zero'))
+        self.max_deviation = declare(
+            self, 'max_command_deviation', MAX_COMMAND_DEVIATION, 'largest move of a '
+            'commanded rest angle from its design value [rad]; a command beyond it is refused',
+            read_only=True, float_range=(0.0, np.pi))
         self.max_steps = declare(self, 'max_steps', 0, 'stop after this many steps (0: never)',
                                  read_only=True, int_range=(0, 2**62))
         self.min_subscribers = declare(
@@ -163,6 +163,7 @@ class SimulatorNode(Node):
             if ids.size and (ids.min() < 0 or ids.max() >= n or len(set(ids)) != len(ids)):
                 raise ParameterError(name, [crease_name(k) for k in ids],
                                      f'distinct creases crease_000 .. {crease_name(n - 1)}')
+        reject_unknown_parameters(self)
 
     def build(self) -> None:
         """The plant at rest, and the run's bookkeeping."""
@@ -180,8 +181,13 @@ class SimulatorNode(Node):
         self.phi0 = self.plant.sheet.rest_angles[self.command_ids].copy()
         self.pending: deque = deque()
         self.pending_anchors: deque = deque()
+        self.sequence = CommandSequence()          # which command drives which step
+        self.anchor_sequence = CommandSequence()   # the anchor commands' (by their stamp)
         self.missed = 0
         self.rejected = 0
+        self.late = 0
+        self.status_wall = 0.0         # wall time of the last status
+        self.spin_wall = 0.0           # and of the last turn of the executor (lockstep)
         self.finished = False          # free running: set after max_steps, ends the spin
         self.last_warning: dict[str, float] = {}
         self.status_state = SimulatorStatus.WAITING
@@ -195,13 +201,18 @@ class SimulatorNode(Node):
         self.pub_clock = self.create_publisher(Clock, '/clock', QOS_CLOCK)
         self.pub_status = self.create_publisher(SimulatorStatus, TOPICS['status'], QOS_STATUS)
         self.pub_markers = self.create_publisher(MarkerArray, TOPICS['markers'], QOS_MARKERS)
-        self.create_subscription(Float64MultiArray, TOPICS['commands'], self.on_command,
-                                 QOS_LOCKSTEP, raw=True)
+        # commands are read with their DDS sequence numbers (common.SequencedReader)
+        self.command_reader = SequencedReader(self, Float64MultiArray, TOPICS['commands'],
+                                              QOS_LOCKSTEP)
+        readers = [self.command_reader]
         self.pub_pose = None
+        self.anchor_reader = None
         if self.anchor_names:
             self.pub_pose = self.create_publisher(PoseStamped, TOPICS['body_pose'], QOS_LOCKSTEP)
-            self.create_subscription(AnchorState, TOPICS['anchor_commands'],
-                                     self.on_anchor_command, QOS_LOCKSTEP)
+            self.anchor_reader = SequencedReader(self, AnchorState, TOPICS['anchor_commands'],
+                                                 QOS_LOCKSTEP, raw=False)
+            readers.append(self.anchor_reader)
+        self.command_wait = ReaderWaitSet(self, readers)
         self.publish_status()
         if self.mode == 'free':          # the recorder (min_subscribers) hears step 0 too
             start_when_matched(self, self.pub_states, self.min_subscribers,
@@ -211,19 +222,42 @@ class SimulatorNode(Node):
             f'{len(self.command_ids)} commanded creases, dt = {self.dt} s, {self.mode} mode, '
             f'missing commands: {self.policy}')
 
-    # -- callbacks (thin)
-    def on_command(self, data: bytes) -> None:
+    # -- commands
+    def take_commands(self) -> None:
+        """Every command (and anchor command) that has arrived, checked and queued."""
+        for data, seq in self.command_reader.take():
+            self.on_command(data, seq)
+        if self.anchor_reader is not None:
+            for msg, _ in self.anchor_reader.take():
+                self.on_anchor_command(msg)
+
+    def on_command(self, data: bytes, seq: int) -> None:
         values = self.read_command(data)
-        why = check_command(values, len(self.command_ids))
+        why = check_command(values, len(self.command_ids), self.phi0, self.max_deviation)
+        if why is None and self.mode == 'lockstep':
+            why = self.sequence.offer(seq, self.state.step + len(self.pending))
+            if why is not None:
+                why = self.sequence_refusal(why, seq - self.sequence.seq0, TOPICS['commands'])
         if why is not None:
-            self.rejected += 1
-            kind = why.split(' ')[1] if ' ' in why else why   # throttle each kind on its own
-            now = time.monotonic()
-            if now - self.last_warning.get(kind, -1e9) >= 1.0:
-                self.last_warning[kind] = now
-                self.get_logger().warn(f'rejected command ({self.rejected} so far): {why}')
+            self.refuse(why)
             return
         self.pending.append(values)
+
+    def sequence_refusal(self, why: str, k: int, topic: str) -> str:
+        """The warning for a command out of sequence: the step it was for, and who publishes
+        on the topic (a second publisher is the usual cause)."""
+        self.late = self.sequence.late + self.anchor_sequence.late
+        pubs = sorted(i.node_name for i in self.get_publishers_info_by_topic(topic))
+        return (f'{why} command for step {k} while waiting for step {self.state.step} '
+                f'(publishers on {topic}: {", ".join(pubs) or "none"})')
+
+    def refuse(self, why: str) -> None:
+        self.rejected += 1
+        kind = why.split(' ')[1] if ' ' in why else why   # throttle each kind on its own
+        now = time.monotonic()
+        if now - self.last_warning.get(kind, -1e9) >= 1.0:
+            self.last_warning[kind] = now
+            self.get_logger().warn(f'refused command ({self.rejected} so far): {why}')
 
     def read_command(self, data: bytes) -> np.ndarray:
         """The command's rest angles: through the writer's CDR layout once one valid
@@ -233,17 +267,22 @@ class SimulatorNode(Node):
             return layout.read(data, 'data')
         msg = deserialize_message(data, Float64MultiArray)
         values = np.array(msg.data, dtype=float)
-        if layout is None and len(values) and check_command(values, len(self.command_ids)) \
-                is None:
+        if layout is None and len(values) and check_command(
+                values, len(self.command_ids), self.phi0, self.max_deviation) is None:
             self.command_layout = RawLayout(msg, ['data'], stamp=False, sample=data)
         return values
 
     def on_anchor_command(self, msg: AnchorState) -> None:
         why = check_anchor_command(msg, self.anchor_names)
+        if why is None and self.mode == 'lockstep':
+            # the gait node stamps an anchor command with the time of the step it drives
+            k = int(round((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9) / self.dt))
+            why = self.anchor_sequence.offer(k, self.state.step + len(self.pending_anchors))
+            if why is not None:
+                why = 'anchor ' + self.sequence_refusal(why, k - self.anchor_sequence.seq0,
+                                                        TOPICS['anchor_commands'])
         if why is not None:
-            self.rejected += 1
-            self.get_logger().warn(f'rejected anchor command ({self.rejected} so far): {why}',
-                                   throttle_duration_sec=1.0)
+            self.refuse(why)
             return
         g = np.asarray(msg.grip_strength, dtype=float)
         self.pending_anchors.append((np.array(msg.anchored, dtype=np.bool_),
@@ -257,10 +296,13 @@ class SimulatorNode(Node):
         if self.pending_anchors:
             self.plant.set_anchors(*self.pending_anchors.popleft())
             return
+        self.missed += 1
+        self.anchor_sequence.miss(self.state.step)
         if self.policy == 'zero':
             self.plant.release_anchors()
         self.get_logger().warn(f'no anchor command for step {self.state.step}: {self.policy}',
                                throttle_duration_sec=1.0)
+        self.publish_status()
 
     # -- stepping
     def update_fault(self) -> bool:
@@ -284,6 +326,7 @@ class SimulatorNode(Node):
             self.model.rest_angles[self.command_ids] = self.pending.popleft()
             return
         self.missed += 1
+        self.sequence.miss(self.state.step)
         if self.policy == 'zero':
             self.model.rest_angles[self.command_ids] = self.phi0
         self.get_logger().warn(f'no command for step {self.state.step}: {self.policy} '
@@ -326,6 +369,9 @@ class SimulatorNode(Node):
         self.status_state = SimulatorStatus.WAITING
         self.publish_status()
         while rclpy.ok() and (self.max_steps == 0 or self.state.step < self.max_steps):
+            if time.monotonic() - self.status_wall >= 1.0:
+                self.publish_status()
+            self.take_commands()
             self.wait_for_command()
             if not rclpy.ok():      # Ctrl-C while waiting: the events executor just returns
                 break
@@ -346,16 +392,27 @@ class SimulatorNode(Node):
         k = self.state.step
         limit = self.start_timeout if k == 0 else self.timeout
         start = time.monotonic()
-        while not self.ready() and rclpy.ok():
-            waited = time.monotonic() - start
+        ahead = self.ahead_count()
+        while True:
+            now = time.monotonic()
+            if now - self.spin_wall >= 0.05:      # the executor's other work: parameters
+                self.spin_wall = now
+                self.loop_executor.spin_once(timeout_sec=0.0)
+            if self.ready() or not rclpy.ok():
+                return
+            waited = now - start
             if waited >= limit:
                 alive = self.live_sources()
-                if not alive:
+                # a command for a later step came instead: this step's was lost
+                if not alive or self.ahead_count() > ahead:
                     return
                 self.get_logger().warn(f'step {k}: no command for {waited:.0f} s; waiting for '
                                        f'{", ".join(alive)} (alive)', throttle_duration_sec=10.0)
-            self.loop_executor.spin_once(
-                timeout_sec=min(0.05, limit - waited) if waited < limit else 0.05)
+            self.command_wait.wait(min(0.05, limit - waited) if waited < limit else 0.05)
+            self.take_commands()
+
+    def ahead_count(self) -> int:
+        return self.sequence.refused['ahead'] + self.anchor_sequence.refused['ahead']
 
     def live_sources(self) -> list[str]:
         """The command sources whose publishers are matched on a topic step k still waits for
@@ -371,6 +428,7 @@ class SimulatorNode(Node):
             self.finish()
             self.finished = True
             return
+        self.take_commands()
         while len(self.pending) > 1:        # newest command wins in free running
             self.pending.popleft()
         if not self.update_fault() and self.pending:
@@ -415,12 +473,15 @@ class SimulatorNode(Node):
         self.publish_status()
 
     def publish_status(self) -> None:
+        self.status_wall = time.monotonic()
         msg = SimulatorStatus()
         msg.header.stamp = stamp(self.state.t)
         msg.step = int(self.state.step)
         msg.sim_time = float(self.state.t)
         msg.state = int(self.status_state)
         msg.missed_commands = int(self.missed)
+        msg.refused_commands = int(self.rejected)
+        msg.late_commands = int(self.late)
         msg.missing_command_policy = self.policy
         msg.fault_active = bool(self.fault_active)
         msg.message = self.status_message
@@ -448,6 +509,13 @@ class SimulatorNode(Node):
         m.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
                     for tri in sheet.triangles for p in x[tri]]
         return MarkerArray(markers=[m])
+
+    def destroy_node(self) -> None:
+        for r in (getattr(self, 'command_wait', None), getattr(self, 'command_reader', None),
+                  getattr(self, 'anchor_reader', None)):
+            if r is not None:
+                r.destroy()
+        super().destroy_node()
 
 
 def main(args=None) -> int:

@@ -4,6 +4,9 @@ For a pattern-generation task it publishes TeacherSignal k + 1 when sample k arr
 teacher that drives step k + 1 is the target at t_k), calls SolveReadout at the end of the
 training span, then scores the closed loop (paper MSE over ``closed_loop_s``) from the
 ReadoutOutput messages and publishes a TaskScore; the final score ends the node (exit 0).
+The score waits for a simulator status that covers the scored span: a run in which the
+simulator missed, refused or got late commands (nodes/lockstep.py) is scored all the same but
+marked invalid (TaskScore.valid, the JSON's ``valid`` and ``invalid``), and the node exits 4.
 Targets, input and scoring are the task's entry in ``reservoir.registry.TASKS``, as in the
 in-process tasks.
 """
@@ -21,10 +24,12 @@ from origami_rc_ros.msg import ReadoutOutput, SimulatorStatus, TaskScore, Teache
 from origami_rc_ros.srv import SolveReadout
 
 from ..config import DesignConfig
+from ..errors import InvalidRun
 from ..physics.errors import OrigamiError, ParameterError
 from ..reservoir.registry import CYCLES, TASKS, task_names
 from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, declare, declare_dt, run_node,
-                     stamp, start_when_matched, write_json)
+                     stamp, start_when_matched, write_json, reject_unknown_parameters)
+from .lockstep import LockstepCounts, lockstep_problems
 from .raw import stamp_step
 
 __all__ = ['TaskNode', 'main', 'solve_steps']
@@ -98,6 +103,7 @@ class TaskNode(Node):
                                      'a failure inside the closed loop '
                                      f'[{train}, {train + closed}) s')
         self.train = train
+        reject_unknown_parameters(self)
 
     def build(self) -> None:
         """The task's signals (registry) over the run, and the run's bookkeeping."""
@@ -113,11 +119,15 @@ class TaskNode(Node):
             self.score_start = fit_end
             self.m = self.n - self.score_start
         self.outputs: dict[int, np.ndarray] = {}
+        self.refused_messages = 0      # the readout's count, from its outputs
+        self.refused_outputs = 0       # readout outputs this node refused
         self.solving = False
         self.solved = False
         self.waiting_k: int | None = None
         self.sent0 = False
         self.done_timer = None
+        self.status: SimulatorStatus | None = None     # the newest simulator status
+        self.status_timer = None
         self.finished = False          # set when the run is done: the spin loop ends
         self.next_signal = 0
 
@@ -135,6 +145,7 @@ class TaskNode(Node):
 
     # -- callbacks
     def on_status(self, msg: SimulatorStatus) -> None:
+        self.status = msg
         if msg.state == SimulatorStatus.DONE and self.done_timer is None:
             # every sample has been sent: outputs still missing after 10 s will not come
             self.done_timer = self.create_timer(10.0, self.on_outputs_missing)
@@ -143,6 +154,7 @@ class TaskNode(Node):
             self.sent0 = True
             start_when_matched(self, self.pub_teacher, self.min_subscribers,
                                lambda: self.publish_ahead(-1))
+        self.try_finish()
 
     def on_state(self, data: bytes) -> None:
         k = stamp_step(data, self.dt)
@@ -167,16 +179,35 @@ class TaskNode(Node):
 
     def on_output(self, msg: ReadoutOutput) -> None:
         k = int(msg.step)
+        self.refused_messages = max(self.refused_messages, int(msg.refused_messages))
+        if k in self.outputs or len(msg.output) != self.spec.n_outputs:
+            self.refused_outputs += 1
+            self.get_logger().warn(f'refused readout output for step {k} '
+                                   f'({self.refused_outputs} so far): '
+                                   + ('a second one' if k in self.outputs else
+                                      f'{len(msg.output)} values, expected '
+                                      f'{self.spec.n_outputs}'), throttle_duration_sec=1.0)
+            return
         if self.score_start <= k < self.score_start + self.m:
             self.outputs[k] = np.array(msg.output, dtype=float)
-            if len(self.outputs) == self.m:
-                self.finish()
+            self.try_finish()
 
     def on_outputs_missing(self) -> None:
         raise OrigamiError(f'task: the simulator is done but {self.m - len(self.outputs)} of '
                            f'{self.m} scored readout outputs never arrived')
 
     # -- logic
+    def try_finish(self) -> None:
+        """Scores once every output is in and a simulator status covers the scored span (its
+        counts of missed, refused and late commands decide whether the run is valid); a
+        status that does not come within 10 s makes the run invalid, not the node hang."""
+        if self.finished or len(self.outputs) < self.m:
+            return
+        if self.status is not None and self.status.step >= self.score_start + self.m:
+            self.finish()
+        elif self.status_timer is None:
+            self.status_timer = self.create_timer(10.0, self.finish)
+
     def phase(self, j: int) -> int:
         if j >= self.n:
             return TeacherSignal.CLOSED_LOOP
@@ -218,6 +249,22 @@ class TaskNode(Node):
         self.publish_ahead(j - 1)
 
     def finish(self) -> None:
+        if self.finished:
+            return
+        if self.status_timer is not None:
+            self.destroy_timer(self.status_timer)
+        st = self.status
+        problems = lockstep_problems(
+            None if st is None else LockstepCounts(st.missed_commands, st.refused_commands,
+                                                   st.late_commands),
+            None if st is None else int(st.step), self.score_start + self.m)
+        if self.refused_messages:
+            problems.append(f'the readout refused {self.refused_messages} message(s) (sensor '
+                            'samples or teacher signals it could not use or that were out of '
+                            'sequence)')
+        if self.refused_outputs:
+            problems.append(f'{self.refused_outputs} readout output(s) refused (a second one '
+                            'for a step, or of the wrong length)')
         steps = sorted(self.outputs)
         z = np.stack([self.outputs[k] for k in steps])
         # restored: the end of the failure, in seconds into the scored closed loop
@@ -236,12 +283,19 @@ class TaskNode(Node):
         # failure: seconds after the restore; stability: the window it stays on the cycle from
         recovery = score.get('recovery_time_s', score.get('recovered_by_s'))
         msg.recovery_time_s = float(np.nan if recovery is None else recovery)
+        msg.valid = not problems
+        msg.invalid_reason = '; '.join(problems)
         self.pub_score.publish(msg)
         if self.result_file:
             span = slice(self.score_start, self.score_start + self.m)
             np.savez(self.result_file, t=(np.arange(self.n + self.m)[span] + 0.5) * self.dt,
                      target=self.target[span], output=z, mse=np.array(score['mse']))
-        score = {'task': self.task, **score, 'steps_scored': len(steps)}
+        score = {'task': self.task, **score, 'steps_scored': len(steps), 'valid': not problems}
+        if problems:
+            score['invalid'] = problems
+        if st is not None:
+            score['lockstep'] = LockstepCounts(st.missed_commands, st.refused_commands,
+                                               st.late_commands).to_dict()
         if self.spec.kind == 'failure_recovery':
             score['fault_s'] = list(self.fault)
         if self.score_file:
@@ -250,6 +304,8 @@ class TaskNode(Node):
         for pub in (self.pub_score, self.pub_teacher):   # delivered before the process ends
             pub.wait_for_all_acked(Duration(seconds=10))
         self.finished = True
+        if problems:
+            raise InvalidRun(f'task {self.task}', problems)
 
 
 def solve_steps(closed_loop: bool, n_train: int, fit_end: int) -> tuple[int, int]:

@@ -58,6 +58,13 @@ def _check_finite(field_name: str, value: float) -> None:
         raise ParameterError(field_name, value, 'a finite number')
 
 
+# the model's validity range (docs/MODEL.md): nodes per side (the engine's memory and the
+# equilibrium solver grow with n m) and crease lengths (the force kernels are tested against
+# the numpy reference from 1.6 um to 16 m creases: test_forces.py; 1e300 m overflowed to NaN)
+MAX_SIDE = 100
+CREASE_LENGTH = (1e-6, 100.0)
+
+
 @dataclass(frozen=True)
 class MiuraDesign:
     """Geometric design of a Miura-ori sheet (paper Table 1: 9x9, a=16 mm, b=10 mm, 48 deg,
@@ -73,14 +80,17 @@ class MiuraDesign:
     def __post_init__(self) -> None:
         for name in ('n', 'm'):
             value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 2:
-                raise ParameterError(f'geometry.{name}', value, 'an integer >= 2 (nodes along '
-                                     + ('x' if name == 'n' else 'y') + ')')
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) \
+                    or not 2 <= value <= MAX_SIDE:
+                raise ParameterError(f'geometry.{name}', value, f'an integer in [2, {MAX_SIDE}] '
+                                     '(nodes along ' + ('x' if name == 'n' else 'y') + ')')
         for name in ('a', 'b'):
             value = getattr(self, name)
             _check_finite(f'geometry.{name}', value)
-            if value <= 0:
-                raise ParameterError(f'geometry.{name}', value, '> 0 m (crease length)')
+            if not CREASE_LENGTH[0] <= value <= CREASE_LENGTH[1]:
+                raise ParameterError(f'geometry.{name}', value,
+                                     f'[{CREASE_LENGTH[0]:g}, {CREASE_LENGTH[1]:g}] m '
+                                     '(crease length)')
         for name in ('gamma_deg', 'theta_deg'):
             value = getattr(self, name)
             _check_finite(f'geometry.{name}', value)

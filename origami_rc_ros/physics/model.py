@@ -30,7 +30,7 @@ from .geometry import CREASE, Sheet
 from .kernels import ModelArrays
 
 __all__ = ['Materials', 'BoundaryCondition', 'Model', 'build_model', 'BOUNDARY_PRESETS',
-           'DAMPING_MODELS', 'GRAVITY']
+           'DAMPING_MODELS', 'GRAVITY', 'MATERIAL_LIMITS']
 
 GRAVITY = 9.81
 HINGE_MODELS = ('energy', 'paper')
@@ -39,14 +39,23 @@ BOUNDARY_PRESETS = ('free', 'rollers', 'table', 'support_321', 'clamp_x0', 'clam
                     'clamp_perimeter', 'pin_corners')
 
 
-def _positive(name: str, value: float, allow_zero: bool = False, unit: str = '') -> float:
+def _positive(name: str, value: float, allow_zero: bool = False, unit: str = '',
+              hi: float = math.inf) -> float:
+    """A finite value > 0 (>= 0 with allow_zero) and <= hi, the model's validity range."""
+    allowed = (('[0, ' if allow_zero else '(0, ') + f'{hi:g}]' if math.isfinite(hi)
+               else ('>= 0' if allow_zero else '> 0')) + (f' {unit}' if unit else '')
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) \
             or not math.isfinite(float(value)):
-        raise ParameterError(name, value, 'a finite number')
-    if value < 0 or (value == 0 and not allow_zero):
-        raise ParameterError(name, value,
-                             ('>= 0' if allow_zero else '> 0') + (f' {unit}' if unit else ''))
+        raise ParameterError(name, value, f'a finite number, {allowed}')
+    if value < 0 or (value == 0 and not allow_zero) or value > hi:
+        raise ParameterError(name, value, allowed)
     return float(value)
+
+
+# the model's validity range (docs/MODEL.md): beyond it the engine overflows or the
+# bar-and-hinge model stops describing a paper or polymer sheet
+MATERIAL_LIMITS = {'node_mass': 10.0, 'k_s': 1e6, 'k_crease': 1e3, 'k_crease_actuated': 1e3,
+                   'k_facet': 1e4, 'zeta': 10.0, 'gravity': 100.0}
 
 
 @dataclass(frozen=True)
@@ -84,8 +93,9 @@ class Materials:
                 object.__setattr__(self, name, value)
             if not isinstance(value, tuple) or len(value) != 2:
                 raise ParameterError(f'materials.{name}', value, f'[low, high] in {unit} or null')
-            lo = _positive(f'materials.{name}[0]', value[0], allow_zero=zero, unit=unit)
-            hi = _positive(f'materials.{name}[1]', value[1], allow_zero=zero, unit=unit)
+            top = MATERIAL_LIMITS['node_mass' if name == 'node_mass_range' else 'k_crease']
+            lo = _positive(f'materials.{name}[0]', value[0], allow_zero=zero, unit=unit, hi=top)
+            hi = _positive(f'materials.{name}[1]', value[1], allow_zero=zero, unit=unit, hi=top)
             if hi < lo:
                 raise ParameterError(f'materials.{name}', value, f'low <= high ({unit})')
             object.__setattr__(self, name, (lo, hi))
@@ -93,14 +103,18 @@ class Materials:
                 or self.variation_seed < 0:
             raise ParameterError('materials.variation_seed', self.variation_seed,
                                  'an integer >= 0')
-        _positive('materials.node_mass', self.node_mass, unit='kg')
-        _positive('materials.k_s', self.k_s, unit='N/m')
-        _positive('materials.k_crease', self.k_crease, allow_zero=True, unit='N/(m rad)')
+        lim = MATERIAL_LIMITS
+        _positive('materials.node_mass', self.node_mass, unit='kg', hi=lim['node_mass'])
+        _positive('materials.k_s', self.k_s, unit='N/m', hi=lim['k_s'])
+        _positive('materials.k_crease', self.k_crease, allow_zero=True, unit='N/(m rad)',
+                  hi=lim['k_crease'])
         _positive('materials.k_crease_actuated', self.k_crease_actuated, allow_zero=True,
-                  unit='N/(m rad)')
-        _positive('materials.k_facet', self.k_facet, allow_zero=True, unit='N/(m rad)')
-        _positive('materials.zeta', self.zeta, allow_zero=True)
-        _positive('materials.gravity', self.gravity, allow_zero=True, unit='m/s^2')
+                  unit='N/(m rad)', hi=lim['k_crease_actuated'])
+        _positive('materials.k_facet', self.k_facet, allow_zero=True, unit='N/(m rad)',
+                  hi=lim['k_facet'])
+        _positive('materials.zeta', self.zeta, allow_zero=True, hi=lim['zeta'])
+        _positive('materials.gravity', self.gravity, allow_zero=True, unit='m/s^2',
+                  hi=lim['gravity'])
         if self.hinge_model not in HINGE_MODELS:
             raise ParameterError('materials.hinge_model', self.hinge_model,
                                  f'one of {HINGE_MODELS}')

@@ -4,6 +4,8 @@ and saved/loaded as npz (no pickle) with everything needed to reuse it."""
 from __future__ import annotations
 
 import json
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -98,7 +100,8 @@ class Readout:
             with data as npz:
                 weights = np.array(npz['weights'], dtype=float)
                 header = json.loads(str(npz['header']))
-        except (OSError, ValueError, KeyError, TypeError) as exc:
+        except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile,
+                zlib.error) as exc:       # a truncated or foreign file: refused, never a crash
             raise ParameterError('weights', str(path), f'a readout file written by '
                                  f'origami-rc ({exc.__class__.__name__}: {exc})') from None
         if not isinstance(header, dict) or header.get('format') != READOUT_FORMAT:
