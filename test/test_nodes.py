@@ -83,14 +83,30 @@ def test_check_command_rules():
     assert 'value 1' in why and 'max_command_deviation = 0.6' in why, why
 
 
-def test_bad_parameter_stops_node_with_message():
+def test_bad_parameter_stops_node_with_message(tmp_path):
+    """A bad value, an unknown parameter (rclpy ignored it: a typo ran the defaults), an empty
+    sensor list, a train_steps beyond memory and a malformed params file: each one line and
+    exit 2, never a traceback (the last three were tracebacks at filing)."""
     env = ros_env(next_domain())
-    for args, field in ((['-p', 'dt:=0.5'], 'dt'), (['-p', 'mode:=fast'], 'mode'),
-                        (['-p', 'command_joints:=[crease_999]'], 'command_joints')):
-        p = node('simulator', None, env, *args)
+    malformed = tmp_path / 'bad.yaml'
+    malformed.write_text('simulator:\n  ros__parameters:\n    dt: [0.001\n')
+    empty = tmp_path / 'empty.yaml'
+    empty.write_text('simulator:\n  ros__parameters:\n    sensor_creases: []\n')
+    for name, args, field in (
+            ('simulator', ['-p', 'dt:=0.5'], 'dt'), ('simulator', ['-p', 'mode:=fast'], 'mode'),
+            ('simulator', ['-p', 'command_joints:=[crease_999]'], 'command_joints'),
+            ('simulator', ['-p', 'comand_timeout:=5.0'], 'comand_timeout'),
+            ('simulator', ['--params-file', str(empty)], 'sensor_creases'),
+            ('readout', ['-p', 'train_steps:=8589934592'], 'train_steps'),
+            ('task', ['-p', 'score_fil:=x.json'], 'score_fil')):
+        p = node(name, None, env, *args)
         out, _ = p.communicate(timeout=60)
         assert p.returncode == 2, out
-        assert 'invalid parameter' in out and field in out and 'allowed' in out
+        assert 'invalid parameter' in out and field in out and 'allowed' in out, out
+        assert 'Traceback' not in out, out
+    p = node('simulator', None, env, '--params-file', str(malformed))
+    out, _ = p.communicate(timeout=60)
+    assert p.returncode == 2 and 'invalid arguments' in out and 'Traceback' not in out, out
 
 
 def test_fault_window_and_scenario_parameters():
@@ -279,6 +295,13 @@ while not any(running):
 for i in range(n_commands):          # valid commands: the right length, angles near phi0
     pub.publish(Float64MultiArray(data=[p + 0.2 * (-1) ** i for p in phi0]))
     time.sleep(0.001)
+# and samples the readout cannot use: other names, too few positions (exit 2 and an
+# IndexError traceback at filing)
+from sensor_msgs.msg import JointState
+states = node.create_publisher(JointState, TOPICS['joint_states'], QOS_LOCKSTEP)
+states.publish(JointState(name=['a', 'b'], position=[1.0, 2.0]))
+states.publish(JointState(name=[f'crease_{k:03d}' for k in range(24)], position=[1.0] * 3))
+states.wait_for_all_acked(rclpy.duration.Duration(seconds=30))
 pub.wait_for_all_acked(rclpy.duration.Duration(seconds=30))
 print('fighter: published', n_commands, flush=True)
 node.destroy_node()
@@ -314,7 +337,8 @@ def test_a_fighting_publisher_makes_the_run_invalid_not_a_different_score(tmp_pa
                     overrides=spans)
     finally:
         codes = stop({'fighter': fighter}, natural=30.0)
-    assert 'published 300' in fighter.stdout.read() and codes['fighter'] == 0
+        fighter_out = fighter.stdout.read()
+    assert 'published 300' in fighter_out and codes['fighter'] == 0, fighter_out
     result = exc.value.result
     score = result['score']
     assert score['valid'] is False and score['lockstep']['refused_commands'] >= 1, score
@@ -323,6 +347,10 @@ def test_a_fighting_publisher_makes_the_run_invalid_not_a_different_score(tmp_pa
     assert result['exit_codes']['task'] == 4, result['exit_codes']
     sim_log = (tmp_path / 'simulator.log').read_text()
     assert 'refused command' in sim_log and 'fighter' in sim_log, sim_log[-2000:]
+    readout_log = (tmp_path / 'readout.log').read_text()
+    assert result['exit_codes']['readout'] == 0 and 'refused message' in readout_log, \
+        readout_log[-2000:]
+    assert any('the readout refused' in p for p in score['invalid']), score['invalid']
 
 
 def test_readout_killed_mid_run_simulator_applies_policy(tmp_path):

@@ -218,7 +218,9 @@ def test_bad_bag_parameters_stop_nodes_with_message(tmp_path):
                               ('player', ['-p', f'bag:={foreign}'], 'not an MCAP file'),
                               ('recorder', ['-p', f'path:={tmp_path / "exists"}'], 'exists'),
                               ('recorder', ['-p', f'path:={tmp_path / "new"}', '-p',
-                                            "topics:=['chatter']"], 'topics')):
+                                            "topics:=['chatter']"], 'topics'),
+                              # a traceback at filing
+                              ('recorder', ['-p', 'path:=/proc/origami/bag'], 'cannot create')):
         p = node(name, None, env, *args)
         out, _ = p.communicate(timeout=60)
         assert p.returncode == 2, out

@@ -264,6 +264,9 @@ def declare(node: Node, name: str, default: Any, description: str, *, read_only:
                              f'{_allowed(float_range, int_range, choices, allowed)}'
                              f' ({exc.__class__.__name__}: {exc})') from None
     limits = (float_range, int_range, choices, check, allowed)
+    if value is None and default is not None:   # `[]` in a params file arrives untyped
+        raise ParameterError(name, 'an empty or unset value',
+                             _allowed(float_range, int_range, choices, allowed))
     if not _valid(value, *limits[:4]):
         raise ParameterError(name, value, _allowed(float_range, int_range, choices, allowed))
     if on_set is not None:
@@ -308,7 +311,10 @@ def _valid(value, float_range, int_range, choices, check) -> bool:
     if choices is not None:
         ok = value in choices
     if check is not None:
-        ok = ok and check(value)
+        try:
+            ok = ok and bool(check(value))
+        except (TypeError, ValueError):       # e.g. an empty list given in YAML: no value
+            ok = False
     return ok
 
 
