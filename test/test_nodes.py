@@ -395,6 +395,7 @@ def test_readout_killed_mid_run_simulator_applies_policy(tmp_path):
         readout.wait(timeout=10)
         pub.publish(Float64MultiArray(data=[1.0, 2.0]))
         pub.publish(Float64MultiArray(data=[float('nan')] * len(joints)))
+        pub.publish(Float64MultiArray(data=[1e-9] * len(joints)))   # tore the sheet at filing
         deadline = time.monotonic() + 90          # the lease (20 s), then 3 timeouts
         while not any(s.missed_commands >= 3 for s in statuses):
             rclpy.spin_once(n, timeout_sec=0.1)
@@ -407,7 +408,7 @@ def test_readout_killed_mid_run_simulator_applies_policy(tmp_path):
         codes = stop({'simulator': sim, 'readout': readout})
         _shm_clean()                                     # the killed readout's segments
     out = sim.stdout.read()
-    assert 'refused command' in out and 'expected' in out and 'NaN' in out
+    assert 'refused command' in out and 'expected' in out and 'NaN' in out and 'fold the crease flat' in out
     assert 'no command for step' in out and 'zero' in out
     assert codes['simulator'] in (0, -2), out
 
