@@ -408,7 +408,8 @@ def test_readout_killed_mid_run_simulator_applies_policy(tmp_path):
         codes = stop({'simulator': sim, 'readout': readout})
         _shm_clean()                                     # the killed readout's segments
     out = sim.stdout.read()
-    assert 'refused command' in out and 'expected' in out and 'NaN' in out and 'fold the crease flat' in out
+    assert 'refused command' in out and 'expected' in out and 'NaN' in out
+    assert 'fold the crease flat' in out
     assert 'no command for step' in out and 'zero' in out
     assert codes['simulator'] in (0, -2), out
 
@@ -627,14 +628,9 @@ def _quiet_exit(name: str, code: int, out: str) -> None:
         assert bad not in out, (name, bad, out[-3000:])
 
 
-@pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])
-def test_a_signal_to_every_node_at_once_ends_them_cleanly(tmp_path, sig):
-    """As `ros2 launch` does on Ctrl-C: SIGINT (or SIGTERM, as a supervisor sends) to
-    simulator, readout and task at the same moment, mid-training.  Every node exits 0 without
-    a traceback or a segfault, and no Fast DDS segment is left in /dev/shm (at filing: the task
-    node died with RCLError 'publisher's context is invalid' 3 of 3 times, once simulator and
-    readout segfaulted)."""
-    import signal
+def _three_nodes(tmp_path):
+    """Simulator, readout and task of a 30 s training on a 5x5 sheet: (domain, the /dev/shm
+    files before, the processes)."""
     design = tmp_path / 'small.yaml'
     design.write_text('geometry: {n: 5, m: 5}\n')
     params = node_parameters('van_der_pol', str(design),
@@ -644,7 +640,18 @@ def test_a_signal_to_every_node_at_once_ends_them_cleanly(tmp_path, sig):
     domain = next_domain()
     env = ros_env(domain)
     shm_before = _shm_files()
-    procs = {n: node(n, pfile, env) for n in ('simulator', 'readout', 'task')}
+    return domain, shm_before, {n: node(n, pfile, env) for n in ('simulator', 'readout', 'task')}
+
+
+@pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])
+def test_a_signal_to_every_node_at_once_ends_them_cleanly(tmp_path, sig):
+    """As `ros2 launch` does on Ctrl-C: SIGINT (or SIGTERM, as a supervisor sends) to
+    simulator, readout and task at the same moment, mid-training.  Every node exits 0 without
+    a traceback or a segfault, and no Fast DDS segment is left in /dev/shm (at filing: the task
+    node died with RCLError 'publisher's context is invalid' 3 of 3 times, once simulator and
+    readout segfaulted)."""
+    import signal
+    domain, shm_before, procs = _three_nodes(tmp_path)
     try:
         _running(domain)
         time.sleep(1.0 + np.random.default_rng(domain).uniform(0, 2))   # a moment mid-run
@@ -682,16 +689,7 @@ def test_a_killed_task_node_leaves_no_traceback_and_no_shared_memory(tmp_path):
     as bringup stops them: both exit 0 without a traceback, and bringup's stop() removes the
     dead node's shared memory (26 Fast DDS files were left in /dev/shm at filing)."""
     import signal
-    design = tmp_path / 'small.yaml'
-    design.write_text('geometry: {n: 5, m: 5}\n')
-    params = node_parameters('van_der_pol', str(design),
-                             overrides={'train': 30.0, 'washout': 2.0, 'fit': 20.0,
-                                        'closed_loop': 3.0})
-    pfile = write_parameters(tmp_path / 'p.yaml', params)
-    domain = next_domain()
-    env = ros_env(domain)
-    shm_before = _shm_files()
-    procs = {n: node(n, pfile, env) for n in ('simulator', 'readout', 'task')}
+    domain, shm_before, procs = _three_nodes(tmp_path)
     try:
         _running(domain)
         procs['task'].send_signal(signal.SIGKILL)

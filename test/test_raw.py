@@ -106,3 +106,27 @@ def test_reader_takes_the_fast_path_only_on_the_writers_layout():
         reader.read(b'\x00\x01\x00\x00' + bytes(range(40)))
     step, phi = reader.read(raw.serialize(stamp_parts(0.0115), position=p, velocity=p))
     assert step == 11 and np.array_equal(phi, p[[3, 0, 7]])          # and it goes on
+
+
+def test_reader_keeps_the_callers_extra_per_set_of_names_and_reads_in_step_order():
+    """The gait node maps positions to crease ids: those of the message read last (the
+    writer's on the fast path), even after a message with other names came between."""
+    n = 6
+    raw = RawMessage(_joint_state(n, False), ['position', 'velocity'])
+
+    def match(names):
+        index = np.arange(len(names))
+        return index, np.array([int(name[7:]) for name in names])
+
+    reader = JointStateReader(1e-3, match)
+    p = np.arange(n, dtype=float)
+    reader.read_next(raw.serialize(stamp_parts(0.5e-3), position=p, velocity=()), -1)
+    assert np.array_equal(reader.selected, np.arange(n))
+    other = JointState(name=[f'crease_{k:03d}' for k in range(n)][::-1], position=p.tolist())
+    other.header.stamp = stamp(1.5e-3)
+    reader.read_next(serialize_message(other), 0)
+    assert np.array_equal(reader.selected, np.arange(n)[::-1])
+    k, phi = reader.read_next(raw.serialize(stamp_parts(2.5e-3), position=p, velocity=()), 1)
+    assert k == 2 and reader.fast == 1 and np.array_equal(reader.selected, np.arange(n))
+    with pytest.raises(MessageRefused, match='step 2 after step 2'):
+        reader.read_next(raw.serialize(stamp_parts(2.5e-3), position=p, velocity=()), 2)

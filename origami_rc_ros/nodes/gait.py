@@ -78,7 +78,6 @@ class GaitNode(Node):
         used = sorted({int(c) for c in self.crawler.anchor_creases.ravel() if c >= 0})
         self.needed = [crease_name(c) for c in used]
         self.states = JointStateReader(self.dt, self.match_names)   # nodes/raw.py
-        self.crease_index = np.zeros(0, dtype=np.int64)
         self.anchored = np.zeros(len(self.names), dtype=np.bool_)
         self.ref: np.ndarray | None = None
         self.row_angles = np.full(len(self.names), math.nan)
@@ -151,16 +150,12 @@ class GaitNode(Node):
 
     def on_state(self, data: bytes) -> None:
         try:
-            k, position = self.states.read(data)
+            k, position = self.states.read_next(data, self.last_k)
         except MessageRefused as exc:
             self.refuse(str(exc))
             return
-        if k != self.last_k + 1:
-            self.refuse(f'joint_states: sample for step {k} after step {self.last_k} (a '
-                        'duplicate or a second publisher)')
-            return
         phi = np.zeros(self.n_creases)
-        phi[self.crease_index] = position
+        phi[self.states.selected] = position      # the crease ids of this message's names
         if self.ref is None:                 # the robot at rest: the anchors' reference
             self.ref = phi.copy()
         update_anchors(phi, self.ref, self.crawler.anchor_creases, self.band, self.anchored)
@@ -202,9 +197,9 @@ class GaitNode(Node):
         self.get_logger().warn(f'refused message ({self.refused} so far): {why}',
                                throttle_duration_sec=1.0)
 
-    def match_names(self, names: list[str]) -> np.ndarray:
-        """The positions in a message with these names that hold creases of the crawler (their
-        crease ids in ``crease_index``)."""
+    def match_names(self, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
+        """The positions in a message with these names that hold creases of the crawler, and
+        their crease ids (JointStateReader keeps both per set of names)."""
         pos = {n: i for i, n in enumerate(names)}
         missing = [n for n in self.needed if n not in pos]
         if missing:
@@ -212,8 +207,8 @@ class GaitNode(Node):
                                  'every crease next to an anchor')
         crease = [(i, crease_id(n)) for n, i in pos.items() if n.startswith('crease_')]
         crease = [(i, c) for i, c in crease if c < self.n_creases]
-        self.crease_index = np.array([c[1] for c in crease], dtype=np.int64)
-        return np.array([c[0] for c in crease], dtype=np.int64)
+        return (np.array([c[0] for c in crease], dtype=np.int64),
+                np.array([c[1] for c in crease], dtype=np.int64))
 
     def try_command(self) -> None:
         """Anchor command k + 1 once sample k is in (command 0 at the start)."""

@@ -147,8 +147,10 @@ class JointStateReader:
     """The sample step and positions of raw JointState bytes: from the writer's layout when
     the bytes have it (our simulator's template, or a bag of it replayed), else through the
     typed message (any other writer).  ``match_names(names)`` maps a message's names to the
-    indices of the wanted creases (and refuses names it cannot use); it runs on the first
-    message and on every message whose names differ from the layout's."""
+    indices of the wanted creases (and refuses names it cannot use), or (indices, extra) where
+    the caller needs more per set of names (``extra`` of the message read last is in
+    ``selected``); it runs on the first message and on every message whose names differ from
+    the layout's."""
 
     def __init__(self, dt: float, match_names) -> None:
         from sensor_msgs.msg import JointState
@@ -159,6 +161,7 @@ class JointStateReader:
         self.names: list[str] | None = None   # of the last message read by name
         self.index: np.ndarray | None = None       # for the names of the last typed read
         self.layout_index: np.ndarray | None = None   # for the layout's names
+        self.extra = self.layout_extra = self.selected = None   # match_names' extras
         self.fast = 0                     # messages read through the layout
         self.typed = 0                    # and through the typed message
 
@@ -169,11 +172,22 @@ class JointStateReader:
         if self.layout is not None and self.layout.matches(data):
             self.fast += 1
             position = self.layout.read(data, 'position')[self.layout_index]
+            self.selected = self.layout_extra
         else:
             position = self.read_typed(data)
+            self.selected = self.extra
         if not np.all(np.isfinite(position)):
             raise MessageRefused('joint_states: a position is NaN or Inf')
         return stamp_step(data, self.dt), position
+
+    def read_next(self, data: bytes, last_k: int) -> tuple[int, np.ndarray]:
+        """``read``, and MessageRefused unless the sample is the one after step ``last_k``
+        (a duplicate, one out of order, a second publisher's)."""
+        k, position = self.read(data)
+        if k != last_k + 1:
+            raise MessageRefused(f'joint_states: sample for step {k} after step {last_k} (a '
+                                 'duplicate or a second publisher)')
+        return k, position
 
     def read_typed(self, data: bytes) -> np.ndarray:
         try:
@@ -189,14 +203,15 @@ class JointStateReader:
                                  'names')
         if names != self.names:
             try:
-                index = self.match_names(names)
+                matched = self.match_names(names)
             except OrigamiError as exc:
                 raise MessageRefused(f'joint_states: {exc}') from None
-            self.index, self.names = index, names
+            index, extra = matched if isinstance(matched, tuple) else (matched, None)
+            self.index, self.extra, self.names = index, extra, names
         if self.layout is None and len(position):
             # the fast path reads by this writer's names, whatever other writers send later
             self.layout = RawLayout(msg, ['position', 'velocity'], sample=data)
-            self.layout_index = self.index
+            self.layout_index, self.layout_extra = self.index, self.extra
         return position[self.index]
 
 

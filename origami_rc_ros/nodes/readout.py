@@ -217,13 +217,9 @@ class ReadoutNode(Node):
 
     def on_state(self, data: bytes) -> None:
         try:
-            k, phi = self.states.read(data)
+            k, phi = self.states.read_next(data, self.last_k)
         except MessageRefused as exc:
             self.refuse(str(exc))
-            return
-        if k != self.last_k + 1:
-            self.refuse(f'joint_states: sample for step {k} after step {self.last_k} (a '
-                        'duplicate or a second publisher)')
             return
         self.last_k = k
         if self.weights is None:
