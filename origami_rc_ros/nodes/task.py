@@ -14,6 +14,7 @@ in-process tasks.
 from __future__ import annotations
 
 import json
+import struct
 
 import numpy as np
 from rclpy.duration import Duration
@@ -121,6 +122,8 @@ class TaskNode(Node):
         self.outputs: dict[int, np.ndarray] = {}
         self.refused_messages = 0      # the readout's count, from its outputs
         self.refused_outputs = 0       # readout outputs this node refused
+        self.refused_samples = 0       # sensor samples this node refused
+        self.last_k = -1
         self.solving = False
         self.solved = False
         self.waiting_k: int | None = None
@@ -157,9 +160,18 @@ class TaskNode(Node):
         self.try_finish()
 
     def on_state(self, data: bytes) -> None:
-        k = stamp_step(data, self.dt)
         if not self.spec.trained:
             return                        # no teacher, no solve: the readout has its weights
+        try:
+            k = stamp_step(data, self.dt)
+        except struct.error:              # too short to hold a header: not a JointState
+            k = None
+        if k is None or k != self.last_k + 1:     # garbage, a duplicate, a second publisher
+            self.refused_samples += 1
+            self.get_logger().warn(f'refused sample for step {k} after step {self.last_k} '
+                                   f'({self.refused_samples} so far)', throttle_duration_sec=1.0)
+            return
+        self.last_k = k
         if k == self.solve_trigger and not self.solved and not self.solving:
             self.solving = True
             self.solve(self.solve_step)
@@ -262,6 +274,9 @@ class TaskNode(Node):
             problems.append(f'the readout refused {self.refused_messages} message(s) (sensor '
                             'samples or teacher signals it could not use or that were out of '
                             'sequence)')
+        if self.refused_samples:
+            problems.append(f'the task node refused {self.refused_samples} sensor sample(s) '
+                            '(out of step order: a duplicate or a second publisher)')
         if self.refused_outputs:
             problems.append(f'{self.refused_outputs} readout output(s) refused (a second one '
                             'for a step, or of the wrong length)')
