@@ -176,3 +176,41 @@ def test_bag_commands(tmp_path, cli):
     assert code == 0 and 'recovered 200 messages' in out, err
     code, out, err = cli(['bag', 'recover', bag, '--out', tmp_path / 'copy'])
     assert code == 2 and 'exists' in err
+
+
+def test_a_magic_only_or_damaged_file_is_one_clear_error(tmp_path, cli):
+    """A file holding only the MCAP magic passed as closed and gave a TypeError traceback in
+    bag info, export and the player; `bag recover` of a bag with a flipped header exited 0
+    with an empty bag whose duration was -9223372036.855 s (issue 14)."""
+    from origami_rc_ros.bag import BagError, recover_bag
+    magic = tmp_path / 'magic.mcap'
+    magic.write_bytes(b'\x89MCAP0\r\n')
+    with pytest.raises(BagIncompleteError, match='too few for a closed MCAP file'):
+        BagReader(magic)
+    for args in (['bag', 'info', magic], ['bag', 'export', magic, '--out-dir', tmp_path / 'x']):
+        code, _, err = cli(args)
+        assert code == 2 and 'too few' in err and 'Traceback' not in err, err
+    with pytest.raises(BagError, match='nothing to recover'):
+        recover_bag(magic)
+    assert not (tmp_path / 'magic.mcap.recovered').exists()
+    bag = write_run(tmp_path / 'run')
+    (f,) = bag.glob('*.mcap')
+    data = bytearray(f.read_bytes())
+    data[9:40] = bytes(b ^ 0xFF for b in data[9:40])           # the header record, flipped
+    f.write_bytes(bytes(data))
+    code, _, err = cli(['bag', 'recover', bag])
+    assert code == 2 and 'nothing to recover' in err, err
+
+
+def test_stamped_types_are_logged_at_their_stamp():
+    """Every type whose payload starts with a stamp (a Header or a Time) is found from its
+    definition: PoseStamped and CrawlerState were missing from a hand-kept list and were
+    logged at the latest /clock."""
+    from origami_rc_ros.bag.writer import header_stamp_ns, stamped_first
+    for t in ('geometry_msgs/msg/PoseStamped', 'origami_rc_ros/msg/CrawlerState',
+              'sensor_msgs/msg/JointState', 'rosgraph_msgs/msg/Clock',
+              'origami_rc_ros/msg/ReadoutOutput'):
+        assert stamped_first(t), t
+    for t in ('std_msgs/msg/Float64MultiArray', 'visualization_msgs/msg/MarkerArray'):
+        assert not stamped_first(t), t
+    assert header_stamp_ns('origami_rc_ros/msg/ReadoutOutput', output(7, [1.0])) == 7_500_000

@@ -4,6 +4,7 @@ SIGTERM leaves a complete bag, SIGKILL everything but the last second; the playe
 
 from __future__ import annotations
 
+import os
 import signal
 import time
 from pathlib import Path
@@ -265,3 +266,32 @@ def test_a_full_disk_stops_the_recorder_with_a_message_and_a_recoverable_bag(tmp
     with AnyReader([Path(rep['output'])]) as reader:
         n_js = sum(c.msgcount for c in reader.connections if c.topic == 'joint_states')
     assert n_js > 100, rep
+
+
+def test_the_player_never_imports_a_module_a_bag_names(tmp_path):
+    """A bag whose joint_states are of type evilpkg/msg/Foo, with an evilpkg/ package beside
+    it that writes a marker when imported: the player refuses the bag (exit 2, the topic and
+    the types it replays) and the package's code never runs (at filing it did, through
+    `origami-rc bringup van_der_pol --replay BAG`)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    store.register(get_types_from_msg('string data', 'evilpkg/msg/Foo'))
+    bag = tmp_path / 'evil'
+    with Writer(bag, version=8, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection('joint_states', 'evilpkg/msg/Foo', typestore=store)
+        w.write(conn, 1000, store.serialize_cdr(store.types['evilpkg/msg/Foo'](data='x'),
+                                                'evilpkg/msg/Foo'))
+    marker = tmp_path / 'pwned'
+    (tmp_path / 'evilpkg' / 'msg').mkdir(parents=True)
+    (tmp_path / 'evilpkg' / '__init__.py').write_text(f'open({str(marker)!r}, "w").close()\n')
+    (tmp_path / 'evilpkg' / 'msg' / '__init__.py').write_text('class Foo: pass\n')
+    import subprocess
+    import sys
+    p = subprocess.run([sys.executable, '-m', 'origami_rc_ros.nodes.player', '--ros-args', '-p',
+                        f'bag:={bag}'], env={**ros_env(next_domain()), 'PYTHONPATH':
+                                             f'{tmp_path}:{os.environ.get("PYTHONPATH", "")}'},
+                       capture_output=True, text=True, cwd=tmp_path, timeout=60)
+    out = p.stdout + p.stderr
+    assert p.returncode == 2 and 'joint_states of type evilpkg/msg/Foo' in out, out
+    assert 'Traceback' not in out and not marker.exists()

@@ -5,6 +5,8 @@ says what is wrong and what to do; they never surface as a traceback of the stor
 
 from __future__ import annotations
 
+import struct
+
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -27,6 +29,11 @@ class TopicInfo:
     msgtype: str
     count: int
     offered_qos: list[Any]
+
+
+# magic (8), header record (opcode 1 + length 8 + two empty strings 8), footer record
+# (opcode 1 + length 8 + 20), magic (8)
+MIN_CLOSED_MCAP = 8 + 17 + 29 + 8
 
 
 def mcap_files(path: Path) -> list[Path]:
@@ -54,6 +61,10 @@ def check_bag_path(path: str | Path) -> Path:
                 tail = fh.read(8)
         if head != MCAP_MAGIC:
             raise ForeignFileError(f'{f} is not an MCAP file (starts with {head[:8]!r})')
+        if size < MIN_CLOSED_MCAP:     # the magic alone passed as a closed file (issue 14)
+            raise BagIncompleteError(
+                f'{f} holds {size} bytes, too few for a closed MCAP file (header, footer and '
+                f'magic need {MIN_CLOSED_MCAP}); `origami-rc bag recover {p}` rebuilds what it can')
         if tail != MCAP_MAGIC:
             raise BagIncompleteError(
                 f'{f} was not closed (recorder killed?): no MCAP summary; '
@@ -79,8 +90,10 @@ class BagReader:
     def __enter__(self) -> BagReader:
         try:
             self._reader.open()
-        except (AnyReaderError, OSError, ValueError, KeyError) as exc:
-            raise BagError(f'{self.path} cannot be opened as a bag: {exc}') from None
+        except (AnyReaderError, OSError, ValueError, KeyError, TypeError, IndexError,
+                struct.error, EOFError) as exc:   # a damaged file: one message, no traceback
+            raise BagError(f'{self.path} cannot be opened as a bag: '
+                           f'{exc.__class__.__name__}: {exc}') from None
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,

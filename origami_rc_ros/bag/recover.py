@@ -7,6 +7,7 @@ written into a new bag.  The original is never modified."""
 
 from __future__ import annotations
 
+import shutil
 import struct
 from pathlib import Path
 
@@ -69,5 +70,9 @@ def recover_bag(path: str | Path, out: str | Path | None = None) -> RecoveryRepo
                             last = max(last, rec.log_time)
                 except (McapError, EOFError, struct.error, ValueError, KeyError):
                     complete = False   # the first record the kill cut short: stop there
+    if n == 0:       # an empty "recovered" bag reported a duration of -9223372036.855 s
+        shutil.rmtree(dst, ignore_errors=True)
+        raise BagError(f'nothing to recover: {src} holds no complete message'
+                       + ('' if complete else ' (it ends in an incomplete record)'))
     return RecoveryReport(messages=n, topics=sorted(set(added.values())), last_log_time_ns=last,
                           complete=complete, output=str(dst))

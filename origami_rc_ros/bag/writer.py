@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import struct
 import time
+from functools import lru_cache
 from pathlib import Path
 from types import TracebackType
 from typing import Sequence
 
 from rosbags.interfaces import Connection, Qos
 from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys.base import Nodetype
 
 from .errors import BagError, BagExistsError, BagWriteError
 from .types import project_typestore
@@ -25,19 +27,25 @@ __all__ = ['BagWriter', 'BAG_VERSION', 'header_stamp_ns']
 
 BAG_VERSION = 8
 
-# types whose CDR payload starts with a builtin_interfaces/Time (directly or as the stamp of a
-# std_msgs/Header): their sim-time stamp is the log time of the message
-_STAMP_FIRST = {
-    'rosgraph_msgs/msg/Clock', 'sensor_msgs/msg/JointState', 'std_msgs/msg/Header',
-    'origami_rc_ros/msg/ReadoutOutput', 'origami_rc_ros/msg/TaskScore',
-    'origami_rc_ros/msg/TeacherSignal', 'origami_rc_ros/msg/AnchorState',
-    'origami_rc_ros/msg/SimulatorStatus',
-}
+@lru_cache(maxsize=None)
+def stamped_first(msgtype: str) -> bool:
+    """Whether the type's CDR payload starts with a builtin_interfaces/Time (directly, or as
+    the stamp of a leading std_msgs/Header): then its sim-time stamp is the message's log
+    time.  From the type definitions, so every stamped type counts (a hand-kept list missed
+    geometry_msgs/PoseStamped and CrawlerState, which were logged at the latest /clock)."""
+    if msgtype in ('std_msgs/msg/Header', 'builtin_interfaces/msg/Time'):
+        return True
+    fields = project_typestore().fielddefs.get(msgtype)
+    if not fields or not fields[1]:
+        return False
+    kind, name = fields[1][0][1][0], fields[1][0][1][1]
+    return kind == Nodetype.NAME and name in ('std_msgs/msg/Header',
+                                              'builtin_interfaces/msg/Time')
 
 
 def header_stamp_ns(msgtype: str, data: bytes | memoryview) -> int | None:
     """The leading stamp of a CDR message [ns], or None if the type has none."""
-    if msgtype not in _STAMP_FIRST or len(data) < 12:
+    if len(data) < 12 or not stamped_first(msgtype):
         return None
     endian = '<' if data[1] == 1 else '>'       # CDR encapsulation: 0x0001 little endian
     sec, nsec = struct.unpack_from(endian + 'iI', data, 4)

@@ -15,7 +15,6 @@ generated from the log times when the bag has none.
 
 from __future__ import annotations
 
-import importlib
 import json
 import time
 
@@ -33,6 +32,7 @@ from ..bag.errors import BagError
 from ..physics.errors import OrigamiError, ParameterError
 from .common import (AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_STATUS, TOPICS, declare, run_node,
                      stamp, wait_for_subscribers, reject_unknown_parameters)
+from .recorder import RECORDABLE
 
 __all__ = ['PlayerNode', 'main', 'from_bag_qos']
 
@@ -61,9 +61,16 @@ def from_bag_qos(profiles) -> QoSProfile | None:
     return None
 
 
-def message_class(msgtype: str):
-    pkg, kind, name = msgtype.split('/')
-    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+def message_class(topic: str, msgtype: str):
+    """The message class of a replayed topic: the project's own for that topic (the recorder's
+    table), never a module the bag names.  Importing the bag's type name ran the code of an
+    ``evilpkg/`` folder beside a bag whose type was ``evilpkg/msg/Foo`` (issue 14)."""
+    known = RECORDABLE.get(topic)
+    if known is None or known[0] != msgtype:
+        raise ParameterError('bag', f'{topic} of type {msgtype}',
+                             'the project topics with their types: '
+                             + ', '.join(f'{t} ({v[0]})' for t, v in RECORDABLE.items()))
+    return known[1]
 
 
 class PlayerNode(Node):
@@ -103,6 +110,8 @@ class PlayerNode(Node):
             raise ParameterError('topics', missing, f'topics of the bag: {sorted(infos)}')
         self.topics = [t for t in wanted if t in infos
                        and not (self.lockstep and t == TOPICS['status'])]
+        for t in self.topics:                 # refused before anything is created
+            message_class(t, infos[t].msgtype)
         self.infos = infos
         reject_unknown_parameters(self)
 
@@ -123,7 +132,7 @@ class PlayerNode(Node):
         self.pubs = {}
         for t in self.topics:
             qos = from_bag_qos(infos[t].offered_qos) or QOS_LOCKSTEP
-            self.pubs[t] = self.create_publisher(message_class(infos[t].msgtype), t, qos)
+            self.pubs[t] = self.create_publisher(message_class(t, infos[t].msgtype), t, qos)
         self.gate = AckGate(self)
         self.pub_clock = (self.create_publisher(Clock, '/clock', QOS_CLOCK) if self.make_clock
                           else None)
