@@ -64,7 +64,8 @@ def check_bag_path(path: str | Path) -> Path:
         if size < MIN_CLOSED_MCAP:     # the magic alone passed as a closed file (issue 14)
             raise BagIncompleteError(
                 f'{f} holds {size} bytes, too few for a closed MCAP file (header, footer and '
-                f'magic need {MIN_CLOSED_MCAP}); `origami-rc bag recover {p}` rebuilds what it can')
+                f'magic need {MIN_CLOSED_MCAP}); `origami-rc bag recover {p}` rebuilds what '
+                'it can')
         if tail != MCAP_MAGIC:
             raise BagIncompleteError(
                 f'{f} was not closed (recorder killed?): no MCAP summary; '
