@@ -214,3 +214,17 @@ def test_stamped_types_are_logged_at_their_stamp():
     for t in ('std_msgs/msg/Float64MultiArray', 'visualization_msgs/msg/MarkerArray'):
         assert not stamped_first(t), t
     assert header_stamp_ns('origami_rc_ros/msg/ReadoutOutput', output(7, [1.0])) == 7_500_000
+
+
+def test_the_file_is_named_as_rosbag2_names_it(tmp_path):
+    """rosbag2 writes <folder>_0.mcap (at filing: crawl.mcap.mcap for a folder crawl.mcap);
+    metadata.yaml names the renamed file and other readers open the bag."""
+    bag = write_run(tmp_path / 'crawl.mcap', n=20)
+    assert sorted(f.name for f in bag.iterdir()) == ['crawl.mcap_0.mcap', 'metadata.yaml']
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['relative_file_paths'] == ['crawl.mcap_0.mcap']
+    assert [f['path'] for f in info['files']] == ['crawl.mcap_0.mcap']
+    with AnyReader([bag]) as reader:
+        assert sum(c.msgcount for c in reader.connections) == 40
+    with BagReader(bag) as reader:
+        assert reader.message_count == 40

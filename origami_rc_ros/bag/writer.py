@@ -133,7 +133,24 @@ class BagWriter:
         if self._writer.storage is not None:
             try:
                 self._writer.close()
+                self._rosbag2_file_name()
             except OSError as exc:
                 self._writer.storage = None
                 raise BagWriteError(f'closing {self.path} failed: {exc.strerror}; '
                                     f'`origami-rc bag recover {self.path}` repairs it') from None
+
+    def _rosbag2_file_name(self) -> None:
+        """rosbag2 names a bag's file ``<folder>_0.mcap``; rosbags writes ``<folder>.mcap``
+        (``crawl.mcap.mcap`` for a bag folder ``crawl.mcap``).  Renamed once closed, and the
+        two places of metadata.yaml that name it changed line by line (nothing else in it
+        moves)."""
+        old = f'{self.path.name}.mcap'
+        new = f'{self.path.name}_0.mcap'
+        (self.path / old).rename(self.path / new)
+        meta = self.path / 'metadata.yaml'
+        lines = meta.read_text().splitlines(keepends=True)
+        for i, line in enumerate(lines):
+            stripped = line.strip()
+            if stripped in (f'path: {old}', f'- {old}'):
+                lines[i] = line.replace(old, new)
+        meta.write_text(''.join(lines))
