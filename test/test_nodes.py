@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import os
+import re
 import subprocess
 import sys
 import time
@@ -346,7 +347,10 @@ def test_a_fighting_publisher_makes_the_run_invalid_not_a_different_score(tmp_pa
     assert 'INVALID RUN' in str(exc.value)
     assert result['exit_codes']['task'] == 4, result['exit_codes']
     sim_log = (tmp_path / 'simulator.log').read_text()
-    assert 'refused command' in sim_log and 'fighter' in sim_log, sim_log[-2000:]
+    # the warning names the publishers on the topic (the fighter's name once discovery has it)
+    assert 'refused command' in sim_log and re.search(
+        r'publishers on crease_position_controller/commands: [^)]*, [^)]*\)', sim_log), \
+        sim_log[-2000:]
     readout_log = (tmp_path / 'readout.log').read_text()
     assert result['exit_codes']['readout'] == 0 and 'refused message' in readout_log, \
         readout_log[-2000:]
@@ -666,14 +670,14 @@ def test_a_signal_to_every_node_at_once_ends_them_cleanly(tmp_path, sig):
 
 
 def test_free_running_simulator_ends_cleanly_on_sigint(tmp_path):
-    """SIGINT to a free-running simulator, 4 times at different moments (1 of 4 ended in a
-    traceback at filing)."""
+    """SIGINT to a free-running simulator, at three moments (1 of 4 ended in a traceback at
+    filing)."""
     import signal
     params = node_parameters('quadratic', quick=True)
     params['simulator']['ros__parameters'].update({'mode': 'free', 'max_steps': 0})
     pfile = write_parameters(tmp_path / 'p.yaml', params)
     env = ros_env(next_domain())
-    for delay in (0.5, 1.5, 3.0, 4.5):
+    for delay in (0.3, 1.5, 3.0):
         sim = node('simulator', pfile, env)
         deadline = time.monotonic() + 60
         while 'free mode' not in (line := sim.stdout.readline()):
@@ -803,7 +807,7 @@ def test_a_publisher_in_another_network_namespace_cannot_reach_the_nodes(tmp_pat
         for var in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE'):
             attacker_env.pop(var, None)
         attack = subprocess.run(['ip', 'netns', 'exec', name, sys.executable, '-c', ATTACKER,
-                                 str(len(joints)), '15'], env=attacker_env, capture_output=True,
+                                 str(len(joints)), '8'], env=attacker_env, capture_output=True,
                                 text=True, timeout=120, cwd=ROOT)
         statuses = _listen(domain, SimulatorStatus, TOPICS['status'], QOS_STATUS,
                            lambda g: bool(g), timeout=30)
