@@ -228,3 +228,17 @@ def test_the_file_is_named_as_rosbag2_names_it(tmp_path):
         assert sum(c.msgcount for c in reader.connections) == 40
     with BagReader(bag) as reader:
         assert reader.message_count == 40
+
+
+def test_log_times_follow_the_sim_time_of_each_message():
+    from origami_rc_ros.bag.writer import LogTimes
+    times = LogTimes('crease_position_controller/commands', 1e-3)
+    assert times('joint_states', 'sensor_msgs/msg/JointState', joint_state(4)) == 4_500_000
+    cmd = b'\x00\x01\x00\x00' + bytes(12)
+    assert [times('crease_position_controller/commands', 'std_msgs/msg/Float64MultiArray',
+                  cmd) for _ in range(3)] == [0, 1_000_000, 2_000_000]       # step n: n dt
+    assert times('origami/sheet_markers', 'visualization_msgs/msg/MarkerArray', cmd) == 4_500_000
+    free = LogTimes()                 # no lockstep: commands at the newest stamp
+    free('joint_states', 'sensor_msgs/msg/JointState', joint_state(9))
+    assert free('crease_position_controller/commands', 'std_msgs/msg/Float64MultiArray',
+                cmd) == 9_500_000

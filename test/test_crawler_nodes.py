@@ -100,6 +100,7 @@ def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
     assert (last['x'], last['y']) == tuple(gait['record']['centroid'][-1, :2])
     with BagReader(bag) as reader:
         a = bag_arrays(reader)
+        _log_times_are_sim_times(reader, s.dt)
     assert np.array_equal(a['body_pose']['position'], gait['record']['centroid'])
     # anchor command k + 1 is the decision after sample k: in process, anchored[k]
     assert np.array_equal(a['anchors']['anchored'][1:], gait['record']['anchored'])
@@ -128,6 +129,25 @@ def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
     assert np.array_equal(b['outputs']['output'], a['outputs']['output'])
     assert np.array_equal(b['crease_angles']['position'], a['crease_angles']['position'])
     assert replayed['crawler']['distance_m'] == result['crawler']['distance_m']
+
+
+def _log_times_are_sim_times(reader, dt: float) -> None:
+    """Every topic of a crawler bag: a stamped message is logged at its stamp (body_pose and
+    crawler_state were logged at the latest /clock at filing), the n-th command at the start
+    of step n (it was the newest best-effort /clock, lagging by up to 96 ms); the rest
+    (markers) never before the newest stamp before them."""
+    from origami_rc_ros.bag.writer import header_stamp_ns, stamped_first
+    n_commands = 0
+    seen = set()
+    for conn, t, data in reader.raw():
+        seen.add(conn.topic)
+        if stamped_first(conn.msgtype):
+            assert t == header_stamp_ns(conn.msgtype, data), conn.topic
+        elif conn.topic == 'crease_position_controller/commands':
+            assert t == round(n_commands * dt * 1e9), (n_commands, t)
+            n_commands += 1
+    assert {'joint_states', 'crawler/body_pose', 'gait/crawler_state', 'gait/anchor_commands',
+            'origami/readout_output'} <= seen, seen
 
 
 def test_gait_node_turn_changed_while_running():

@@ -23,7 +23,7 @@ from rosbags.typesys.base import Nodetype
 from .errors import BagError, BagExistsError, BagWriteError
 from .types import project_typestore
 
-__all__ = ['BagWriter', 'BAG_VERSION', 'header_stamp_ns']
+__all__ = ['BagWriter', 'BAG_VERSION', 'header_stamp_ns', 'LogTimes', 'stamped_first']
 
 BAG_VERSION = 8
 
@@ -50,6 +50,33 @@ def header_stamp_ns(msgtype: str, data: bytes | memoryview) -> int | None:
     endian = '<' if data[1] == 1 else '>'       # CDR encapsulation: 0x0001 little endian
     sec, nsec = struct.unpack_from(endian + 'iI', data, 4)
     return sec * 1_000_000_000 + nsec
+
+
+class LogTimes:
+    """The log time of each recorded message [ns], in sim time.
+
+    * a stamped message (its type starts with a Header or a Time): its stamp;
+    * a lockstep command (``command_topic``, given with the control period ``dt``): the start
+      of the step it drives, ``n dt`` for the n-th command (the readout publishes command n
+      for step n; at filing commands were logged at the newest best-effort /clock, which lost
+      messages: log times lagged by up to 96 ms and 6,353 pairs shared one);
+    * anything else: the newest stamp seen on a stamped topic."""
+
+    def __init__(self, command_topic: str | None = None, dt: float = 0.0) -> None:
+        self.command_topic = command_topic if dt > 0 else None
+        self.dt_ns = dt * 1e9
+        self.commands = 0
+        self.newest = 0
+
+    def __call__(self, topic: str, msgtype: str, data: bytes | memoryview) -> int:
+        stamp = header_stamp_ns(msgtype, data)
+        if stamp is not None:
+            self.newest = max(self.newest, stamp)
+            return stamp
+        if topic == self.command_topic:
+            self.commands += 1
+            return int(round((self.commands - 1) * self.dt_ns))
+        return self.newest
 
 
 class BagWriter:

@@ -89,7 +89,11 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
             'min_subscribers':
                 params_dict['simulator']['ros__parameters'].get('min_subscribers', 0)}}
     if record is not None:
-        params_dict['recorder'] = {'ros__parameters': {'path': str(Path(record).resolve())}}
+        # lockstep: the n-th command is logged at the start of step n (bag.writer.LogTimes)
+        params_dict['recorder'] = {'ros__parameters': {
+            'path': str(Path(record).resolve()), 'lockstep': True,
+            'dt': params_dict[first_node]['ros__parameters'].get(
+                'dt', params_dict['simulator']['ros__parameters']['dt'])}}
         # the loop starts once the recorder hears every lockstep stream from its first message
         # (discovery between two processes can take seconds; the lockstep topics keep only
         # the last 1000 messages for late joiners)

@@ -30,11 +30,13 @@ from visualization_msgs.msg import MarkerArray
 from origami_rc_ros.msg import (AnchorState, CrawlerState, ReadoutOutput, SimulatorStatus,
                                 TaskScore, TeacherSignal)
 
-from ..bag import BagWriter, header_stamp_ns
+from ..bag import BagWriter
+from ..bag.writer import LogTimes
+from ..config import DesignConfig
 from ..bag.errors import BagError, BagWriteError
 from ..physics.errors import ParameterError
 from .common import (QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS, declare,
-                     run_node, reject_unknown_parameters)
+                     declare_dt, run_node, reject_unknown_parameters)
 
 __all__ = ['RecorderNode', 'RECORDABLE', 'main', 'to_bag_qos']
 
@@ -86,6 +88,9 @@ class RecorderNode(Node):
                               read_only=True,
                               check=lambda v: len(v) > 0 and all(t in RECORDABLE for t in v),
                               allowed='a non-empty subset of ' + ', '.join(RECORDABLE))
+        self.dt = declare_dt(self, DesignConfig().simulation.dt)
+        self.lockstep = declare(self, 'lockstep', False, 'the run is lockstep: the n-th command '
+                                'is logged at the start of step n (n dt)', read_only=True)
         self.flush_period = declare(self, 'flush_period_s', 1.0,
                                     'wall seconds between flushes to disk (the most a SIGKILL '
                                     'loses)', read_only=True, float_range=(0.01, 60.0))
@@ -98,7 +103,7 @@ class RecorderNode(Node):
             self.bag.open()
         except BagError as exc:
             raise ParameterError('path', self.path, str(exc)) from None
-        self.clock_ns = 0
+        self.log_time = LogTimes(TOPICS['commands'], self.dt if self.lockstep else 0.0)
         self.received = 0
         self.failed: BagError | None = None     # a write the disk refused: recording ends
 
@@ -129,12 +134,7 @@ class RecorderNode(Node):
     def record(self, topic: str, msgtype: str, data: bytes) -> None:
         if not self.bag.has_topic(topic):
             self.bag.add_topic(topic, msgtype, self.offered_qos(topic))
-        stamp = header_stamp_ns(msgtype, data)
-        if stamp is None:
-            stamp = self.clock_ns
-        elif topic == '/clock':
-            self.clock_ns = stamp
-        self.bag.write(topic, stamp, data)
+        self.bag.write(topic, self.log_time(topic, msgtype, data), data)
         self.received += 1
 
     def offered_qos(self, topic: str) -> list[Qos]:
