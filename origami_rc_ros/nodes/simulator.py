@@ -185,7 +185,6 @@ class SimulatorNode(Node):
         self.anchor_sequence = CommandSequence()   # the anchor commands' (by their stamp)
         self.missed = 0
         self.rejected = 0
-        self.late = 0
         self.status_wall = 0.0         # wall time of the last status
         self.spin_wall = 0.0           # and of the last turn of the executor (lockstep)
         self.finished = False          # free running: set after max_steps, ends the spin
@@ -246,7 +245,6 @@ class SimulatorNode(Node):
     def sequence_refusal(self, why: str, k: int, topic: str) -> str:
         """The warning for a command out of sequence: the step it was for, and who publishes
         on the topic (a second publisher is the usual cause)."""
-        self.late = self.sequence.late + self.anchor_sequence.late
         pubs = sorted(i.node_name for i in self.get_publishers_info_by_topic(topic))
         return (f'{why} command for step {k} while waiting for step {self.state.step} '
                 f'(publishers on {topic}: {", ".join(pubs) or "none"})')
@@ -481,7 +479,7 @@ class SimulatorNode(Node):
         msg.state = int(self.status_state)
         msg.missed_commands = int(self.missed)
         msg.refused_commands = int(self.rejected)
-        msg.late_commands = int(self.late)
+        msg.late_commands = int(self.sequence.late + self.anchor_sequence.late)
         msg.missing_command_policy = self.policy
         msg.fault_active = bool(self.fault_active)
         msg.message = self.status_message
