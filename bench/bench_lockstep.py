@@ -63,7 +63,7 @@ except BaseException:
 
 def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int,
             bag_dir: Path | None = None, pythonpath: str | None = None,
-            env_extra: dict | None = None) -> dict:
+            env_extra: dict | None = None, compression: str | None = None) -> dict:
     """One lockstep run of simulator and readout; ``mode`` 'recording' adds a recorder of every
     project topic, 'listener' a subscriber of the same topics that does nothing; a probe
     times the arrival of every sample."""
@@ -80,7 +80,8 @@ def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int,
     extra = {}
     if record:
         names.insert(0, 'recorder')
-        extra['recorder'] = ['-p', f'path:={bag}']
+        extra['recorder'] = ['-p', f'path:={bag}'] + (
+            ['-p', f'compression:={compression}'] if compression else [])
     procs = {}
     for n in names:
         procs[n] = subprocess.Popen([sys.executable, '-m', f'origami_rc_ros.nodes.{n}',
@@ -137,7 +138,7 @@ def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int,
         with BagReader(bag) as reader:
             res['recorded_messages'] = reader.message_count
             res['recorded_joint_states'] = sum(t.count for t in reader.topics()
-                                               if t.topic == 'joint_states')
+                                               if t.topic == '/joint_states')
     return res
 
 
@@ -190,7 +191,7 @@ def compare_ref(args, tmp: Path, pfile: Path) -> None:
         runs = []
         for r in range(args.rounds):
             for which in ('ref', 'tree'):
-                res = measure(tmp, pfile, args.seconds, 'plain', len(runs),
+                res = measure(tmp, pfile, args.seconds, args.ref_mode, len(runs),
                               pythonpath=str(ref_tree) if which == 'ref' else None)
                 runs.append({'nodes': which, **res})
                 print(json.dumps(runs[-1]), flush=True)
@@ -200,8 +201,9 @@ def compare_ref(args, tmp: Path, pfile: Path) -> None:
     def med(which: str, key: str) -> float:
         return float(np.median([x[key] for x in runs if x['nodes'] == which]))
     ratios = [b['steps_per_s'] / a['steps_per_s'] for a, b in zip(runs[::2], runs[1::2])]
-    out = {'command': f'python bench/bench_lockstep.py --ref {args.ref} --rounds {args.rounds}',
-           'ref': args.ref, 'seconds_per_run': args.seconds, 'runs': runs,
+    out = {'command': f'python bench/bench_lockstep.py --ref {args.ref} --ref-mode '
+                      f'{args.ref_mode} --rounds {args.rounds} --seconds {args.seconds}',
+           'ref': args.ref, 'mode': args.ref_mode, 'seconds_per_run': args.seconds, 'runs': runs,
            'ref_steps_per_s': med('ref', 'steps_per_s'),
            'tree_steps_per_s': med('tree', 'steps_per_s'),
            'ref_round_trip_median_ms': med('ref', 'round_trip_median_ms'),
@@ -220,7 +222,9 @@ def main() -> None:
     ap.add_argument('--bag-dir', default=None,
                     help='where the recorder writes (default: a temp dir)')
     ap.add_argument('--ref', default=None, metavar='REV',
-                    help='compare plain runs with the nodes of this commit')
+                    help='compare runs with the nodes of this commit')
+    ap.add_argument('--ref-mode', choices=('plain', 'recording'), default='plain',
+                    help='with --ref: the loop alone, or with a recorder of every topic')
     ap.add_argument('--transports', action='store_true',
                     help='compare the DDS set-ups (LOCALHOST range, loopback profile, UDP only)')
     ap.add_argument('--out', default=None)

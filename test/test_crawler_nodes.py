@@ -143,11 +143,11 @@ def _log_times_are_sim_times(reader, dt: float) -> None:
         seen.add(conn.topic)
         if stamped_first(conn.msgtype):
             assert t == header_stamp_ns(conn.msgtype, data), conn.topic
-        elif conn.topic == 'crease_position_controller/commands':
+        elif conn.topic == '/crease_position_controller/commands':
             assert t == round(n_commands * dt * 1e9), (n_commands, t)
             n_commands += 1
-    assert {'joint_states', 'crawler/body_pose', 'gait/crawler_state', 'gait/anchor_commands',
-            'origami/readout_output'} <= seen, seen
+    assert {'/joint_states', '/crawler/body_pose', '/gait/crawler_state',
+            '/gait/anchor_commands', '/origami/readout_output'} <= seen, seen
 
 
 def test_gait_node_turn_changed_while_running():

@@ -21,6 +21,7 @@ from rosbags.highlevel import AnyReader  # noqa: E402
 
 from origami_rc_ros.bag import BagIncompleteError, BagReader, recover_bag  # noqa: E402
 from origami_rc_ros.bringup import bringup, ros_env, stop  # noqa: E402
+from test_bag import assert_rosbag2_layout  # noqa: E402
 from test_nodes import _listen, next_domain, node, seconds_after_first  # noqa: E402
 
 SPANS = {'train': 12.0, 'washout': 2.0, 'fit': 8.0, 'closed_loop': 3.0}
@@ -29,7 +30,8 @@ SPANS = {'train': 12.0, 'washout': 2.0, 'fit': 8.0, 'closed_loop': 3.0}
 def _mcap_count(bag: Path, topic: str) -> int:
     (f,) = bag.glob('*.mcap')
     with f.open('rb') as fh:
-        return sum(1 for _ in make_reader(fh, decoder_factories=[DecoderFactory()])
+        return sum(1 for _ in make_reader(fh, validate_crcs=True,
+                                          decoder_factories=[DecoderFactory()])
                    .iter_decoded_messages(topics=[topic]))
 
 
@@ -48,13 +50,14 @@ def test_replayed_run_reproduces_weights_and_outputs(tmp_path):
         counts = {c.topic: c.msgcount for c in reader.connections}
         outs = {}
         for c, _, raw in reader.messages([c for c in reader.connections
-                                          if c.topic == 'origami/readout_output']):
+                                          if c.topic == '/origami/readout_output']):
             m = reader.deserialize(raw, c.msgtype)
             outs[int(m.step)] = (np.array(m.output), bool(m.closed_loop))
-    assert (counts['joint_states'] == steps
-            and counts['crease_position_controller/commands'] >= steps)
-    assert counts['origami/task_score'] == 1 and counts['origami/teacher'] > steps
-    assert _mcap_count(bag, 'joint_states') == steps          # mcap + mcap-ros2-support
+    assert (counts['/joint_states'] == steps
+            and counts['/crease_position_controller/commands'] >= steps)
+    assert counts['/origami/task_score'] == 1 and counts['/origami/teacher'] > steps
+    assert _mcap_count(bag, '/joint_states') == steps          # mcap + mcap-ros2-support
+    assert_rosbag2_layout(bag)
     assert sorted(outs) == list(range(10000, 15000))    # every output after the fit span
     closed = [k for k in sorted(outs) if outs[k][1] and k >= 12000]     # the scored span
     assert closed == list(range(12000, 15000))
@@ -130,8 +133,8 @@ def test_sigterm_complete_bag_sigkill_loses_at_most_the_last_second(tmp_path):
     rep = recover_bag(kill_bag)
     assert rep['last_log_time_ns'] * 1e-9 > t_kill - 1.5, (rep, t_kill)
     with AnyReader([Path(rep['output'])]) as reader:
-        n_js = sum(c.msgcount for c in reader.connections if c.topic == 'joint_states')
-    assert n_js > 500 and _mcap_count(Path(rep['output']), 'joint_states') == n_js
+        n_js = sum(c.msgcount for c in reader.connections if c.topic == '/joint_states')
+    assert n_js > 500 and _mcap_count(Path(rep['output']), '/joint_states') == n_js
 
 
 def test_a_stalled_recorder_slows_the_loop_instead_of_losing_messages(tmp_path):
@@ -264,7 +267,7 @@ def test_a_full_disk_stops_the_recorder_with_a_message_and_a_recoverable_bag(tmp
     assert 'Traceback' not in out and 'File too large' in out and 'bag recover' in out, out
     rep = recover_bag(bag)
     with AnyReader([Path(rep['output'])]) as reader:
-        n_js = sum(c.msgcount for c in reader.connections if c.topic == 'joint_states')
+        n_js = sum(c.msgcount for c in reader.connections if c.topic == '/joint_states')
     assert n_js > 100, rep
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..errors import OrigamiError
 
 __all__ = ['BagError', 'BagNotFoundError', 'BagExistsError', 'BagIncompleteError',
-           'ForeignFileError', 'BagWriteError']
+           'ForeignFileError', 'BagWriteError', 'BagDamagedError']
 
 
 class BagError(OrigamiError):
@@ -31,3 +31,9 @@ class ForeignFileError(BagError):
 class BagWriteError(BagError):
     """Writing failed (a full disk, a file size limit, an I/O error): the bag holds what was
     flushed before, readable after ``origami-rc bag recover``."""
+
+
+class BagDamagedError(BagError):
+    """A CRC or a record of the file does not match what was written: bytes were altered
+    (``origami-rc bag recover`` keeps every chunk whose CRC checks out and says what it
+    dropped)."""

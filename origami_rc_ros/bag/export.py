@@ -8,17 +8,25 @@ from typing import Any
 
 import numpy as np
 
+from .errors import BagError
 from .reader import BagReader
 
 __all__ = ['bag_arrays', 'export_bag', 'bag_summary']
 
-JOINT_STATES = 'joint_states'
-READOUT = 'origami/readout_output'
-TEACHER = 'origami/teacher'
-SCORE = 'origami/task_score'
-BODY_POSE = 'crawler/body_pose'
-ANCHORS = 'gait/anchor_commands'
-CRAWLER_STATE = 'gait/crawler_state'
+# the project's topics as a bag holds them (fully qualified, recorded in the root namespace)
+JOINT_STATES = '/joint_states'
+READOUT = '/origami/readout_output'
+TEACHER = '/origami/teacher'
+SCORE = '/origami/task_score'
+BODY_POSE = '/crawler/body_pose'
+ANCHORS = '/gait/anchor_commands'
+CRAWLER_STATE = '/gait/crawler_state'
+# the type each exported topic must have (a bag's own type for a topic is never trusted)
+EXPORTED = {JOINT_STATES: 'sensor_msgs/msg/JointState',
+            READOUT: 'origami_rc_ros/msg/ReadoutOutput',
+            TEACHER: 'origami_rc_ros/msg/TeacherSignal', SCORE: 'origami_rc_ros/msg/TaskScore',
+            BODY_POSE: 'geometry_msgs/msg/PoseStamped', ANCHORS: 'origami_rc_ros/msg/AnchorState',
+            CRAWLER_STATE: 'origami_rc_ros/msg/CrawlerState'}
 
 
 def _t(stamp) -> float:
@@ -48,8 +56,11 @@ def bag_arrays(reader: BagReader) -> dict[str, dict[str, np.ndarray]]:
     pose_t, pose_p, pose_h = [], [], []
     an_t, an_on, an_g = [], [], []
     cs_rows: list[list[float]] = []
-    for topic, _, msg in reader.messages([JOINT_STATES, READOUT, TEACHER, SCORE, BODY_POSE,
-                                          ANCHORS, CRAWLER_STATE]):
+    for t in reader.topics():
+        if t.topic in EXPORTED and t.msgtype != EXPORTED[t.topic]:
+            raise BagError(f'{reader.path}: {t.topic} is of type {t.msgtype}; export reads it '
+                           f'as {EXPORTED[t.topic]} (the project\'s type for that topic)')
+    for topic, _, msg in reader.messages(list(EXPORTED)):
         if topic == JOINT_STATES:
             names = list(msg.name) if names is None else names
             js_t.append(_t(msg.header.stamp))

@@ -6,21 +6,30 @@ says what is wrong and what to do; they never surface as a traceback of the stor
 from __future__ import annotations
 
 import struct
-
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Iterable, Iterator
+from typing import Any, Iterable, Iterator, NamedTuple
 
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.interfaces import Connection
+from rosbags.rosbag2.errors import ReaderError
 
-from .errors import BagError, BagIncompleteError, BagNotFoundError, ForeignFileError
+from .errors import (BagDamagedError, BagError, BagIncompleteError, BagNotFoundError,
+                     ForeignFileError)
 from .types import project_typestore
 
-__all__ = ['BagReader', 'TopicInfo', 'mcap_files', 'check_bag_path']
+__all__ = ['BagReader', 'TopicInfo', 'mcap_files', 'check_bag_path', 'check_crcs',
+           'absolute_topic', 'TopicRef']
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
+
+
+class TopicRef(NamedTuple):
+    """The topic (fully qualified) and type of a message read from a bag."""
+    topic: str
+    msgtype: str
 
 
 @dataclass(frozen=True)
@@ -34,6 +43,59 @@ class TopicInfo:
 # magic (8), header record (opcode 1 + length 8 + two empty strings 8), footer record
 # (opcode 1 + length 8 + 20), magic (8)
 MIN_CLOSED_MCAP = 8 + 17 + 29 + 8
+
+
+# footer record: opcode, length (20), summary_start, summary_offset_start, summary_crc
+FOOTER = struct.Struct('<BQQQI')
+# data end record: opcode, length (4), data_section_crc
+DATA_END = struct.Struct('<BQI')
+CRC_BLOCK = 1 << 22
+
+
+def absolute_topic(name: str) -> str:
+    """A topic name as rosbag2 records it, fully qualified (a relative name of the project's
+    nodes in the root namespace, as bags written before 2026-12-17 hold them)."""
+    return name if name.startswith('/') else '/' + name
+
+
+def check_crcs(f: Path, bag: Path | None = None) -> None:
+    """The footer, the summary CRC and the data-section CRC of a closed MCAP file (the
+    latter covers every chunk: a flipped byte anywhere before the summary shows here; zero
+    CRCs, as rosbags and rosbag2 write some of them, are not checked).  BagDamagedError
+    naming the part that does not match."""
+    size = f.stat().st_size
+    footer_at = size - 8 - FOOTER.size
+    recover = (f'; `origami-rc bag recover {bag or f}` keeps every chunk whose CRC checks '
+               'out')
+    with f.open('rb') as fh:
+        fh.seek(footer_at)
+        op, length, summary_start, offsets_start, summary_crc = FOOTER.unpack(
+            fh.read(FOOTER.size))
+        if op != 0x02 or length != 20 or not (summary_start == 0 or 8 < summary_start
+                                               <= footer_at) or offsets_start > footer_at:
+            raise BagDamagedError(f'{f}: the MCAP footer is damaged' + recover)
+        if summary_start and summary_crc:
+            fh.seek(summary_start)
+            crc = zlib.crc32(fh.read(footer_at - summary_start))
+            crc = zlib.crc32(FOOTER.pack(op, length, summary_start, offsets_start, 0)[:-4], crc)
+            if crc != summary_crc:
+                raise BagDamagedError(f'{f}: the summary CRC does not match (the index at the '
+                                      'end of the file was altered)' + recover)
+        data_end_at = (summary_start or footer_at) - DATA_END.size
+        fh.seek(max(0, data_end_at))
+        op, length, data_crc = DATA_END.unpack(fh.read(DATA_END.size))
+        if data_end_at < 8 or op != 0x0F or length != 4:
+            raise BagDamagedError(f'{f}: the MCAP data end record is damaged' + recover)
+        if data_crc:
+            fh.seek(0)
+            crc, left = 0, data_end_at
+            while left > 0:
+                block = fh.read(min(CRC_BLOCK, left))
+                crc = zlib.crc32(block, crc)
+                left -= len(block)
+            if crc != data_crc:
+                raise BagDamagedError(f'{f}: the data-section CRC does not match (messages, '
+                                      'chunks or definitions were altered)' + recover)
 
 
 def mcap_files(path: Path) -> list[Path]:
@@ -70,6 +132,7 @@ def check_bag_path(path: str | Path) -> Path:
             raise BagIncompleteError(
                 f'{f} was not closed (recorder killed?): no MCAP summary; '
                 f'`origami-rc bag recover {p}` rebuilds a complete bag from what was written')
+        check_crcs(f, p)
     if p.is_dir() and not (p / 'metadata.yaml').exists():
         raise BagIncompleteError(f'bag {p} has no metadata.yaml (recorder killed?); '
                                  f'`origami-rc bag recover {p}` rebuilds it')
@@ -106,7 +169,8 @@ class BagReader:
         return list(self._reader.connections)
 
     def topics(self) -> list[TopicInfo]:
-        return [TopicInfo(c.topic, c.msgtype, c.msgcount,
+        """The bag's topics, fully qualified (as rosbag2 records them)."""
+        return [TopicInfo(absolute_topic(c.topic), c.msgtype, c.msgcount,
                           list(getattr(c.ext, 'offered_qos_profiles', []) or []))
                 for c in self._reader.connections]
 
@@ -122,16 +186,23 @@ class BagReader:
     def message_count(self) -> int:
         return self._reader.message_count
 
-    def raw(self, topics: Iterable[str] | None = None) -> Iterator[tuple[Connection, int, bytes]]:
-        """(connection, log time [ns], CDR bytes) in log-time order."""
-        wanted = None if topics is None else set(topics)
-        conns = [c for c in self._reader.connections if wanted is None or c.topic in wanted]
+    def raw(self, topics: Iterable[str] | None = None) -> Iterator[tuple[TopicRef, int, bytes]]:
+        """(topic and type, log time [ns], CDR bytes) in log-time order; topics named fully
+        qualified or relative to the root namespace.  A chunk whose CRC does not match is a
+        BagDamagedError (rosbags checks every chunk it reads)."""
+        wanted = None if topics is None else {absolute_topic(t) for t in topics}
+        refs = {id(c): TopicRef(absolute_topic(c.topic), c.msgtype)
+                for c in self._reader.connections}
+        conns = [c for c in self._reader.connections
+                 if wanted is None or refs[id(c)].topic in wanted]
         if not conns:
             return
         try:
-            yield from self._reader.messages(connections=conns)
-        except AnyReaderError as exc:
-            raise BagError(f'{self.path}: {exc}') from None
+            for conn, t, data in self._reader.messages(connections=conns):
+                yield refs[id(conn)], t, data
+        except (AnyReaderError, ReaderError) as exc:
+            raise BagDamagedError(f'{self.path}: {exc}; `origami-rc bag recover {self.path}` '
+                                  'keeps every chunk whose CRC checks out') from None
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[tuple[str, int, Any]]:
         """(topic, log time [ns], decoded message) in log-time order."""

@@ -1,31 +1,111 @@
-"""Writing rosbag2 bags in MCAP storage from CDR bytes as received (through rosbags).
+"""Writing rosbag2 bags in MCAP storage from CDR bytes as received.
 
-Bags use rosbag2 metadata version 8, which ``ros2 bag`` loads on Humble and Jazzy (version 9
-changed the ``offered_qos_profiles`` format and does not load on Humble).  A bag killed before
-``close()`` has no metadata.yaml and no MCAP summary; to keep such a bag readable up to the
-last ``flush_period`` s, the open MCAP chunk is closed and flushed to disk at that period
-(``origami-rc bag recover`` rebuilds the complete bag from what is on disk).
+rosbags keeps the bag: the type store (message definitions and RIHS01 type hashes), the
+connections and metadata.yaml in rosbag2 version 8, which ``ros2 bag`` loads on Humble and
+Jazzy (version 9 changed the ``offered_qos_profiles`` format and does not load on Humble).
+The MCAP file itself is written by the ``mcap`` library (``McapStorage``): rosbags' own MCAP
+writer puts no CRC anywhere and cannot compress chunks, so a flipped byte went unnoticed.
+Here every chunk, the data section and the summary carry a CRC, chunks are zstd-compressed,
+and each channel carries ``offered_qos_profiles`` and ``topic_type_hash`` as rosbag2 writes
+them; the file is named ``<folder>_0.mcap`` as rosbag2 names it.
+
+A bag killed before ``close()`` has no metadata.yaml and no MCAP summary; to keep such a bag
+readable up to the last ``flush_period`` s, the open MCAP chunk is closed and flushed to disk
+at that period (``origami-rc bag recover`` rebuilds the complete bag from what is on disk).
 """
 
 from __future__ import annotations
 
 import struct
 import time
-from functools import lru_cache
+from functools import lru_cache, partial
+from importlib.metadata import version
 from pathlib import Path
 from types import TracebackType
 from typing import Sequence
 
-from rosbags.interfaces import Connection, Qos
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapLibraryWriter
+from rosbags.interfaces import Connection, ConnectionExtRosbag2, MessageDefinitionFormat, Qos
 from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.enums import CompressionMode
 from rosbags.typesys.base import Nodetype
 
 from .errors import BagError, BagExistsError, BagWriteError
 from .types import project_typestore
 
-__all__ = ['BagWriter', 'BAG_VERSION', 'header_stamp_ns', 'LogTimes', 'stamped_first']
+__all__ = ['BagWriter', 'BAG_VERSION', 'CHUNK_COMPRESSIONS', 'McapStorage', 'header_stamp_ns',
+           'LogTimes', 'stamped_first']
 
 BAG_VERSION = 8
+
+# chunk compression name -> the mcap library's; 'zstd' is the default (bench/bench_recording.py)
+CHUNK_COMPRESSIONS = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
+                      'none': CompressionType.NONE}
+# rosbag2's MCAP chunk size (the mcap C++ library's default, 768 KiB)
+CHUNK_SIZE = 768 * 1024
+LIBRARY = f'origami_rc_ros (mcap-python {version("mcap")}, rosbags {version("rosbags")})'
+
+
+class McapStorage:
+    """rosbags' storage-writer protocol on the mcap library's writer (CRCs, compression).
+
+    rosbags calls ``add_msgtype`` and ``add_connection`` with its connections (the schema text
+    and RIHS01 hash from the type store), ``write`` per message and ``close`` with the
+    serialized metadata, which goes into the MCAP metadata record ``rosbag2`` (key
+    ``serialized_metadata``) as rosbag2 writes it."""
+
+    def __init__(self, path: Path, compression: CompressionMode, *,
+                 chunk_compression: str = 'zstd', chunk_size: int = CHUNK_SIZE) -> None:
+        _ = compression           # rosbags' message/file compression: not used, always NONE
+        self.path = path / f'{path.name}_0.mcap'
+        self._file = self.path.open('xb')
+        self._mcap = McapLibraryWriter(self._file, chunk_size=chunk_size,
+                                       compression=CHUNK_COMPRESSIONS[chunk_compression],
+                                       enable_crcs=True, enable_data_crcs=True)
+        self._mcap.start(profile='ros2', library=LIBRARY)
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[int, int] = {}
+
+    def add_msgtype(self, connection: Connection) -> None:
+        encoding = ('ros2msg' if connection.msgdef.format == MessageDefinitionFormat.MSG
+                    else 'ros2idl')
+        self._schemas[connection.msgtype] = self._mcap.register_schema(
+            connection.msgtype, encoding, connection.msgdef.data.encode())
+
+    def add_connection(self, connection: Connection, offered_qos_profiles: str) -> None:
+        ext = connection.ext
+        assert isinstance(ext, ConnectionExtRosbag2)
+        self._channels[connection.id] = self._mcap.register_channel(
+            connection.topic, ext.serialization_format, self._schemas[connection.msgtype],
+            {'offered_qos_profiles': offered_qos_profiles,
+             'topic_type_hash': connection.digest})
+
+    def write(self, connection: Connection, timestamp: int, data: bytes | memoryview) -> None:
+        self._mcap.add_message(self._channels[connection.id], log_time=timestamp,
+                               data=bytes(data), publish_time=timestamp)
+
+    def flush(self) -> None:
+        """The open chunk closed and pushed to the file (what a SIGKILL cannot take)."""
+        self._mcap.flush()
+
+    def close(self, version: int, metadata: str) -> None:
+        _ = version
+        self._mcap.add_metadata('rosbag2', {'serialized_metadata': metadata})
+        self._mcap.finish()
+        self._file.close()
+
+    def abort(self) -> None:
+        self._file.close()
+
+
+class _Rosbag2Writer(Writer):
+    """rosbags' rosbag2 writer with the MCAP storage above."""
+
+    def __init__(self, path: Path, chunk_compression: str) -> None:
+        super().__init__(path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+        self.STORAGE_PLUGINS = {StoragePlugin.MCAP: partial(   # type: ignore[misc]
+            McapStorage, chunk_compression=chunk_compression)}
 
 @lru_cache(maxsize=None)
 def stamped_first(msgtype: str) -> bool:
@@ -85,15 +165,20 @@ class BagWriter:
     ``add_topic`` registers a topic (type definitions from the project typestore, the offered
     QoS profiles as given); ``write`` appends one message at a log time in nanoseconds."""
 
-    def __init__(self, path: str | Path, flush_period: float = 1.0) -> None:
+    def __init__(self, path: str | Path, flush_period: float = 1.0,
+                 compression: str = 'zstd') -> None:
         self.path = Path(path)
         if self.path.exists():
             raise BagExistsError(f'bag path {self.path} exists: choose a new path (a recording '
                                  'never overwrites one)')
         if not flush_period > 0:
             raise BagError(f'flush_period = {flush_period} is invalid: allowed > 0 s')
+        if compression not in CHUNK_COMPRESSIONS:
+            raise BagError(f'compression = {compression!r} is invalid: allowed '
+                           + ', '.join(CHUNK_COMPRESSIONS))
         self.flush_period = float(flush_period)
-        self._writer = Writer(self.path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+        self.compression = compression
+        self._writer = _Rosbag2Writer(self.path, compression)
         self._typestore = project_typestore()
         self._connections: dict[str, Connection] = {}
         self._next_flush = 0.0
@@ -144,15 +229,10 @@ class BagWriter:
                 from None
 
     def flush(self) -> None:
-        """Closes the open MCAP chunk and pushes it to disk, so that a killed recorder loses
-        at most what came after (rosbags 0.11 MCAP storage: ``close_chunk`` and ``bio``)."""
-        storage = self._writer.storage
-        if storage is None:
-            return
-        chunk = getattr(storage, 'chunk', None)
-        if chunk is not None and chunk.bio.tell():
-            storage.close_chunk()
-        storage.bio.flush()
+        """Closes the open MCAP chunk and pushes it to the file, so that a killed recorder
+        loses at most what came after."""
+        if self._writer.storage is not None:
+            self._writer.storage.flush()
 
     def close(self) -> None:
         """Writes the MCAP summary and metadata.yaml; BagWriteError if the disk refuses them
@@ -160,24 +240,7 @@ class BagWriter:
         if self._writer.storage is not None:
             try:
                 self._writer.close()
-                self._rosbag2_file_name()
             except OSError as exc:
                 self._writer.storage = None
                 raise BagWriteError(f'closing {self.path} failed: {exc.strerror}; '
                                     f'`origami-rc bag recover {self.path}` repairs it') from None
-
-    def _rosbag2_file_name(self) -> None:
-        """rosbag2 names a bag's file ``<folder>_0.mcap``; rosbags writes ``<folder>.mcap``
-        (``crawl.mcap.mcap`` for a bag folder ``crawl.mcap``).  Renamed once closed, and the
-        two places of metadata.yaml that name it changed line by line (nothing else in it
-        moves)."""
-        old = f'{self.path.name}.mcap'
-        new = f'{self.path.name}_0.mcap'
-        (self.path / old).rename(self.path / new)
-        meta = self.path / 'metadata.yaml'
-        lines = meta.read_text().splitlines(keepends=True)
-        for i, line in enumerate(lines):
-            stripped = line.strip()
-            if stripped in (f'path: {old}', f'- {old}'):
-                lines[i] = line.replace(old, new)
-        meta.write_text(''.join(lines))

@@ -54,9 +54,9 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
     if crawler and replay is not None and 'duration' not in (spans or {}):
         # the gait from rest lasts as long as the recording
         from ..bag import BagReader
-        from ..nodes.common import TOPICS
+        from ..bag.export import JOINT_STATES
         with BagReader(replay) as reader:
-            samples = sum(t.count for t in reader.topics() if t.topic == TOPICS['joint_states'])
+            samples = sum(t.count for t in reader.topics() if t.topic == JOINT_STATES)
         spans = {**(spans or {}), 'duration': samples * crawl_settings(quick, overrides).dt}
     out_dir.mkdir(parents=True, exist_ok=True)
     if not spec.trained and not weights_file:

@@ -17,7 +17,8 @@ def _ros_list(values: list[str]) -> str:
 
 def cmd_record(args: argparse.Namespace) -> dict[str, Any]:
     from ..nodes import recorder
-    ros = ['--ros-args', '-p', f'path:={args.path}', '-p', f'flush_period_s:={args.flush_period}']
+    ros = ['--ros-args', '-p', f'path:={args.path}', '-p', f'flush_period_s:={args.flush_period}',
+           '-p', f'compression:={args.compression}']
     if args.topics:
         ros += ['-p', f'topics:={_ros_list(args.topics)}']
     code = recorder.main(ros)
@@ -69,10 +70,43 @@ def cmd_bag_plot(args: argparse.Namespace) -> dict[str, Any]:
 def cmd_bag_recover(args: argparse.Namespace) -> dict[str, Any]:
     from ..bag import recover_bag
     rep = recover_bag(args.path, args.out)
-    print(f"recovered {rep['messages']} messages of {len(rep['topics'])} topics up to sim time "
-          f"{rep['last_log_time_ns'] * 1e-9:.3f} s into {rep['output']}"
-          + ('' if rep['complete'] else ' (the source ended in an incomplete record: dropped)'))
+    for line in recovery_lines(rep):
+        print(line)
     return dict(rep)
+
+
+def recovery_lines(rep: dict[str, Any]) -> list[str]:
+    """What ``bag recover`` kept and, exactly, what it could not keep."""
+    lost = rep['messages_lost']
+    lines = [f"recovered {rep['messages']} messages of {len(rep['topics'])} topics up to sim "
+             f"time {rep['last_log_time_ns'] * 1e-9:.3f} s into {rep['output']}"]
+    if rep['complete']:
+        return lines + ['nothing was lost: the source is a closed bag whose CRCs all match']
+    for d in rep['dropped_chunks']:
+        what = (', '.join(f'{n} of {t}' for t, n in d['messages'].items()) if d['messages']
+                else 'an unknown number of messages (their index is lost too)')
+        n = sum(d['messages'].values()) if d['messages'] else '?'
+        t0, t1 = (x * 1e-9 for x in d['log_time_ns'])
+        lines.append(f"dropped {n} messages: the chunk at byte {d['offset']} (log time "
+                     f"{t0:.3f}-{t1:.3f} s): its {d['reason']}: {what}")
+    for s in rep['skipped']:
+        lines.append(f"skipped bytes {s['offset']}-{s['offset'] + s['bytes']}: {s['reason']}")
+    for r in rep['files']:
+        if r['data_crc'] == 'mismatch' and not r['dropped_chunks'] and not r['skipped']:
+            lines.append(f"{r['file']}: the data-section CRC does not match: bytes outside the "
+                         'kept chunks were altered (every kept chunk matches its own CRC)')
+        if r['summary'] in ('mismatch', 'damaged'):
+            lines.append(f"{r['file']}: the summary (the index at the end) "
+                         + ('does not match its CRC' if r['summary'] == 'mismatch'
+                            else 'does not parse') + ': rebuilt from the data')
+        if not r['closed']:
+            lines.append(f"{r['file']}: the file was not closed (recorder killed?)")
+    for c, k in rep['messages_without_definition'].items():
+        lines.append(f'dropped {k} messages of {c}: its definition was in a lost part')
+    lines.append('messages lost: ' + ('unknown (a stretch of unknown content was skipped: the '
+                                      'end of a killed recording)' if lost is None else
+                                      f'{lost}, exactly'))
+    return lines
 
 
 def add_bag_parsers(sub, add_json) -> None:
@@ -81,6 +115,8 @@ def add_bag_parsers(sub, add_json) -> None:
     p.add_argument('--topics', nargs='+', help='subset of topics (default: all project topics)')
     p.add_argument('--flush-period', type=real(0.01, 3600.0, unit='s'), default=1.0,
                    help='wall s between flushes to disk: the most a SIGKILL loses')
+    p.add_argument('--compression', choices=('zstd', 'lz4', 'none'), default='zstd',
+                   help='MCAP chunk compression (default zstd; docs/RECORDING.md)')
     add_json(p)
     p.set_defaults(func=cmd_record)
 

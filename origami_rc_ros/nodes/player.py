@@ -99,20 +99,26 @@ class PlayerNode(Node):
             self.reader = BagReader(path).__enter__()
         except BagError as exc:
             raise ParameterError('bag', path, str(exc)) from None
-        infos = {t.topic: t for t in self.reader.topics()}
+        # a bag holds fully qualified names (rosbag2's): a topic is looked up as this node
+        # resolves it, so a player in the recorder's namespace finds the recorded topics
+        in_bag = {t.topic: t for t in self.reader.topics()}
+        self.bag_names = {t: self.resolve_topic_name(t) for t in wanted}
+        infos = {t: in_bag[self.bag_names[t]] for t in wanted if self.bag_names[t] in in_bag}
         if list(wanted) == SIMULATOR_TOPICS:       # the default: those the bag holds
             wanted = [t for t in wanted if t in infos or t == '/clock']
             if TOPICS['joint_states'] not in wanted:
-                raise ParameterError('bag', path, f'a bag with {TOPICS["joint_states"]} '
-                                     f'(this one holds {sorted(infos)})')
-        missing = [t for t in wanted if t not in infos and t != '/clock']
+                raise ParameterError('bag', path, f'a bag with '
+                                     f'{self.bag_names[TOPICS["joint_states"]]} '
+                                     f'(this one holds {sorted(in_bag)})')
+        missing = [self.bag_names[t] for t in wanted if t not in infos and t != '/clock']
         if missing:
-            raise ParameterError('topics', missing, f'topics of the bag: {sorted(infos)}')
+            raise ParameterError('topics', missing, f'topics of the bag: {sorted(in_bag)}')
         self.topics = [t for t in wanted if t in infos
                        and not (self.lockstep and t == TOPICS['status'])]
         for t in self.topics:                 # refused before anything is created
             message_class(t, infos[t].msgtype)
         self.infos = infos
+        self.in_bag = in_bag
         reject_unknown_parameters(self)
 
     def build(self) -> None:
@@ -120,7 +126,8 @@ class PlayerNode(Node):
         self.make_clock = '/clock' not in self.topics
         self.commands = 0
         # a recorded crawler run: the loop also waits for the gait node's anchor commands
-        self.anchor_commands = (0 if self.lockstep and TOPICS['anchor_commands'] in self.infos
+        recorded_gait = self.resolve_topic_name(TOPICS['anchor_commands']) in self.in_bag
+        self.anchor_commands = (0 if self.lockstep and recorded_gait
                                 else None)
         self.samples = 0
         self.published = 0
@@ -186,10 +193,12 @@ class PlayerNode(Node):
         t0_wall = time.monotonic()
         last_clock = -1
         last_t = 0
-        for conn, t_ns, data in self.reader.raw(self.topics):
+        topic_of = {self.bag_names[t]: t for t in self.topics}
+        for ref, t_ns, data in self.reader.raw(topic_of):
+            topic = topic_of[ref.topic]
             if t0_bag is None:
                 t0_bag = t_ns
-            if self.lockstep and conn.topic == TOPICS['joint_states']:
+            if self.lockstep and topic == TOPICS['joint_states']:
                 self.wait_for_command()
                 if self.samples == 0:
                     self.publish_status(SimulatorStatus.RUNNING, 0)
@@ -200,7 +209,7 @@ class PlayerNode(Node):
                     self.loop_executor.spin_once(timeout_sec=min(0.01, due - now))
             if not rclpy.ok():      # Ctrl-C while waiting: the events executor just returns
                 return
-            self.gate.publish(self.pubs[conn.topic], data)   # the recorded CDR bytes, unchanged
+            self.gate.publish(self.pubs[topic], data)   # the recorded CDR bytes, unchanged
             last_t = t_ns
             self.published += 1
             if self.make_clock and t_ns > last_clock:

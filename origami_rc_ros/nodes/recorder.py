@@ -1,10 +1,11 @@
 """``recorder`` node: writes the project's topics (or a subset) into a rosbag2 bag (MCAP).
 
-Subscriptions are raw (``raw=True``): the CDR bytes are written as received, with the message
-definitions of the project typestore, each topic's offered QoS profiles (asked from its
-publishers when the first message arrives) and sim-time log stamps (the message's own header
-stamp, else the latest /clock).  SIGINT or SIGTERM close the bag completely; after SIGKILL
-everything but the last ``flush_period_s`` stays on disk (``origami-rc bag recover``).
+Subscriptions are raw (``raw=True``): the CDR bytes are written as received, under the topic's
+fully qualified name, with the message definitions of the project typestore, each topic's
+offered QoS profiles (asked from its publishers when the first message arrives) and sim-time
+log times (``bag.writer.LogTimes``), in zstd-compressed chunks with CRCs.  SIGINT or SIGTERM
+close the bag completely; after SIGKILL everything but the last ``flush_period_s`` stays on
+disk (``origami-rc bag recover``).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from origami_rc_ros.msg import (AnchorState, CrawlerState, ReadoutOutput, Simula
                                 TaskScore, TeacherSignal)
 
 from ..bag import BagWriter
-from ..bag.writer import LogTimes
+from ..bag.writer import CHUNK_COMPRESSIONS, LogTimes
 from ..config import DesignConfig
 from ..bag.errors import BagError, BagWriteError
 from ..physics.errors import ParameterError
@@ -94,12 +95,16 @@ class RecorderNode(Node):
         self.flush_period = declare(self, 'flush_period_s', 1.0,
                                     'wall seconds between flushes to disk (the most a SIGKILL '
                                     'loses)', read_only=True, float_range=(0.01, 60.0))
+        self.compression = declare(self, 'compression', 'zstd',
+                                   'MCAP chunk compression (bench/bench_recording.py)',
+                                   read_only=True, choices=tuple(CHUNK_COMPRESSIONS))
         reject_unknown_parameters(self)
 
     def build(self) -> None:
         """The bag, opened (refused as a bad path if it cannot be created)."""
         try:
-            self.bag = BagWriter(self.path, flush_period=self.flush_period)
+            self.bag = BagWriter(self.path, flush_period=self.flush_period,
+                                 compression=self.compression)
             self.bag.open()
         except BagError as exc:
             raise ParameterError('path', self.path, str(exc)) from None
@@ -110,6 +115,9 @@ class RecorderNode(Node):
     def wire(self) -> None:
         """One raw subscription per recorded topic, with its publisher's QoS."""
         topics, path = self.topics, self.path
+        # recorded fully qualified, as rosbag2 records (`ros2 bag play --topics /joint_states`,
+        # remaps and QoS overrides are keyed by these names)
+        self.bag_names = {t: self.resolve_topic_name(t) for t in topics}
         for topic in topics:
             msgtype, cls, qos = RECORDABLE[topic]
             # the publisher's reliability and durability, a deep reader queue: bursts wait
@@ -132,9 +140,10 @@ class RecorderNode(Node):
             self.get_logger().error(str(exc))
 
     def record(self, topic: str, msgtype: str, data: bytes) -> None:
-        if not self.bag.has_topic(topic):
-            self.bag.add_topic(topic, msgtype, self.offered_qos(topic))
-        self.bag.write(topic, self.log_time(topic, msgtype, data), data)
+        name = self.bag_names[topic]
+        if not self.bag.has_topic(name):
+            self.bag.add_topic(name, msgtype, self.offered_qos(topic))
+        self.bag.write(name, self.log_time(topic, msgtype, data), data)
         self.received += 1
 
     def offered_qos(self, topic: str) -> list[Qos]:
