@@ -25,7 +25,7 @@ demo-engine: setup
 # Two pytest-xdist workers: every DDS test on one of them, one after another (test/conftest.py),
 # the pure-logic tests on the other.
 test: setup
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup test
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --durations=40 test
 
 # The pure tier: no DDS, nothing marked slow (physics, reservoir, tasks, bags, layout); under
 # a minute on 2 cores.

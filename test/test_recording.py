@@ -183,7 +183,8 @@ def test_player_paces_at_the_rate_factor(tmp_path):
     bag = tmp_path / 'free'
     # the free-running simulator waits for the recorder (min_subscribers): on a loaded machine
     # the 1.5 s run was over, or 50 samples in, before the recorder had been matched
-    rec = node('recorder', None, env, '-p', f'path:={bag}', '-p', "topics:=['joint_states']")
+    # the recorder's and the player's topics named as `bag info` shows them (fully qualified)
+    rec = node('recorder', None, env, '-p', f'path:={bag}', '-p', "topics:=['/joint_states']")
     sim = node('simulator', None, env, '-p', f'design_file:={design}', '-p', 'mode:=free',
                '-p', 'real_time_factor:=1.0', '-p', 'max_steps:=1500', '-p',
                'min_subscribers:=1')
@@ -191,13 +192,14 @@ def test_player_paces_at_the_rate_factor(tmp_path):
     time.sleep(1.0)
     stop({'recorder': rec})
     with BagReader(bag) as reader:
-        n = reader.topics()[0].count
+        (info,) = reader.topics()
+        n = info.count
         span = (reader.end_ns - reader.start_ns) * 1e-9
-    assert n == 1500
+    assert n == 1500 and info.topic == '/joint_states'
     domain = next_domain()
     env = ros_env(domain)
     player = node('player', None, env, '-p', f'bag:={bag}', '-p', 'rate:=4.0',
-                  '-p', "topics:=['joint_states']", '-p', 'min_subscribers:=1')
+                  '-p', "topics:=['/joint_states']", '-p', 'min_subscribers:=1')
     t0 = [None]
 
     def until(got):

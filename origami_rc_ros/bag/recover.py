@@ -26,10 +26,11 @@ from typing import Any
 from mcap.exceptions import McapError
 from mcap.data_stream import ReadDataStream
 from mcap.records import Channel, Chunk, Message, Schema, Statistics
-from mcap.stream_reader import breakup_chunk
+from mcap.stream_reader import breakup_chunk, get_chunk_data_stream
 from rosbags.rosbag2.metadata import parse_qos
 
-from .errors import BagError, BagExistsError, BagNotFoundError, ForeignFileError
+from .errors import (BagDamagedError, BagError, BagExistsError, BagNotFoundError,
+                     ForeignFileError)
 from .reader import CRC_BLOCK, DATA_END, FOOTER, MCAP_MAGIC, mcap_files
 from .types import project_typestore
 from .writer import BagWriter
@@ -44,15 +45,11 @@ CHUNK_HEAD = struct.Struct('<QQQI')
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
-    if compression == '':
-        return data
-    if compression == 'zstd':
-        import zstandard
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-    if compression == 'lz4':
-        import lz4.frame
-        return lz4.frame.decompress(data)
-    raise ValueError(f'unknown chunk compression {compression!r}')
+    """A chunk's records, decompressed by the mcap library (no CRC check here)."""
+    stream, n = get_chunk_data_stream(Chunk(compression=compression, data=data,
+                                            message_start_time=0, message_end_time=0,
+                                            uncompressed_crc=0, uncompressed_size=size))
+    return stream.read(n)
 
 
 @dataclass
@@ -132,7 +129,7 @@ def _parse(cls: type, buf: Any, pos: int, end: int) -> Any:
     """One record of type ``cls`` read from a standalone slice with its opcode and length."""
     records = _records(buf[pos:end])
     if len(records) != 1 or not isinstance(records[0], cls):
-        raise ValueError(f'not a {cls.__name__}')
+        raise BagDamagedError(f'not a {cls.__name__}')
     return records[0]
 
 
@@ -256,7 +253,8 @@ def _walk_data(buf: Any, size: int, scan: McapScan) -> None:
             try:
                 _keep(scan, _parse({OP_SCHEMA: Schema, OP_CHANNEL: Channel,
                                     OP_MESSAGE: Message}[op], buf, pos, rec_end))
-            except (McapError, EOFError, struct.error, ValueError, UnicodeDecodeError):
+            except (McapError, EOFError, struct.error, ValueError, UnicodeDecodeError,
+                    BagDamagedError):
                 kind = ('schema', 'channel', 'message')[op - OP_SCHEMA]
                 damaged = f'a {kind} record that does not parse'
         elif op == OP_MESSAGE_INDEX and last_dropped is not None:

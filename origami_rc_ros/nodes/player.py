@@ -32,7 +32,7 @@ from ..bag.errors import BagError
 from ..physics.errors import OrigamiError, ParameterError
 from .common import (AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_STATUS, TOPICS, declare, run_node,
                      stamp, wait_for_subscribers, reject_unknown_parameters)
-from .recorder import RECORDABLE
+from .recorder import RECORDABLE, project_topic
 
 __all__ = ['PlayerNode', 'main', 'from_bag_qos']
 
@@ -95,6 +95,7 @@ class PlayerNode(Node):
             read_only=True, int_range=(0, 1000))
         wanted = declare(self, 'topics', list(SIMULATOR_TOPICS), 'topics to replay',
                          read_only=True, check=lambda v: len(v) > 0, allowed='a non-empty list')
+        wanted = [project_topic(t) for t in wanted]
         try:
             self.reader = BagReader(path).__enter__()
         except BagError as exc:

@@ -39,7 +39,7 @@ from ..physics.errors import ParameterError
 from .common import (QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS, declare,
                      declare_dt, run_node, reject_unknown_parameters)
 
-__all__ = ['RecorderNode', 'RECORDABLE', 'main', 'to_bag_qos']
+__all__ = ['RecorderNode', 'RECORDABLE', 'main', 'project_topic', 'to_bag_qos']
 
 RECORDER_QUEUE = 100_000
 
@@ -57,6 +57,15 @@ RECORDABLE = {
     TOPICS['crawler_state']: ('origami_rc_ros/msg/CrawlerState', CrawlerState, QOS_LOCKSTEP),
     TOPICS['body_pose']: ('geometry_msgs/msg/PoseStamped', PoseStamped, QOS_LOCKSTEP),
 }
+
+
+def project_topic(name: str) -> str:
+    """The recorder's name of a project topic given either way: relative, as the nodes use
+    it (``joint_states``), or fully qualified in the root namespace, as ``bag info`` shows it
+    (``/joint_states``)."""
+    if name not in RECORDABLE and name.startswith('/') and name[1:] in RECORDABLE:
+        return name[1:]
+    return name
 
 
 def _time(d) -> QosTime:
@@ -85,10 +94,13 @@ class RecorderNode(Node):
         """Every parameter, checked as at start-up."""
         self.path = declare(self, 'path', '', 'bag folder to create (must not exist)',
                             read_only=True, check=bool, allowed='a path that does not exist yet')
-        self.topics = declare(self, 'topics', list(RECORDABLE), 'topics to record',
-                              read_only=True,
-                              check=lambda v: len(v) > 0 and all(t in RECORDABLE for t in v),
-                              allowed='a non-empty subset of ' + ', '.join(RECORDABLE))
+        topics = declare(self, 'topics', list(RECORDABLE), 'topics to record',
+                         read_only=True,
+                         check=lambda v: len(v) > 0 and all(project_topic(t) in RECORDABLE
+                                                            for t in v),
+                         allowed='a non-empty subset of ' + ', '.join(RECORDABLE)
+                         + ' (each also with a leading /, as a bag names them)')
+        self.topics = [project_topic(t) for t in topics]
         self.dt = declare_dt(self, DesignConfig().simulation.dt)
         self.lockstep = declare(self, 'lockstep', False, 'the run is lockstep: the n-th command '
                                 'is logged at the start of step n (n dt)', read_only=True)
