@@ -61,7 +61,8 @@ def test_robot_rests_on_the_ground_and_zero_feedback_goes_nowhere():
     w = np.zeros((1 + len(res.sensor_ids), 2))
     out = run_gait(res, w, 4.0)
     m = out['metrics']
-    assert abs(m['distance_m']) < 1e-9 and abs(m['heading_change_deg']) < 0.02   # measured 0.006
+    # from the first sample on (the settled sheet still creeps 0.7 um in 4 s)
+    assert abs(m['distance_m']) < 1e-6 and abs(m['heading_change_deg']) < 0.02   # measured 0.006
     assert not out['record']['anchored'].any()
     z = res.x[:, 2]
     assert z.min() > -1e-4 and z.min() < 0.0              # bottom nodes pressed ~0.03 mm in
@@ -148,7 +149,7 @@ def test_gait_from_rest_moves_forward_and_zero_feedback_does_not(trained):
     assert g['distance_m'] > 0.01                            # > 10 mm in 4 cycles
     assert g['last_window_aligned_nmse'] < 0.05
     none = run_gait(CrawlerReservoir(), np.zeros_like(weights), 24.0)['metrics']
-    assert abs(none['distance_m']) < 1e-9
+    assert abs(none['distance_m']) < 1e-6                    # the settled sheet's creep
 
 
 @pytest.mark.slow
@@ -176,3 +177,24 @@ def test_crawl_command_writes_figures_and_refuses_short_runs(cli, tmp_path):
     assert code == 2 and '--duration' in err and 'Traceback' not in err
     code, _, err = cli(['crawl', '--turn', '3', '--out-dir', tmp_path])
     assert code == 2 and 'turn' in err
+
+
+def test_locomotion_figures_are_measured_along_the_first_body_axis():
+    """crawler.state.locomotion, the one definition in process and over DDS: forward along
+    the body axis at the first sample, sideways to its left, rates over the steady span."""
+    import math
+    from origami_rc_ros.crawler.state import locomotion, steady_start
+    h = math.radians(30.0)                      # the body axis points 30 deg left of +y
+    ux, uy = -math.sin(h), math.cos(h)
+    first = (1.0, 2.0, h)
+    # 10 mm along the axis and 1 mm to its left, turning by 2 deg
+    last = (1.0 + 0.010 * ux - 0.001 * uy, 2.0 + 0.010 * uy + 0.001 * ux, h + math.radians(2))
+    steady = (1.0 + 0.004 * ux, 2.0 + 0.004 * uy)
+    m = locomotion(first, steady, last, steady_span=3.0, period=1.5, anchor_duty=[0.5, 0.25])
+    assert m['distance_m'] == pytest.approx(0.010) and m['sideways_m'] == pytest.approx(0.001)
+    assert m['off_axis_deg'] == pytest.approx(math.degrees(math.atan2(1, 10)))
+    assert m['heading_change_deg'] == pytest.approx(2.0)
+    assert m['speed_mm_s'] == pytest.approx(6.0 / 3.0) and m['cycles'] == pytest.approx(2.0)
+    assert m['displacement_per_cycle_mm'] == pytest.approx(3.0)
+    assert m['anchor_duty'] == [0.5, 0.25]
+    assert steady_start(10_000, 1e-3, 1.5) == 3000 and steady_start(3001, 1e-3, 1.5) == 0

@@ -98,6 +98,14 @@ def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
     assert crawled['steps'] == 6000                 # the final pose, not one that came early
     last = crawled['last']
     assert (last['x'], last['y']) == tuple(gait['record']['centroid'][-1, :2])
+    # one set of figures with one definition (crawler.state.locomotion): at filing 28.6 mm in
+    # process against 35.3 mm over DDS for the same bits.  The heading goes through the
+    # PoseStamped quaternion, hence approx in its last bits.
+    m = gait['metrics']
+    for key in ('distance_m', 'sideways_m', 'off_axis_deg', 'heading_change_deg', 'speed_mm_s',
+                'displacement_per_cycle_mm', 'cycles'):
+        assert crawled[key] == pytest.approx(m[key], rel=1e-9, abs=1e-12), key
+    assert crawled['anchor_duty'] == m['anchor_duty'] and m['cycles'] > 0
     with BagReader(bag) as reader:
         a = bag_arrays(reader)
         _log_times_are_sim_times(reader, s.dt)

@@ -63,9 +63,10 @@ def cmd_crawl(args: argparse.Namespace) -> dict[str, Any]:
     paper = TASKS['crawl_training'].paper_mse
     print(f"crawl: closed-loop MSE after training {train['mse_combined']:.3e} "
           f"(paper {paper:.1e}); "
-          f"from rest {1e3 * m['distance_m']:.1f} mm forward in {args.duration:g} s "
-          f"({m['displacement_per_cycle_mm']:.2f} mm per cycle, {m['speed_mm_s']:.2f} mm/s after "
-          f"two cycles), heading change {m['heading_change_deg']:+.2f} deg, engaged-anchor slip "
+          f"from rest {1e3 * m['distance_m']:.1f} mm forward and {1e3 * m['sideways_m']:+.1f} mm "
+          f"sideways in {args.duration:g} s ({m['displacement_per_cycle_mm']:.2f} mm per cycle, "
+          f"{m['speed_mm_s']:.2f} mm/s after two cycles), heading change "
+          f"{m['heading_change_deg']:+.2f} deg, engaged-anchor slip "
           f"{1e3 * m['anchor_slip_m']:.2f} mm; {result['wall_s']:.1f} s wall")
     for f in result['files'].values():
         print(f'wrote {f}')

@@ -511,8 +511,10 @@ def cmd_bringup(args: argparse.Namespace) -> dict[str, Any]:
         rt = sc.get('recovered_by_s')
         print(f"bringup crawl over DDS (domain {result['domain_id']})"
               + (f", replaying {args.replay}" if args.replay else '') + ": from total rest "
-              f"{1e3 * cr.get('distance_m', float('nan')):.1f} mm forward in "
-              f"{sc['steps_scored'] / 1000:g} s, heading change "
+              f"{1e3 * cr.get('distance_m', float('nan')):.1f} mm forward and "
+              f"{1e3 * cr.get('sideways_m', float('nan')):+.1f} mm sideways in "
+              f"{sc['steps_scored'] / 1000:g} s ({cr.get('speed_mm_s', float('nan')):.2f} mm/s "
+              f"after two cycles), heading change "
               f"{cr.get('heading_change_deg', float('nan')):+.2f} deg, on the gait cycle "
               + (f'from {rt:.0f} s on' if rt is not None else 'never')
               + f" (phase-aligned NMSE windows); {result['wall_s']:.1f} s wall; "

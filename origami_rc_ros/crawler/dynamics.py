@@ -66,6 +66,7 @@ class CrawlRecord(NamedTuple):
     centroid: np.ndarray            # (n_steps, 3) after the step
     x: np.ndarray                   # (n_steps // x_every, n, 3)
     x_every: int                    # 0: no positions
+    x_first: np.ndarray             # (n, 3) after the first step (the first body pose)
 
 
 @njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
@@ -261,6 +262,10 @@ def crawl_loop(x, v, acc, n_steps, dt, args, layout, anchors, ground, z_drive, c
             record.grip[s, g] = anchors.grip[g]
         for c in range(3):
             record.centroid[s, c] = centroid[c]
+        if s == 0:
+            for i in range(n):
+                for c in range(3):
+                    record.x_first[i, c] = x[i, c]
         if x_every > 0 and (s + 1) % x_every == 0:
             record.x[(s + 1) // x_every - 1] = x
     return kernels.STATUS_OK, n_steps

@@ -27,9 +27,10 @@ from ..reservoir.targets import PATTERNS, limit_cycle_period
 from ..reservoir.layout import ReservoirLayout
 from .dynamics import Anchors, CrawlRecord, CrawlWork, Ground, crawl_loop, crawl_step
 from .robot import Crawler, CrawlerDesign, build_crawler
+from .state import locomotion, steady_start
 
 __all__ = ['GaitSettings', 'CrawlerReservoir', 'train_gait', 'run_gait', 'turn_grip',
-           'gait_targets', 'locomotion_metrics', 'heading', 'anchor_slip', 'GAIT_PATTERN',
+           'gait_targets', 'run_locomotion', 'heading', 'anchor_slip', 'GAIT_PATTERN',
            'GAIT_PERIOD']
 
 
@@ -242,7 +243,8 @@ class CrawlerReservoir:
             phi=np.empty((n_steps, len(self.sensor_ids))), z=np.zeros((n_steps, 2)),
             anchored=np.empty((n_steps, n_anchors), dtype=np.bool_),
             grip=np.empty((n_steps, n_anchors)), centroid=np.empty((n_steps, 3)),
-            x=np.empty((n_steps // x_every if x_every else 0, m.n_nodes, 3)), x_every=x_every)
+            x=np.empty((n_steps // x_every if x_every else 0, m.n_nodes, 3)), x_every=x_every,
+            x_first=np.full((m.n_nodes, 3), np.nan))
         status, done = crawl_loop(
             self.x, self.v, self.acc, n_steps, s.dt, self.args, self.layout_arrays, self.anchors,
             self.ground, z_drive, closed, w, zp, anchors, anchors and self.capture_ref, record,
@@ -297,20 +299,6 @@ def train_gait(res: CrawlerReservoir, anchors: bool = True
     return weights, metrics, {'t_closed': t[n:], 'target_closed': target[n:], 'z_closed': cl['z']}
 
 
-def locomotion_metrics(centroid: np.ndarray, anchored: np.ndarray, dt: float, period: float,
-                       skip: float) -> dict[str, float]:
-    """Forward (+y) displacement per gait cycle and average speed after ``skip`` s, and the
-    fraction of time each anchor grips."""
-    k0 = int(round(skip / dt))
-    y = centroid[k0:, 1]
-    span = len(y) * dt
-    cycles = span / period
-    disp = float(y[-1] - y[0]) if len(y) else 0.0
-    return {'distance_m': disp, 'speed_mm_s': 1e3 * disp / span if span else 0.0,
-            'displacement_per_cycle_mm': 1e3 * disp / cycles if cycles else 0.0,
-            'cycles': cycles, 'anchor_duty': anchored[k0:].mean(axis=0).tolist()}
-
-
 def anchor_slip(x: np.ndarray, grip: np.ndarray, anchor_nodes: np.ndarray,
                 engaged: float = 0.9) -> float:
     """Largest tangential (x, y) distance [m] an anchor's node moves while the anchor's grip
@@ -335,22 +323,30 @@ def turn_grip(anchor_side: np.ndarray, turn: float) -> np.ndarray:
     return np.where(np.asarray(anchor_side) == 0, 1.0 - turn, 1.0 + turn)
 
 
+def run_locomotion(rec: dict[str, np.ndarray], heading_first: float, heading_last: float,
+                   dt: float) -> dict[str, Any]:
+    """crawler.state.locomotion of a recorded run: the poses after the first and the last
+    step, as the gait node sees them over DDS."""
+    c = rec['centroid']
+    k0 = steady_start(len(c), dt, GAIT_PERIOD)
+    return locomotion((c[0, 0], c[0, 1], heading_first), (c[k0, 0], c[k0, 1]),
+                      (c[-1, 0], c[-1, 1], heading_last), (len(c) - 1 - k0) * dt,
+                      GAIT_PERIOD, rec['anchored'][k0:].mean(axis=0).tolist())
+
+
 def run_gait(res: CrawlerReservoir, weights: np.ndarray, duration: float, turn: float = 0.0,
              x_every: int = 0) -> dict[str, Any]:
     """Closed-loop gait from total rest (settled on the ground, z = 0) for ``duration`` s,
-    with the anchors' grip set by turn_grip(turn).  Metrics: locomotion after two cycles, the
-    heading change, the phase-aligned recovery of the target cycle (as the stability task) and,
-    with x_every = 1, the slip of engaged anchors."""
+    with the anchors' grip set by turn_grip(turn).  Metrics: crawler.state.locomotion (the
+    figures the gait node reports over DDS), the phase-aligned recovery of the target cycle
+    (as the stability task) and, with x_every = 1, the slip of engaged anchors."""
     s = res.settings
     res.grip_scale[:] = turn_grip(res.crawler.anchor_side, turn)
     res.settle()
-    x_start = res.x.copy()
     n = int(round(duration / s.dt))
     rec = res.run(n, weights=weights, z_prev=np.zeros(2), x_every=x_every)
-    metrics = locomotion_metrics(rec['centroid'], rec['anchored'], s.dt, GAIT_PERIOD,
-                                 skip=min(2 * GAIT_PERIOD, duration / 2))
-    metrics['heading_change_deg'] = float(np.degrees(heading(res.x, res.crawler)
-                                                     - heading(x_start, res.crawler)))
+    metrics = run_locomotion(rec, heading(rec['x_first'], res.crawler),
+                             heading(res.x, res.crawler), s.dt)
     metrics['anchor_slip_m'] = anchor_slip(rec['x'], rec['grip'], res.crawler.anchor_nodes) \
         if x_every == 1 else None
     if duration >= 3 * GAIT_PERIOD:

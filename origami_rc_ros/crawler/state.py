@@ -9,7 +9,11 @@ from dataclasses import dataclass
 
 from ..errors import ParameterError
 
-__all__ = ['BodyTracker', 'CrawlerStateSample', 'gait_phase']
+__all__ = ['BodyTracker', 'CrawlerStateSample', 'gait_phase', 'locomotion', 'steady_start',
+           'SKIP_CYCLES']
+
+# the locomotion rates are measured after the first two gait cycles (the start from rest)
+SKIP_CYCLES = 2
 
 
 def gait_phase(z1: float, z2: float) -> float:
@@ -66,3 +70,40 @@ class BodyTracker:
         return CrawlerStateSample(t=t, x=x, y=y, heading=heading, forward_velocity=v,
                                   distance=dist, gait_phase=phase,
                                   cycles=self.unwrapped / (2 * math.pi))
+
+
+def steady_start(n_samples: int, dt: float, period: float) -> int:
+    """The first sample of the steady span: after SKIP_CYCLES gait cycles, or 0 for a run too
+    short to have one."""
+    k0 = int(round(SKIP_CYCLES * period / dt))
+    return k0 if n_samples - 1 > k0 else 0
+
+
+def locomotion(first: tuple[float, float, float], steady: tuple[float, float],
+               last: tuple[float, float, float], steady_span: float, period: float,
+               anchor_duty: list[float]) -> dict[str, float | list[float]]:
+    """The crawler's figures, one definition in process (crawler.gait.run_gait) and over DDS
+    (the gait node), from body poses (x, y [m], heading [rad] from +y, counter-clockwise):
+
+    * ``distance_m``: the centroid's travel from the first sample to the last along the body
+      axis at the first sample; ``sideways_m``: across it, positive to the left;
+      ``off_axis_deg``: the direction of travel off that axis; ``heading_change_deg``;
+    * ``speed_mm_s``, ``displacement_per_cycle_mm``, ``cycles``: the travel along the first
+      axis from the steady sample (after SKIP_CYCLES cycles) to the last, per second and per
+      gait cycle; ``anchor_duty``: the fraction of the steady span each anchor grips.
+
+    (Until 2026-12-17 the in-process run reported the +y travel after two cycles, 28.6 mm,
+    and the DDS run the travel from the first sample, 35.3 mm, for the same bits.)"""
+    x0, y0, h0 = first
+    ux, uy = -math.sin(h0), math.cos(h0)          # the body axis at the first sample
+    dx, dy = last[0] - x0, last[1] - y0
+    forward = dx * ux + dy * uy
+    sideways = -dx * uy + dy * ux                  # the axis turned 90 deg to the left
+    steady_forward = (last[0] - steady[0]) * ux + (last[1] - steady[1]) * uy
+    cycles = steady_span / period
+    return {'distance_m': forward, 'sideways_m': sideways,
+            'off_axis_deg': math.degrees(math.atan2(sideways, forward)),
+            'heading_change_deg': math.degrees(last[2] - h0),
+            'speed_mm_s': 1e3 * steady_forward / steady_span if steady_span > 0 else 0.0,
+            'displacement_per_cycle_mm': 1e3 * steady_forward / cycles if cycles > 0 else 0.0,
+            'cycles': cycles, 'anchor_duty': list(anchor_duty)}

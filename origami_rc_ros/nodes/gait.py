@@ -15,6 +15,7 @@ heading, forward velocity over the last gait period, distance, gait phase atan2(
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
@@ -29,7 +30,7 @@ from ..config import DesignConfig
 from ..crawler.dynamics import update_anchors
 from ..crawler.gait import GAIT_PERIOD, turn_grip
 from ..crawler.robot import CrawlerDesign, build_crawler
-from ..crawler.state import BodyTracker, CrawlerStateSample
+from ..crawler.state import BodyTracker, CrawlerStateSample, locomotion, steady_start
 from ..errors import MessageRefused
 from ..physics.errors import OrigamiError, ParameterError
 from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_id,
@@ -88,6 +89,13 @@ class GaitNode(Node):
         self.tracker = BodyTracker(GAIT_PERIOD)
         self.first: CrawlerStateSample | None = None
         self.last: CrawlerStateSample | None = None
+        # the locomotion figures (crawler.state.locomotion, as in process): the pose at the
+        # steady sample and the anchors' grip counts, over the whole run and after it
+        self.k_steady = steady_start(sys.maxsize, self.dt, GAIT_PERIOD)
+        self.steady: CrawlerStateSample | None = None
+        self.duty_all = np.zeros(len(self.names))
+        self.duty_steady = np.zeros(len(self.names))
+        self.duty_samples = [0, 0]
         self.state_steps = max(1, int(round(self.state_period / self.dt)))
         self.next_command = 0
         self.last_k = -1
@@ -137,10 +145,23 @@ class GaitNode(Node):
             return
         if self.result_file and self.last is not None:
             write_result(self.result_file, self.first, self.last, self.final_step + 1,
+                         self.locomotion(),
                          self.refused)
         for pub in (self.pub_anchor, self.pub_state):
             pub.wait_for_all_acked(Duration(seconds=10))
         self.finished = True
+
+    def locomotion(self) -> dict:
+        """crawler.state.locomotion from the first, steady and last poses, as run_gait."""
+        first, last = self.first, self.last
+        long_run = self.steady is not None and self.final_step > self.k_steady
+        steady = self.steady if long_run else first
+        k0 = self.k_steady if long_run else 0
+        duty, n = ((self.duty_steady, self.duty_samples[1]) if long_run
+                   else (self.duty_all, self.duty_samples[0]))
+        return locomotion((first.x, first.y, first.heading), (steady.x, steady.y),
+                          (last.x, last.y, last.heading), (self.final_step - k0) * self.dt,
+                          GAIT_PERIOD, (duty / max(n, 1)).tolist())
 
     def on_pose_missing(self) -> None:
         if not self.finished:
@@ -159,6 +180,11 @@ class GaitNode(Node):
         if self.ref is None:                 # the robot at rest: the anchors' reference
             self.ref = phi.copy()
         update_anchors(phi, self.ref, self.crawler.anchor_creases, self.band, self.anchored)
+        self.duty_all += self.anchored
+        self.duty_samples[0] += 1
+        if k >= self.k_steady:
+            self.duty_steady += self.anchored
+            self.duty_samples[1] += 1
         self.row_angles = (phi[self.row_creases] * self.row_mask).sum(axis=1) / self.row_count
         self.last_k = k
         self.try_command()
@@ -173,6 +199,8 @@ class GaitNode(Node):
         sample = self.tracker.update((k + 0.5) * self.dt, msg.pose.position.x,
                                      msg.pose.position.y, 2 * math.atan2(q.z, q.w), *self.z)
         self.first = self.first or sample
+        if k == self.k_steady:
+            self.steady = sample
         self.last = sample
         self.last_pose_k = k
         if k % self.state_steps == 0:
@@ -224,12 +252,10 @@ class GaitNode(Node):
 
 
 def write_result(path: str, first: CrawlerStateSample, last: CrawlerStateSample,
-                 steps: int, refused: int = 0) -> None:
-    """The run's crawler figures as JSON."""
+                 steps: int, figures: dict, refused: int = 0) -> None:
+    """The run's crawler figures as JSON (``figures``: crawler.state.locomotion)."""
     from dataclasses import asdict
-    out = {'steps': steps, 'first': asdict(first), 'last': asdict(last),
-           'distance_m': last.distance,
-           'heading_change_deg': math.degrees(last.heading - first.heading),
+    out = {'steps': steps, 'first': asdict(first), 'last': asdict(last), **figures,
            'refused_messages': refused}
     write_json(path, out, indent=2)
 
