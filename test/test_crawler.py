@@ -198,3 +198,15 @@ def test_locomotion_figures_are_measured_along_the_first_body_axis():
     assert m['displacement_per_cycle_mm'] == pytest.approx(3.0)
     assert m['anchor_duty'] == [0.5, 0.25]
     assert steady_start(10_000, 1e-3, 1.5) == 3000 and steady_start(3001, 1e-3, 1.5) == 0
+
+
+def test_actuator_work_is_the_spring_energy_a_moving_rest_angle_adds():
+    """A crease held at 0 whose rest angle moves 0 -> 0.1 rad gains 1/2 k L 0.01 (the motor's
+    work); moving back gives it back (net 0, positive work counts the first move only)."""
+    from origami_rc_ros.crawler.state import actuator_work
+    kl = np.array([2.0])
+    fold = np.zeros((2, 1))
+    rest = np.array([[0.1], [0.0]])
+    before = np.array([[0.0], [0.1]])
+    positive, net = actuator_work(kl, fold, rest, before)
+    assert positive == pytest.approx(0.5 * 2.0 * 0.01) and net == pytest.approx(0.0)

@@ -66,7 +66,8 @@ def cmd_crawl(args: argparse.Namespace) -> dict[str, Any]:
           f"from rest {1e3 * m['distance_m']:.1f} mm forward and {1e3 * m['sideways_m']:+.1f} mm "
           f"sideways in {args.duration:g} s ({m['displacement_per_cycle_mm']:.2f} mm per cycle, "
           f"{m['speed_mm_s']:.2f} mm/s after two cycles), heading change "
-          f"{m['heading_change_deg']:+.2f} deg, engaged-anchor slip "
+          f"{m['heading_change_deg']:+.2f} deg, cost of transport {m['cost_of_transport']:.2f} "
+          f"({m['work_per_metre_J_m']:.2f} J of actuator work per m), engaged-anchor slip "
           f"{1e3 * m['anchor_slip_m']:.2f} mm; {result['wall_s']:.1f} s wall")
     for f in result['files'].values():
         print(f'wrote {f}')

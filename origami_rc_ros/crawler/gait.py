@@ -27,11 +27,11 @@ from ..reservoir.targets import PATTERNS, limit_cycle_period
 from ..reservoir.layout import ReservoirLayout
 from .dynamics import Anchors, CrawlRecord, CrawlWork, Ground, crawl_loop, crawl_step
 from .robot import Crawler, CrawlerDesign, build_crawler
-from .state import locomotion, steady_start
+from .state import G, actuator_work, locomotion, steady_start
 
 __all__ = ['GaitSettings', 'CrawlerReservoir', 'train_gait', 'run_gait', 'turn_grip',
-           'gait_targets', 'run_locomotion', 'heading', 'anchor_slip', 'GAIT_PATTERN',
-           'GAIT_PERIOD']
+           'gait_targets', 'run_locomotion', 'cost_of_transport', 'heading', 'anchor_slip',
+           'GAIT_PATTERN', 'GAIT_PERIOD']
 
 
 STRAIN_LIMIT = 0.2      # bar strain at which the crawler run stops as diverged
@@ -334,6 +334,27 @@ def run_locomotion(rec: dict[str, np.ndarray], heading_first: float, heading_las
                       GAIT_PERIOD, rec['anchored'][k0:].mean(axis=0).tolist())
 
 
+def cost_of_transport(res: CrawlerReservoir, rec: dict[str, np.ndarray],
+                      figures: dict[str, Any], dt: float) -> dict[str, float]:
+    """The feedback creases' actuator work over the steady span (crawler.state.actuator_work:
+    the step's mid-step fold angles, the rest angles W tanh(z) of the output each step is
+    driven by, crease lengths at rest), per metre travelled and as the dimensionless cost of
+    transport W / (m g d) (d the steady span's travel along the first body axis)."""
+    m, fb = res.crawler.model, res.feedback_ids
+    k0 = steady_start(len(rec['z']), dt, GAIT_PERIOD)
+    kl = m.hinge_k[fb] * m.bar_l0[m.hinge_bar[fb]]
+    base = m.sheet.rest_angles[fb]
+    z_in = np.vstack([np.zeros((1, rec['z'].shape[1])), rec['z'][:-1]])   # drives each step
+    rest = base + res.w_fb * np.tanh(z_in[:, res.feedback_group])
+    before = np.vstack([base[None], rest[:-1]])
+    positive, net = actuator_work(kl, rec['phi'][k0:, fb], rest[k0:], before[k0:])
+    travel = figures['displacement_per_cycle_mm'] * figures['cycles'] * 1e-3
+    weight = float(m.mass.sum()) * G
+    return {'actuator_work_J': positive, 'net_actuator_work_J': net,
+            'work_per_metre_J_m': positive / travel if travel > 0 else float('inf'),
+            'cost_of_transport': positive / (weight * travel) if travel > 0 else float('inf')}
+
+
 def run_gait(res: CrawlerReservoir, weights: np.ndarray, duration: float, turn: float = 0.0,
              x_every: int = 0) -> dict[str, Any]:
     """Closed-loop gait from total rest (settled on the ground, z = 0) for ``duration`` s,
@@ -347,6 +368,7 @@ def run_gait(res: CrawlerReservoir, weights: np.ndarray, duration: float, turn: 
     rec = res.run(n, weights=weights, z_prev=np.zeros(2), x_every=x_every)
     metrics = run_locomotion(rec, heading(rec['x_first'], res.crawler),
                              heading(res.x, res.crawler), s.dt)
+    metrics.update(cost_of_transport(res, rec, metrics, s.dt))
     metrics['anchor_slip_m'] = anchor_slip(rec['x'], rec['grip'], res.crawler.anchor_nodes) \
         if x_every == 1 else None
     if duration >= 3 * GAIT_PERIOD:

@@ -7,10 +7,14 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+import numpy as np
+
 from ..errors import ParameterError
 
 __all__ = ['BodyTracker', 'CrawlerStateSample', 'gait_phase', 'locomotion', 'steady_start',
-           'SKIP_CYCLES']
+           'actuator_work', 'SKIP_CYCLES', 'G']
+
+G = 9.81                  # m/s^2, for the cost of transport
 
 # the locomotion rates are measured after the first two gait cycles (the start from rest)
 SKIP_CYCLES = 2
@@ -107,3 +111,14 @@ def locomotion(first: tuple[float, float, float], steady: tuple[float, float],
             'speed_mm_s': 1e3 * steady_forward / steady_span if steady_span > 0 else 0.0,
             'displacement_per_cycle_mm': 1e3 * steady_forward / cycles if cycles > 0 else 0.0,
             'cycles': cycles, 'anchor_duty': list(anchor_duty)}
+
+
+def actuator_work(kl: np.ndarray, fold: np.ndarray, rest: np.ndarray,
+                  rest_before: np.ndarray) -> tuple[float, float]:
+    """Positive and net work [J] the actuated creases do on the sheet: at each step each
+    crease's rest angle moves from ``rest_before`` to ``rest`` (steps x creases) while it is
+    folded at ``fold``, which changes its spring energy 1/2 k L (fold - rest)^2 by the work its
+    actuator does (``kl``: stiffness per unit length times the crease length).  Positive work
+    counts what a motor has to deliver (it cannot take energy back)."""
+    d = 0.5 * kl * ((fold - rest) ** 2 - (fold - rest_before) ** 2)
+    return float(np.clip(d, 0.0, None).sum()), float(d.sum())
