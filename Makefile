@@ -13,6 +13,7 @@ setup:
 demo: setup
 	rm -rf out/demo/crawl.mcap
 	$(BIN)/origami-rc bringup crawl --record out/demo/crawl.mcap --out-dir out/demo --json out/demo/bringup.json
+	$(BIN)/origami-rc bag animate out/demo/crawl.mcap --out out/demo/crawl.gif
 
 # The Van der Pol task over DDS: simulator, readout and task node as separate processes.
 demo-vdp: setup

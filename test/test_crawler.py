@@ -210,3 +210,12 @@ def test_actuator_work_is_the_spring_energy_a_moving_rest_angle_adds():
     before = np.array([[0.0], [0.1]])
     positive, net = actuator_work(kl, fold, rest, before)
     assert positive == pytest.approx(0.5 * 2.0 * 0.01) and net == pytest.approx(0.0)
+
+
+def test_the_animation_refuses_a_bag_without_sheet_markers(tmp_path, cli):
+    from origami_rc_ros.bag import BagWriter
+    with BagWriter(tmp_path / 'b') as bag:
+        bag.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
+    code, _, err = cli(['bag', 'animate', tmp_path / 'b', '--out', tmp_path / 'a.gif'])
+    assert code == 2 and 'no /origami/sheet_markers' in err and 'Traceback' not in err, err
+    assert not (tmp_path / 'a.gif').exists()

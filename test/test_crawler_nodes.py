@@ -109,6 +109,12 @@ def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
     with BagReader(bag) as reader:
         a = bag_arrays(reader)
         _log_times_are_sim_times(reader, s.dt)
+    # the top-view animation from the bag alone: one frame per second of the 6 s
+    from PIL import Image
+    from origami_rc_ros.crawler.animation import animate_crawl_bag
+    gif = animate_crawl_bag(bag, tmp_path / 'crawl.gif', frame_period=1.0)
+    with Image.open(gif) as im:
+        assert im.n_frames == 6 and im.size[0] > 200
     assert np.array_equal(a['body_pose']['position'], gait['record']['centroid'])
     # anchor command k + 1 is the decision after sample k: in process, anchored[k]
     assert np.array_equal(a['anchors']['anchored'][1:], gait['record']['anchored'])

@@ -67,6 +67,14 @@ def cmd_bag_plot(args: argparse.Namespace) -> dict[str, Any]:
     return {'plot': str(png)}
 
 
+def cmd_bag_animate(args: argparse.Namespace) -> dict[str, Any]:
+    from ..crawler.animation import animate_crawl_bag
+    gif = animate_crawl_bag(args.path, args.out or f'{Path(args.path).name}.gif',
+                            frame_period=args.frame_period, fps=args.fps)
+    print(f'wrote {gif}')
+    return {'animation': str(gif)}
+
+
 def cmd_bag_recover(args: argparse.Namespace) -> dict[str, Any]:
     from ..bag import recover_bag
     rep = recover_bag(args.path, args.out)
@@ -130,7 +138,7 @@ def add_bag_parsers(sub, add_json) -> None:
     add_json(p)
     p.set_defaults(func=cmd_replay)
 
-    p = sub.add_parser('bag', help='read a recorded bag: info, export, plot, recover')
+    p = sub.add_parser('bag', help='read a recorded bag: info, export, plot, animate, recover')
     bsub = p.add_subparsers(dest='bag_command', required=True)
     q = bsub.add_parser('info', help='topics, types, counts, duration')
     q.add_argument('path')
@@ -147,6 +155,15 @@ def add_bag_parsers(sub, add_json) -> None:
     q.add_argument('--out', help='PNG file')
     add_json(q)
     q.set_defaults(func=cmd_bag_plot)
+    q = bsub.add_parser('animate', help='top-view GIF of a recorded crawler run (sheet, anchors, '
+                        'centroid track)')
+    q.add_argument('path')
+    q.add_argument('--out', help='GIF file (default BAG.gif)')
+    q.add_argument('--frame-period', type=real(0.01, 60.0, unit='s'), default=0.2,
+                   help='sim s between frames (the markers come every 0.1 s)')
+    q.add_argument('--fps', type=real(1.0, 60.0), default=10.0)
+    add_json(q)
+    q.set_defaults(func=cmd_bag_animate)
     q = bsub.add_parser('recover', help='rebuild a complete bag from a killed recording')
     q.add_argument('path')
     q.add_argument('--out', help='new bag folder (default PATH.recovered)')

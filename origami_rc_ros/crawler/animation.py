@@ -1,0 +1,115 @@
+"""A top-view animation of a recorded crawler run (GIF), drawn from the bag alone: the sheet's
+facets from the simulator's sheet markers (shaded by height, so the peristaltic wave shows
+as it travels along the body), the engaged anchors, and the body centroid's track."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..bag.errors import BagError
+from ..bag.reader import BagReader
+
+__all__ = ['animate_crawl_bag', 'MARKERS']
+
+MARKERS = '/origami/sheet_markers'
+ANCHORS = '/gait/anchor_commands'
+BODY_POSE = '/crawler/body_pose'
+
+
+def _stamp(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def crawl_frames(path: str | Path, frame_period: float = 0.2):
+    """(t, node positions (n, 3)) every ``frame_period`` s from the bag's sheet markers, the
+    anchor commands (t, anchored) and the body track (t, x, y).  The markers list each facet
+    triangle's corners in the order of the crawler's ``sheet.triangles``, which gives back the
+    node positions; a bag of another sheet is refused."""
+    from .robot import build_crawler
+    crawler = build_crawler()
+    tri = crawler.model.sheet.triangles
+    frames: list[tuple[float, np.ndarray]] = []
+    anchors: list[tuple[float, np.ndarray]] = []
+    track: list[tuple[float, float, float]] = []
+    with BagReader(path) as reader:
+        types = {t.topic: t.msgtype for t in reader.topics()}
+        if types.get(MARKERS) != 'visualization_msgs/msg/MarkerArray':
+            raise BagError(f'{reader.path}: no {MARKERS} of type visualization_msgs/msg/'
+                           'MarkerArray (record with the simulator\'s marker_period > 0)')
+        if types.get(ANCHORS) != 'origami_rc_ros/msg/AnchorState':
+            raise BagError(f'{reader.path}: no {ANCHORS}: not a recorded crawler run')
+        next_t = -np.inf
+        for topic, _, msg in reader.messages([MARKERS, ANCHORS, BODY_POSE]):
+            if topic == MARKERS:
+                t = _stamp(msg.markers[0])
+                if t + 1e-9 < next_t:
+                    continue
+                pts = np.array([(p.x, p.y, p.z) for p in msg.markers[0].points])
+                if pts.shape != (3 * len(tri), 3):
+                    raise BagError(f'{reader.path}: the sheet markers hold {len(pts)} points, '
+                                   f'the crawler has {len(tri)} facets x 3: not the crawler')
+                x = np.full((crawler.model.n_nodes, 3), np.nan)
+                x[tri.ravel()] = pts
+                frames.append((t, x))
+                next_t = t + frame_period
+            elif topic == ANCHORS:
+                anchors.append((_stamp(msg), np.array(msg.anchored, dtype=bool)))
+            elif topic == BODY_POSE:
+                track.append((_stamp(msg), msg.pose.position.x, msg.pose.position.y))
+    if not frames:
+        raise BagError(f'{path}: the bag holds no sheet markers')
+    return crawler, frames, anchors, np.array(track).reshape(-1, 3)
+
+
+def animate_crawl_bag(path: str | Path, out: str | Path, frame_period: float = 0.2,
+                      fps: float = 10.0) -> Path:
+    """The GIF ``out``: one frame every ``frame_period`` s of sim time."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FuncAnimation, PillowWriter
+    from matplotlib.collections import PolyCollection
+
+    crawler, frames, anchors, track = crawl_frames(path, frame_period)
+    tri = crawler.model.sheet.triangles
+    allx = np.concatenate([x for _, x in frames])
+    lo, hi = np.nanmin(allx, axis=0), np.nanmax(allx, axis=0)
+    pad = 0.01
+    fig, ax = plt.subplots(figsize=(4.5, 6.0), dpi=80)
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect('equal')
+    ax.set_xlabel('x [m]')
+    ax.set_ylabel('y [m] (forward)')
+    facets = PolyCollection([], cmap='viridis', edgecolor='k', linewidths=0.2)
+    facets.set_clim(lo[2], hi[2])
+    ax.add_collection(facets)
+    fig.colorbar(facets, ax=ax, label='height z [m]', shrink=0.6)
+    (path_line,) = ax.plot([], [], 'r-', lw=1.0, label='centroid')
+    (engaged,) = ax.plot([], [], 'o', color='crimson', ms=4, label='engaged anchors')
+    ax.legend(loc='lower right', fontsize=7)
+    title = ax.set_title('')
+    anchor_t = np.array([a[0] for a in anchors])
+
+    def draw(i: int):
+        t, x = frames[i]
+        facets.set_verts(x[tri][:, :, :2])
+        facets.set_array(x[tri][:, :, 2].mean(axis=1))
+        on = track[:, 0] <= t + 1e-9
+        path_line.set_data(track[on, 1], track[on, 2])
+        j = int(np.searchsorted(anchor_t, t + 1e-9)) - 1
+        nodes = (np.concatenate([np.atleast_1d(crawler.anchor_nodes[g])
+                                 for g in np.flatnonzero(anchors[j][1])])
+                 if j >= 0 and anchors[j][1].any() else np.zeros(0, dtype=int))
+        engaged.set_data(x[nodes, 0], x[nodes, 1])
+        title.set_text(f't = {t:5.1f} s')
+        return facets, path_line, engaged, title
+
+    anim = FuncAnimation(fig, draw, frames=len(frames), blit=False)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    anim.save(out, writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    return out
