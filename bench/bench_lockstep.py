@@ -215,6 +215,18 @@ def compare_ref(args, tmp: Path, pfile: Path) -> None:
         Path(args.out).write_text(json.dumps(out, indent=2) + '\n')
 
 
+def loop_parameters(tmp: Path) -> tuple[Path, dict]:
+    """The benched loop's parameters file: the quick quadratic readout trained in process,
+    driving the 9x9 sheet's simulator unpaced and without markers."""
+    trained = pattern_generation('quadratic', settings=default_settings('quadratic', quick=True))
+    weights = trained.readout.save(tmp / 'w.npz')
+    params = node_parameters('quadratic', quick=True)
+    params['simulator']['ros__parameters'].update({'max_steps': 0, 'marker_period': 0.0})
+    params['readout']['ros__parameters'].update({'weights_file': str(weights),
+                                                 'use_teacher': False})
+    return write_parameters(tmp / 'p.yaml', params), params
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument('--seconds', type=float, default=20.0, help='wall seconds measured per run')
@@ -232,13 +244,7 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix='bench_lockstep_'))
     bag_dir = (Path(tempfile.mkdtemp(prefix='bench_bags_', dir=args.bag_dir)) if args.bag_dir
                else None)
-    trained = pattern_generation('quadratic', settings=default_settings('quadratic', quick=True))
-    weights = trained.readout.save(tmp / 'w.npz')
-    params = node_parameters('quadratic', quick=True)
-    params['simulator']['ros__parameters'].update({'max_steps': 0, 'marker_period': 0.0})
-    params['readout']['ros__parameters'].update({'weights_file': str(weights),
-                                                 'use_teacher': False})
-    pfile = write_parameters(tmp / 'p.yaml', params)
+    pfile, params = loop_parameters(tmp)
     if args.ref:
         compare_ref(args, tmp, pfile)
         return

@@ -109,17 +109,8 @@ def bench_writer(args, tmp: Path) -> dict:
 
 
 def bench_loop(args, tmp: Path) -> dict:
-    from bench_lockstep import measure
-    from origami_rc_ros.bringup import node_parameters, write_parameters
-    from origami_rc_ros.reservoir.registry import default_settings
-    from origami_rc_ros.reservoir.tasks import pattern_generation
-    trained = pattern_generation('quadratic', settings=default_settings('quadratic', quick=True))
-    weights = trained.readout.save(tmp / 'w.npz')
-    params = node_parameters('quadratic', quick=True)
-    params['simulator']['ros__parameters'].update({'max_steps': 0, 'marker_period': 0.0})
-    params['readout']['ros__parameters'].update({'weights_file': str(weights),
-                                                 'use_teacher': False})
-    pfile = write_parameters(tmp / 'p.yaml', params)
+    from bench_lockstep import loop_parameters, measure
+    pfile, _ = loop_parameters(tmp)
     runs = []
     for r in range(args.rounds):
         for c in ('zstd', 'none'):

@@ -396,25 +396,32 @@ def test_log_times_follow_the_sim_time_of_each_message():
                 cmd) == 9_500_000
 
 
-def test_reading_a_bag_never_imports_what_it_names(tmp_path, cli, monkeypatch):
-    """A bag whose /joint_states are of type evilpkg/msg/Foo, with an evilpkg/ package on the
-    path that writes a marker when imported: bag info, export and plot read only the
-    definitions stored in the bag (export and plot refuse the foreign type in one line), and
-    the package's code never runs.  (The player's refusal is tested over DDS in
-    test_recording.py.)"""
+def evil_bag(tmp_path: Path, topic: str) -> tuple[Path, Path]:
+    """A bag (written by rosbags' own writer) whose ``topic`` is of type evilpkg/msg/Foo, and
+    an evilpkg/ package in tmp_path that creates the returned marker file when imported."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
     store = get_typestore(Stores.ROS2_JAZZY)
     store.register(get_types_from_msg('string data', 'evilpkg/msg/Foo'))
     bag = tmp_path / 'evil'
     with Writer(bag, version=8, storage_plugin=StoragePlugin.MCAP) as w:
-        conn = w.add_connection('/joint_states', 'evilpkg/msg/Foo', typestore=store)
+        conn = w.add_connection(topic, 'evilpkg/msg/Foo', typestore=store)
         w.write(conn, 1000, store.serialize_cdr(store.types['evilpkg/msg/Foo'](data='x'),
                                                 'evilpkg/msg/Foo'))
     marker = tmp_path / 'pwned'
     (tmp_path / 'evilpkg' / 'msg').mkdir(parents=True)
     (tmp_path / 'evilpkg' / '__init__.py').write_text(f'open({str(marker)!r}, "w").close()\n')
     (tmp_path / 'evilpkg' / 'msg' / '__init__.py').write_text('class Foo: pass\n')
+    return bag, marker
+
+
+def test_reading_a_bag_never_imports_what_it_names(tmp_path, cli, monkeypatch):
+    """A bag whose /joint_states are of type evilpkg/msg/Foo, with an evilpkg/ package on the
+    path that writes a marker when imported: bag info, export and plot read only the
+    definitions stored in the bag (export and plot refuse the foreign type in one line), and
+    the package's code never runs.  (The player's refusal is tested over DDS in
+    test_recording.py.)"""
+    bag, marker = evil_bag(tmp_path, '/joint_states')
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.chdir(tmp_path)
     code, out, err = cli(['bag', 'info', bag])

@@ -21,7 +21,7 @@ from rosbags.highlevel import AnyReader  # noqa: E402
 
 from origami_rc_ros.bag import BagIncompleteError, BagReader, recover_bag  # noqa: E402
 from origami_rc_ros.bringup import bringup, ros_env, stop  # noqa: E402
-from test_bag import assert_rosbag2_layout  # noqa: E402
+from test_bag import assert_rosbag2_layout, evil_bag  # noqa: E402
 from test_nodes import _listen, next_domain, node, seconds_after_first  # noqa: E402
 
 SPANS = {'train': 12.0, 'washout': 2.0, 'fit': 8.0, 'closed_loop': 3.0}
@@ -278,19 +278,7 @@ def test_the_player_never_imports_a_module_a_bag_names(tmp_path):
     it that writes a marker when imported: the player refuses the bag (exit 2, the topic and
     the types it replays) and the package's code never runs (at filing it did, through
     `origami-rc bringup van_der_pol --replay BAG`)."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-    store = get_typestore(Stores.ROS2_JAZZY)
-    store.register(get_types_from_msg('string data', 'evilpkg/msg/Foo'))
-    bag = tmp_path / 'evil'
-    with Writer(bag, version=8, storage_plugin=StoragePlugin.MCAP) as w:
-        conn = w.add_connection('joint_states', 'evilpkg/msg/Foo', typestore=store)
-        w.write(conn, 1000, store.serialize_cdr(store.types['evilpkg/msg/Foo'](data='x'),
-                                                'evilpkg/msg/Foo'))
-    marker = tmp_path / 'pwned'
-    (tmp_path / 'evilpkg' / 'msg').mkdir(parents=True)
-    (tmp_path / 'evilpkg' / '__init__.py').write_text(f'open({str(marker)!r}, "w").close()\n')
-    (tmp_path / 'evilpkg' / 'msg' / '__init__.py').write_text('class Foo: pass\n')
+    bag, marker = evil_bag(tmp_path, 'joint_states')     # a bag with the old relative name
     import subprocess
     import sys
     p = subprocess.run([sys.executable, '-m', 'origami_rc_ros.nodes.player', '--ros-args', '-p',
