@@ -11,7 +11,7 @@ import numpy as np
 from .errors import BagError
 from .reader import BagReader
 
-__all__ = ['bag_arrays', 'export_bag', 'bag_summary']
+__all__ = ['bag_arrays', 'export_bag', 'bag_summary', 'check_topic_types', 'stamp_seconds']
 
 # the project's topics as a bag holds them (fully qualified, recorded in the root namespace)
 JOINT_STATES = '/joint_states'
@@ -29,8 +29,17 @@ EXPORTED = {JOINT_STATES: 'sensor_msgs/msg/JointState',
             CRAWLER_STATE: 'origami_rc_ros/msg/CrawlerState'}
 
 
-def _t(stamp) -> float:
+def stamp_seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
+
+
+def check_topic_types(reader: BagReader, expected: dict[str, str]) -> None:
+    """BagError if a topic of ``expected`` is in the bag with another type than the
+    project's (what a reader decodes is never taken from the bag's type name alone)."""
+    for t in reader.topics():
+        if t.topic in expected and t.msgtype != expected[t.topic]:
+            raise BagError(f'{reader.path}: {t.topic} is of type {t.msgtype}; it is read as '
+                           f'{expected[t.topic]} (the project\'s type for that topic)')
 
 
 def bag_summary(reader: BagReader) -> dict[str, Any]:
@@ -56,40 +65,37 @@ def bag_arrays(reader: BagReader) -> dict[str, dict[str, np.ndarray]]:
     pose_t, pose_p, pose_h = [], [], []
     an_t, an_on, an_g = [], [], []
     cs_rows: list[list[float]] = []
-    for t in reader.topics():
-        if t.topic in EXPORTED and t.msgtype != EXPORTED[t.topic]:
-            raise BagError(f'{reader.path}: {t.topic} is of type {t.msgtype}; export reads it '
-                           f'as {EXPORTED[t.topic]} (the project\'s type for that topic)')
+    check_topic_types(reader, EXPORTED)
     for topic, _, msg in reader.messages(list(EXPORTED)):
         if topic == JOINT_STATES:
             names = list(msg.name) if names is None else names
-            js_t.append(_t(msg.header.stamp))
+            js_t.append(stamp_seconds(msg.header.stamp))
             js_pos.append(np.asarray(msg.position, dtype=float))
             js_vel.append(np.asarray(msg.velocity, dtype=float))
         elif topic == READOUT:
             out_step.append(int(msg.step))
-            out_t.append(_t(msg.header.stamp))
+            out_t.append(stamp_seconds(msg.header.stamp))
             out_z.append(np.asarray(msg.output, dtype=float))
             out_closed.append(bool(msg.closed_loop))
         elif topic == TEACHER:
             tg_step.append(int(msg.step))
-            tg_t.append(_t(msg.header.stamp))
+            tg_t.append(stamp_seconds(msg.header.stamp))
             tg_teacher.append(np.asarray(msg.teacher, dtype=float))
             tg_ref.append(np.asarray(getattr(msg, 'reference', []), dtype=float))
             tg_in.append(np.asarray(msg.input, dtype=float))
             tg_phase.append(int(msg.phase))
         elif topic == BODY_POSE:
-            pose_t.append(_t(msg.header.stamp))
+            pose_t.append(stamp_seconds(msg.header.stamp))
             p = msg.pose.position
             pose_p.append((p.x, p.y, p.z))
             pose_h.append(2 * np.arctan2(msg.pose.orientation.z, msg.pose.orientation.w))
         elif topic == ANCHORS:
-            an_t.append(_t(msg.header.stamp))
+            an_t.append(stamp_seconds(msg.header.stamp))
             an_on.append(np.asarray(msg.anchored, dtype=bool))
             an_g.append(np.asarray(msg.grip_strength, dtype=float))
         elif topic == CRAWLER_STATE:
-            cs_rows.append([_t(msg.header.stamp), msg.x, msg.y, msg.heading, msg.forward_velocity,
-                            msg.distance, msg.gait_phase, msg.cycles])
+            cs_rows.append([stamp_seconds(msg.header.stamp), msg.x, msg.y, msg.heading,
+                            msg.forward_velocity, msg.distance, msg.gait_phase, msg.cycles])
         elif topic == SCORE and msg.final:
             score = {'task': np.array(msg.task), 'mse': np.asarray(msg.mse, dtype=float),
                      'mse_combined': np.array(msg.mse_combined),

@@ -5,6 +5,7 @@ says what is wrong and what to do; they never surface as a traceback of the stor
 
 from __future__ import annotations
 
+import mmap
 import struct
 import zlib
 from dataclasses import dataclass
@@ -21,7 +22,7 @@ from .errors import (BagDamagedError, BagError, BagIncompleteError, BagNotFoundE
 from .types import project_typestore
 
 __all__ = ['BagReader', 'TopicInfo', 'mcap_files', 'check_bag_path', 'check_crcs',
-           'absolute_topic', 'TopicRef']
+           'absolute_topic', 'TopicRef', 'crc_of', 'summary_crc']
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 
@@ -58,6 +59,20 @@ def absolute_topic(name: str) -> str:
     return name if name.startswith('/') else '/' + name
 
 
+def crc_of(buf: Any, start: int, end: int, crc: int = 0) -> int:
+    """CRC-32 of ``buf[start:end]`` (bytes or an mmap), read in blocks."""
+    for at in range(start, end, CRC_BLOCK):
+        crc = zlib.crc32(buf[at:min(end, at + CRC_BLOCK)], crc)
+    return crc
+
+
+def summary_crc(buf: Any, footer_at: int, summary_start: int) -> int:
+    """The summary CRC as MCAP defines it: the summary section, then the footer record up to
+    its CRC field (its opcode, length, summary_start and summary_offset_start)."""
+    return zlib.crc32(buf[footer_at:footer_at + FOOTER.size - 4],
+                      crc_of(buf, summary_start, footer_at))
+
+
 def check_crcs(f: Path, bag: Path | None = None) -> None:
     """The footer, the summary CRC and the data-section CRC of a closed MCAP file (the
     latter covers every chunk: a flipped byte anywhere before the summary shows here; zero
@@ -67,35 +82,23 @@ def check_crcs(f: Path, bag: Path | None = None) -> None:
     footer_at = size - 8 - FOOTER.size
     recover = (f'; `origami-rc bag recover {bag or f}` keeps every chunk whose CRC checks '
                'out')
-    with f.open('rb') as fh:
-        fh.seek(footer_at)
-        op, length, summary_start, offsets_start, summary_crc = FOOTER.unpack(
-            fh.read(FOOTER.size))
+    with f.open('rb') as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+        op, length, summary_start, offsets_start, s_crc = FOOTER.unpack_from(buf, footer_at)
         if op != 0x02 or length != 20 or not (summary_start == 0 or 8 < summary_start
                                                <= footer_at) or offsets_start > footer_at:
             raise BagDamagedError(f'{f}: the MCAP footer is damaged' + recover)
-        if summary_start and summary_crc:
-            fh.seek(summary_start)
-            crc = zlib.crc32(fh.read(footer_at - summary_start))
-            crc = zlib.crc32(FOOTER.pack(op, length, summary_start, offsets_start, 0)[:-4], crc)
-            if crc != summary_crc:
-                raise BagDamagedError(f'{f}: the summary CRC does not match (the index at the '
-                                      'end of the file was altered)' + recover)
+        if summary_start and s_crc and summary_crc(buf, footer_at, summary_start) != s_crc:
+            raise BagDamagedError(f'{f}: the summary CRC does not match (the index at the '
+                                  'end of the file was altered)' + recover)
         data_end_at = (summary_start or footer_at) - DATA_END.size
-        fh.seek(max(0, data_end_at))
-        op, length, data_crc = DATA_END.unpack(fh.read(DATA_END.size))
-        if data_end_at < 8 or op != 0x0F or length != 4:
+        if data_end_at < 8:
             raise BagDamagedError(f'{f}: the MCAP data end record is damaged' + recover)
-        if data_crc:
-            fh.seek(0)
-            crc, left = 0, data_end_at
-            while left > 0:
-                block = fh.read(min(CRC_BLOCK, left))
-                crc = zlib.crc32(block, crc)
-                left -= len(block)
-            if crc != data_crc:
-                raise BagDamagedError(f'{f}: the data-section CRC does not match (messages, '
-                                      'chunks or definitions were altered)' + recover)
+        op, length, data_crc = DATA_END.unpack_from(buf, data_end_at)
+        if op != 0x0F or length != 4:
+            raise BagDamagedError(f'{f}: the MCAP data end record is damaged' + recover)
+        if data_crc and crc_of(buf, 0, data_end_at) != data_crc:
+            raise BagDamagedError(f'{f}: the data-section CRC does not match (messages, '
+                                  'chunks or definitions were altered)' + recover)
 
 
 def mcap_files(path: Path) -> list[Path]:

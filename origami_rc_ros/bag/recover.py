@@ -31,13 +31,13 @@ from rosbags.rosbag2.metadata import parse_qos
 
 from .errors import (BagDamagedError, BagError, BagExistsError, BagNotFoundError,
                      ForeignFileError)
-from .reader import CRC_BLOCK, DATA_END, FOOTER, MCAP_MAGIC, mcap_files
+from .reader import DATA_END, FOOTER, MCAP_MAGIC, crc_of, mcap_files, summary_crc
 from .types import project_typestore
 from .writer import BagWriter
 
 __all__ = ['recover_bag', 'RecoveryReport', 'scan_mcap', 'McapScan']
 
-OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE = 0x01, 0x02, 0x03, 0x04, 0x05
+OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE = 0x02, 0x03, 0x04, 0x05
 OP_CHUNK, OP_MESSAGE_INDEX, OP_STATISTICS, OP_DATA_END = 0x06, 0x07, 0x0B, 0x0F
 RECORD_HEAD = struct.Struct('<BQ')
 # chunk: message_start_time, message_end_time, uncompressed_size, uncompressed_crc
@@ -67,13 +67,14 @@ class ChunkRead:
 def _read_chunk(buf: Any, pos: int, end: int) -> ChunkRead | None:
     """The chunk record at ``pos``, or None if its framing is inconsistent (not a chunk, or a
     flipped length): the record length must equal the sizes inside it."""
-    if pos + 9 + CHUNK_HEAD.size + 4 > end:
+    if pos + RECORD_HEAD.size + CHUNK_HEAD.size + 4 > end:
         return None
     op, length = RECORD_HEAD.unpack_from(buf, pos)
-    if op != OP_CHUNK or pos + 9 + length > end:
+    rec_end = pos + RECORD_HEAD.size + length
+    if op != OP_CHUNK or rec_end > end:
         return None
-    t0, t1, usize, crc = CHUNK_HEAD.unpack_from(buf, pos + 9)
-    at = pos + 9 + CHUNK_HEAD.size
+    t0, t1, usize, crc = CHUNK_HEAD.unpack_from(buf, pos + RECORD_HEAD.size)
+    at = pos + RECORD_HEAD.size + CHUNK_HEAD.size
     (clen,) = struct.unpack_from('<I', buf, at)
     if clen > 16 or at + 4 + clen + 8 > end:
         return None
@@ -83,9 +84,8 @@ def _read_chunk(buf: Any, pos: int, end: int) -> ChunkRead | None:
         return None
     (csize,) = struct.unpack_from('<Q', buf, at + 4 + clen)
     data_at = at + 4 + clen + 8
-    if data_at + csize != pos + 9 + length or compression not in ('', 'zstd', 'lz4'):
+    if data_at + csize != rec_end or compression not in ('', 'zstd', 'lz4'):
         return None
-    rec_end = pos + 9 + length
     try:
         data = _decompress(compression, bytes(buf[data_at:rec_end]), usize)
     except Exception as exc:   # noqa: BLE001 - any decompressor failure is a damaged chunk
@@ -164,9 +164,7 @@ def _summary_definitions(buf: Any, size: int, scan: McapScan) -> None:
     if not 8 < s_start <= footer_at:
         scan.summary = 'damaged'
         return
-    crc = zlib.crc32(FOOTER.pack(op, length, s_start, s_offsets, 0)[:-4],
-                     _crc_of(buf, s_start, footer_at))
-    if s_crc and crc != s_crc:
+    if s_crc and summary_crc(buf, footer_at, s_start) != s_crc:
         scan.summary = 'mismatch'
         return
     try:
@@ -206,12 +204,6 @@ def scan_mcap(f: Path) -> McapScan:
     return scan
 
 
-def _crc_of(buf: Any, start: int, end: int, crc: int = 0) -> int:
-    for at in range(start, end, CRC_BLOCK):
-        crc = zlib.crc32(buf[at:min(end, at + CRC_BLOCK)], crc)
-    return crc
-
-
 def _walk_data(buf: Any, size: int, scan: McapScan) -> None:
     """The data section, from the header to the data end record (or the damage the file
     ends in), each unparsable stretch skipped to the next chunk whose CRC matches."""
@@ -219,14 +211,11 @@ def _walk_data(buf: Any, size: int, scan: McapScan) -> None:
     last_dropped: dict[str, Any] | None = None
     while pos < size:
         damaged = ''
-        if pos + RECORD_HEAD.size > size:
+        op, length = (RECORD_HEAD.unpack_from(buf, pos) if pos + RECORD_HEAD.size <= size
+                      else (None, 0))
+        rec_end = pos + RECORD_HEAD.size + length
+        if op is None:
             damaged = 'the file ends inside a record'
-            op = length = rec_end = 0
-        else:
-            op, length = RECORD_HEAD.unpack_from(buf, pos)
-            rec_end = pos + RECORD_HEAD.size + length
-        if damaged:
-            pass
         elif op == OP_FOOTER:
             return                      # the data end record is missing: nothing to check
         elif not 0x01 <= op <= 0x10:
@@ -269,7 +258,7 @@ def _walk_data(buf: Any, size: int, scan: McapScan) -> None:
             else:
                 (expected,) = struct.unpack_from('<I', buf, pos + RECORD_HEAD.size)
                 scan.data_crc = ('absent' if expected == 0 else
-                                 'ok' if _crc_of(buf, 0, pos) == expected else 'mismatch')
+                                 'ok' if crc_of(buf, 0, pos) == expected else 'mismatch')
                 return
         if damaged:
             nxt = _next_good_chunk(buf, pos + 1, size)

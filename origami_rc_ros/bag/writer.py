@@ -177,7 +177,6 @@ class BagWriter:
             raise BagError(f'compression = {compression!r} is invalid: allowed '
                            + ', '.join(CHUNK_COMPRESSIONS))
         self.flush_period = float(flush_period)
-        self.compression = compression
         self._writer = _Rosbag2Writer(self.path, compression)
         self._typestore = project_typestore()
         self._connections: dict[str, Connection] = {}

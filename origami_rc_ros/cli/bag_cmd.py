@@ -164,7 +164,8 @@ def add_bag_parsers(sub, add_json) -> None:
     q.add_argument('--fps', type=real(1.0, 60.0), default=10.0)
     add_json(q)
     q.set_defaults(func=cmd_bag_animate)
-    q = bsub.add_parser('recover', help='rebuild a complete bag from a killed recording')
+    q = bsub.add_parser('recover', help='rebuild a complete bag from a killed or damaged one, '
+                        'reporting exactly what it dropped')
     q.add_argument('path')
     q.add_argument('--out', help='new bag folder (default PATH.recovered)')
     add_json(q)

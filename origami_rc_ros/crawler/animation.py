@@ -9,17 +9,14 @@ from pathlib import Path
 import numpy as np
 
 from ..bag.errors import BagError
+from ..bag.export import ANCHORS, BODY_POSE, EXPORTED, check_topic_types, stamp_seconds
 from ..bag.reader import BagReader
 
 __all__ = ['animate_crawl_bag', 'MARKERS']
 
 MARKERS = '/origami/sheet_markers'
-ANCHORS = '/gait/anchor_commands'
-BODY_POSE = '/crawler/body_pose'
-
-
-def _stamp(msg) -> float:
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+ANIMATED = {MARKERS: 'visualization_msgs/msg/MarkerArray', ANCHORS: EXPORTED[ANCHORS],
+            BODY_POSE: EXPORTED[BODY_POSE]}
 
 
 def crawl_frames(path: str | Path, frame_period: float = 0.2):
@@ -34,16 +31,17 @@ def crawl_frames(path: str | Path, frame_period: float = 0.2):
     anchors: list[tuple[float, np.ndarray]] = []
     track: list[tuple[float, float, float]] = []
     with BagReader(path) as reader:
-        types = {t.topic: t.msgtype for t in reader.topics()}
-        if types.get(MARKERS) != 'visualization_msgs/msg/MarkerArray':
-            raise BagError(f'{reader.path}: no {MARKERS} of type visualization_msgs/msg/'
-                           'MarkerArray (record with the simulator\'s marker_period > 0)')
-        if types.get(ANCHORS) != 'origami_rc_ros/msg/AnchorState':
+        check_topic_types(reader, ANIMATED)
+        held = {t.topic for t in reader.topics()}
+        if MARKERS not in held:
+            raise BagError(f'{reader.path}: no {MARKERS} (record with the simulator\'s '
+                           'marker_period > 0)')
+        if ANCHORS not in held:
             raise BagError(f'{reader.path}: no {ANCHORS}: not a recorded crawler run')
         next_t = -np.inf
         for topic, _, msg in reader.messages([MARKERS, ANCHORS, BODY_POSE]):
             if topic == MARKERS:
-                t = _stamp(msg.markers[0])
+                t = stamp_seconds(msg.markers[0].header.stamp)
                 if t + 1e-9 < next_t:
                     continue
                 pts = np.array([(p.x, p.y, p.z) for p in msg.markers[0].points])
@@ -55,9 +53,11 @@ def crawl_frames(path: str | Path, frame_period: float = 0.2):
                 frames.append((t, x))
                 next_t = t + frame_period
             elif topic == ANCHORS:
-                anchors.append((_stamp(msg), np.array(msg.anchored, dtype=bool)))
+                anchors.append((stamp_seconds(msg.header.stamp),
+                                np.array(msg.anchored, dtype=bool)))
             elif topic == BODY_POSE:
-                track.append((_stamp(msg), msg.pose.position.x, msg.pose.position.y))
+                track.append((stamp_seconds(msg.header.stamp), msg.pose.position.x,
+                              msg.pose.position.y))
     if not frames:
         raise BagError(f'{path}: the bag holds no sheet markers')
     return crawler, frames, anchors, np.array(track).reshape(-1, 3)

@@ -12,7 +12,7 @@ import numpy as np
 from ..errors import ParameterError
 
 __all__ = ['BodyTracker', 'CrawlerStateSample', 'gait_phase', 'locomotion', 'steady_start',
-           'actuator_work', 'SKIP_CYCLES', 'G']
+           'steady_sample', 'actuator_work', 'SKIP_CYCLES', 'G']
 
 G = 9.81                  # m/s^2, for the cost of transport
 
@@ -76,10 +76,15 @@ class BodyTracker:
                                   cycles=self.unwrapped / (2 * math.pi))
 
 
+def steady_sample(dt: float, period: float) -> int:
+    """The sample after SKIP_CYCLES gait cycles, where the steady span starts."""
+    return int(round(SKIP_CYCLES * period / dt))
+
+
 def steady_start(n_samples: int, dt: float, period: float) -> int:
-    """The first sample of the steady span: after SKIP_CYCLES gait cycles, or 0 for a run too
-    short to have one."""
-    k0 = int(round(SKIP_CYCLES * period / dt))
+    """The first sample of the steady span of a run of ``n_samples``: steady_sample, or 0
+    for a run too short to have one."""
+    k0 = steady_sample(dt, period)
     return k0 if n_samples - 1 > k0 else 0
 
 

@@ -15,7 +15,6 @@ heading, forward velocity over the last gait period, distance, gait phase atan2(
 from __future__ import annotations
 
 import math
-import sys
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
@@ -30,7 +29,7 @@ from ..config import DesignConfig
 from ..crawler.dynamics import update_anchors
 from ..crawler.gait import GAIT_PERIOD, turn_grip
 from ..crawler.robot import CrawlerDesign, build_crawler
-from ..crawler.state import BodyTracker, CrawlerStateSample, locomotion, steady_start
+from ..crawler.state import BodyTracker, CrawlerStateSample, locomotion, steady_sample
 from ..errors import MessageRefused
 from ..physics.errors import OrigamiError, ParameterError
 from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_id,
@@ -91,7 +90,7 @@ class GaitNode(Node):
         self.last: CrawlerStateSample | None = None
         # the locomotion figures (crawler.state.locomotion, as in process): the pose at the
         # steady sample and the anchors' grip counts, over the whole run and after it
-        self.k_steady = steady_start(sys.maxsize, self.dt, GAIT_PERIOD)
+        self.k_steady = steady_sample(self.dt, GAIT_PERIOD)
         self.steady: CrawlerStateSample | None = None
         self.duty_all = np.zeros(len(self.names))
         self.duty_steady = np.zeros(len(self.names))
