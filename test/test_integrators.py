@@ -61,6 +61,40 @@ def test_numba_and_numpy_backends_same_trajectory():
     np.testing.assert_allclose(ta.x_t, np.arange(1, 11) * 0.02, rtol=0, atol=1e-15)
 
 
+@pytest.mark.parametrize('support,substeps,damping', [
+    ('clamp_x_edges', 1, 'bar'), ('rollers', 1, 'node'), ('rollers', 3, 'node'),
+    ('clamp_x_edges', 3, 'bar')])
+def test_run_and_single_steps_are_bit_identical(support, substeps, damping):
+    """run() (the teacher-forced and sweep path) and step() one sample at a time (the
+    simulator node's path) must give the same bits: DDS runs are compared with in-process
+    runs exactly.  run() calls the DKD step directly at substeps = 1, step() goes through
+    sample_step, so a fast-math fusion that differs between the two inlined copies fails here."""
+    sheet = build_sheet()
+    act = [3, 17, 40, 41, 77, 100]
+    model = build_model(sheet, Materials(damping=damping), BoundaryCondition(support),
+                        actuated=act)
+    n = 300
+    offsets = 0.3 * np.sin(np.arange(n)[:, None] * 2e-2 + np.arange(len(act)))
+    integ = FixedStepIntegrator(model, 1e-3, substeps=substeps)
+    base = model.rest_angles.copy()
+    start = _perturbed_state(sheet, 1e-4, 1e-3, seed=4)
+    ran = State(start.x.copy(), start.v.copy())
+    traj = integ.run(ran, n, act, offsets)
+    model.rest_angles[:] = base
+    stepped = State(start.x.copy(), start.v.copy())
+    phi, rate = [], []
+    for k in range(n):
+        model.rest_angles[act] = base[act] + offsets[k]
+        integ.step(stepped)
+        phi.append(integ.phi[:model.n_creases].copy())
+        rate.append(integ.phi_rate.copy())
+    assert np.abs(ran.x - start.x).max() > 1e-5          # it moved
+    np.testing.assert_array_equal(stepped.x, ran.x)
+    np.testing.assert_array_equal(stepped.v, ran.v)
+    np.testing.assert_array_equal(np.array(phi), traj.phi)
+    np.testing.assert_array_equal(np.array(rate), traj.phi_rate)
+
+
 def test_sensor_samples_are_mid_step_fold_angles():
     """Sample k is phi at the half-step position x_k + dt/2 v_k (the DKD drift)."""
     sheet = build_sheet(MiuraDesign(4, 4))

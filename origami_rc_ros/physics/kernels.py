@@ -568,11 +568,16 @@ def run_steps(x, v, acc, n_steps, dt, substeps, args, actuation, record, strain_
     for s in range(n_steps):
         for k in range(n_act):
             rest_angles[act_ids[k]] = actuation.base[k] + actuation.offsets[s, k]
-        # always through sample_step, as the closed loop and FixedStepIntegrator.step: calling
-        # dkd_step directly here was faster but not bit-identical to those paths (LLVM fuses
-        # multiply-adds differently where it inlines the step; docs/BENCHMARKS.md)
-        status = sample_step(x, v, acc, dt, substeps, args, work, phi, rate, with_rates,
-                             strain_limit, wrap_margin)
+        # one step per sample called directly: through sample_step it measured 3-4 % slower
+        # (docs/BENCHMARKS.md).  Bit-identity with the closed loop and FixedStepIntegrator.step
+        # (both through sample_step) is tested: with fast-math 'contract', LLVM may fuse
+        # multiply-adds differently wherever it inlines the step.
+        if substeps == 1:
+            status = step_status(dkd_step(x, v, acc, dt, args, work, phi, rate, with_rates),
+                                 strain_limit, wrap_margin)
+        else:
+            status = sample_step(x, v, acc, dt, substeps, args, work, phi, rate, with_rates,
+                                 strain_limit, wrap_margin)
         if status != STATUS_OK:
             return status, s
         for k in range(n_sens):
