@@ -55,6 +55,39 @@ def test_feedback_groups_front_back_equal_and_opposite():
     assert np.allclose(z[0], [0.0, 1.0])                    # pi/2 apart
 
 
+def test_mirrored_robot_folds_and_walks_mirror_symmetrically():
+    """CrawlerDesign(mirrored=True): the right strip is the left one reflected across the
+    body's mid-plane (fold angles kept in the same sense), the bridge cross-braced, so driving
+    both strips' feedback creases alike keeps the motion mirror-symmetric: no sideways travel,
+    no heading change.  The default (translated) robot under the same drive is not symmetric,
+    which the same measure shows."""
+    def drive(design):
+        res = CrawlerReservoir(QUICK, design)
+        c, nn, nc = res.crawler, res.crawler.strip_nodes, res.crawler.strip_creases
+        res.settle()
+        n = 3000
+        t = (np.arange(n) + 0.5) * QUICK.dt
+        z = np.vstack([np.zeros((1, 2)), gait_targets(t)[:-1]])
+        rec = res.run(n, z_drive=z)
+        x = res.x
+        mid = 0.5 * (c.model.sheet.nodes[:, 0].min() + c.model.sheet.nodes[:, 0].max())
+        mirror = np.abs(x[:nn] - x[nn:] * [-1, 1, 1] - [2 * mid, 0, 0]).max()
+        folds = np.abs(rec['phi'][:, :nc] - rec['phi'][:, nc:2 * nc]).max()
+        return c, mirror, folds, np.abs(x - c.model.sheet.nodes).max()
+    c, mirror, folds, moved = drive(CrawlerDesign(mirrored=True))
+    nc = c.strip_creases
+    sheet = c.model.sheet
+    np.testing.assert_array_equal(sheet.rest_angles[:nc], sheet.rest_angles[nc:2 * nc])
+    assert np.allclose(dihedral_angles(sheet.nodes, c.model.hinge_nodes), sheet.rest_angles)
+    assert len(c.bridge_bars) == 9 + 2 * 8                  # rungs and both diagonals per bay
+    assert moved > 1e-3                                     # it folded and moved
+    assert mirror < 1e-12 and folds < 1e-10                 # measured 1e-16 m, 7e-15 rad
+    _, mirror_t, folds_t, _ = drive(CrawlerDesign())
+    assert mirror_t > 1e-3 and folds_t > 1e-2             # measured 12 mm, 0.13 rad
+    with pytest.raises(ParameterError, match='crawler.mirrored'):
+        CrawlerDesign(mirrored=1)
+
+
 def test_robot_rests_on_the_ground_and_zero_feedback_goes_nowhere():
     """Settled under gravity on the ground, unactuated: it stays where it is."""
     res = CrawlerReservoir(QUICK)

@@ -53,6 +53,8 @@ class CrawlerDesign:
     anchor_band: float = 0.01             # rad: grip above +band, release below -band
     anchor_damping: float = 20.0          # N s/m tangential grip per node; 0: kinematic
     anchor_engage_time: float = 0.1       # s, time constant of the grip
+    mirrored: bool = False                # right strip the mirror image of the left (and a
+                                          # cross-braced bridge); False: a translated copy
 
     def to_dict(self) -> dict:
         """JSON-ready (as stored with readout weights), marked as the crawler's."""
@@ -79,6 +81,8 @@ class CrawlerDesign:
         if not (np.isfinite(self.anchor_damping) and self.anchor_damping >= 0):
             raise ParameterError('crawler.anchor_damping', self.anchor_damping, '>= 0 N s/m')
         _check('anchor_engage_time', self.anchor_engage_time, 0.0, unit='s')
+        if not isinstance(self.mirrored, bool):
+            raise ParameterError('crawler.mirrored', self.mirrored, 'true or false')
 
 
 @dataclass
@@ -125,23 +129,44 @@ def build_crawler(design: CrawlerDesign | None = None, materials: Materials | No
     strip = build_sheet(design.strip)
     n, m = design.strip.n, design.strip.m
     nn, nc = strip.n_nodes, strip.n_creases
-    shift = np.array([strip.nodes[:, 0].max() - strip.nodes[:, 0].min() + design.bridge_gap, 0, 0])
-    nodes = np.vstack([strip.nodes, strip.nodes + shift])
     left_inner = [design.strip.node_id(n - 1, j) for j in range(m)]
-    right_inner = [nn + design.strip.node_id(0, j) for j in range(m)]
+    if design.mirrored:
+        # the right strip is the left one reflected across the body's mid-plane: node (i, j)
+        # of the right strip is the mirror image of node (i, j) of the left, so its inner edge
+        # is column n - 1 too and a crease id + nc is the mirror of the crease id
+        mid = strip.nodes[:, 0].max() + 0.5 * design.bridge_gap
+        right = strip.nodes * np.array([-1.0, 1.0, 1.0]) + np.array([2.0 * mid, 0.0, 0.0])
+        right_inner = [nn + design.strip.node_id(n - 1, j) for j in range(m)]
+        # reflection flips the fold angle's sense (phi -> 2 pi - phi); swapping the wing
+        # nodes r and v restores it, so mirrored creases have equal fold and rest angles
+        right_hinges = strip.hinges[:, [0, 1, 3, 2]]
+        right_triangles = strip.triangles[:, [0, 2, 1]]      # counter-clockwise again
+    else:
+        shift = strip.nodes[:, 0].max() - strip.nodes[:, 0].min() + design.bridge_gap
+        right = strip.nodes + np.array([shift, 0.0, 0.0])
+        right_inner = [nn + design.strip.node_id(0, j) for j in range(m)]
+        right_hinges = strip.hinges
+        right_triangles = strip.triangles
+    nodes = np.vstack([strip.nodes, right])
     rungs = [(a, b) for a, b in zip(left_inner, right_inner)]
-    zigzag = [(left_inner[j], right_inner[j + 1]) if j % 2 == 0
-              else (right_inner[j], left_inner[j + 1])
-              for j in range(m - 1)]
-    bars = np.vstack([strip.bars, strip.bars + nn, np.array(rungs + zigzag)])
+    if design.mirrored:
+        # both diagonals of every bay (each half the shear stiffness): a single zig-zag is
+        # not mirror-symmetric
+        braces = [pair for j in range(m - 1) for pair in
+                  ((left_inner[j], right_inner[j + 1]), (right_inner[j], left_inner[j + 1]))]
+    else:
+        braces = [(left_inner[j], right_inner[j + 1]) if j % 2 == 0
+                  else (right_inner[j], left_inner[j + 1])
+                  for j in range(m - 1)]
+    bars = np.vstack([strip.bars, strip.bars + nn, np.array(rungs + braces)])
     n_strip_bars = len(strip.bars)
     bridge = np.arange(2 * n_strip_bars, len(bars))
     is_crease = np.concatenate([strip.bar_is_crease, strip.bar_is_crease,
                                 np.zeros(len(bridge), dtype=bool)])
     crease = strip.hinge_kind == CREASE
     # creases first (crease id = hinge index): left creases, right creases, then the facets
-    hinges = np.vstack([strip.hinges[crease], strip.hinges[crease] + nn,
-                        strip.hinges[~crease], strip.hinges[~crease] + nn])
+    hinges = np.vstack([strip.hinges[crease], right_hinges[crease] + nn,
+                        strip.hinges[~crease], right_hinges[~crease] + nn])
     hinge_bar = np.concatenate([strip.hinge_bar[crease], strip.hinge_bar[crease] + n_strip_bars,
                                 strip.hinge_bar[~crease], strip.hinge_bar[~crease] + n_strip_bars])
     kinds = np.concatenate([np.full(2 * nc, CREASE), np.full(2 * (len(strip.hinges) - nc), FACET)])
@@ -150,12 +175,13 @@ def build_crawler(design: CrawlerDesign | None = None, materials: Materials | No
     labels = tuple(f'L{lab}' for lab in strip.crease_labels) + \
         tuple(f'R{lab}' for lab in strip.crease_labels)
     sheet = Sheet(design=design.strip, nodes=nodes,
-                  triangles=np.vstack([strip.triangles, strip.triangles + nn]), bars=bars,
+                  triangles=np.vstack([strip.triangles, right_triangles + nn]), bars=bars,
                   bar_is_crease=is_crease, hinges=hinges, hinge_kind=kinds, hinge_bar=hinge_bar,
                   crease_labels=labels, rest_angles=rest, meta=dict(strip.meta, crawler=True))
     model = build_model(sheet, materials, BoundaryCondition('free'), actuated=actuated)
     model.bar_ea[bridge[:len(rungs)]] *= design.bridge_stiffness
-    model.bar_ea[bridge[len(rungs):]] *= design.bridge_shear_stiffness
+    model.bar_ea[bridge[len(rungs):]] *= design.bridge_shear_stiffness * (
+        0.5 if design.mirrored else 1.0)
     # anchors: bottom rows j = 0, 2, ..., m - 1 of each strip
     crease_bars = bars[hinge_bar[:2 * nc]]
     a_nodes, a_creases, names, side, row = [], [], [], [], []
