@@ -84,3 +84,24 @@ gait:
     dt: 0.001
     turn: 0.0
     state_period: 0.01
+    command_joints:
+    - crease_006
+    - crease_001
+    - crease_028
+    - crease_023
+    - crease_007
+    - crease_000
+    - crease_029
+    - crease_022
+    - crease_016
+    - crease_012
+    - crease_038
+    - crease_034
+    - crease_018
+    - crease_010
+    - crease_040
+    - crease_032
+    - crease_019
+    - crease_011
+    - crease_041
+    - crease_033

@@ -245,6 +245,40 @@ def test_actuator_work_is_the_spring_energy_a_moving_rest_angle_adds():
     assert positive == pytest.approx(0.5 * 2.0 * 0.01) and net == pytest.approx(0.0)
 
 
+@pytest.mark.parametrize('n', [50, 12])            # a run with a steady span, one without
+def test_the_work_meter_counts_commands_and_samples_in_any_order_as_in_process(n):
+    """ActuatorWorkMeter (the gait node's cost of transport over DDS) gets the k-th command
+    and sample k on two topics, in either order; its sums equal actuator_work over the
+    steady span (or the whole run), and a lost command is an error, not a smaller sum."""
+    from origami_rc_ros.crawler.state import ActuatorWorkMeter, actuator_work
+    rng = np.random.default_rng(3)
+    kl, base = rng.uniform(0.1, 1.0, 4), rng.uniform(2.0, 4.0, 4)
+    rest = base + rng.normal(0, 0.1, (n, 4))
+    fold = base + rng.normal(0, 0.1, (n, 4))
+    before = np.vstack([base[None], rest[:-1]])
+    k0 = 20 if n - 1 > 20 else 0
+    expected = actuator_work(kl, fold[k0:], rest[k0:], before[k0:])
+    meter = ActuatorWorkMeter(kl, base, k_steady=20)
+    order = [('c', k) for k in range(n)] + [('s', k) for k in range(n)]
+    for i in rng.permutation(len(order)):
+        kind, k = order[i]
+        if kind == 's':
+            meter.sample(k, fold[k])
+        else:                                   # commands keep their order (one publisher)
+            meter.command(rest[meter.n_commands])
+    np.testing.assert_allclose(meter.work(n), expected, rtol=1e-12)
+    assert expected[0] > 0
+    short = ActuatorWorkMeter(kl, base, k_steady=20)
+    for k in range(n):
+        short.sample(k, fold[k])
+        if k != n // 2:                         # one command lost ...
+            short.command(rest[k])
+    with pytest.raises(ParameterError, match='steps counted'):
+        short.work(n)                           # ... and the run's work is refused
+    with pytest.raises(ParameterError, match='command'):
+        short.command(rest[0][:3])
+
+
 def test_the_animation_refuses_a_bag_without_sheet_markers(tmp_path, cli):
     from origami_rc_ros.bag import BagWriter
     with BagWriter(tmp_path / 'b') as bag:

@@ -64,6 +64,7 @@ def test_bad_crawler_parameters_stop_the_nodes(tmp_path):
             ('simulator', ['-p', 'robot:=crawler', '-p', 'design_file:=x.yaml'], 'design_file'),
             ('simulator', ['-p', 'robot:=worm'], 'robot'),
             ('gait', ['-p', 'turn:=3.0'], 'turn'),
+            ('gait', ['-p', "command_joints:=['crease_001', 'crease_044']"], 'command_joints'),
             ('readout', ['-p', 'robot:=crawler', '-p', 'sensors:=actuated'], 'sensors')):
         p = node(name, None, env, *args)
         out, _ = p.communicate(timeout=60)
@@ -106,6 +107,12 @@ def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
                 'displacement_per_cycle_mm', 'cycles'):
         assert crawled[key] == pytest.approx(m[key], rel=1e-9, abs=1e-12), key
     assert crawled['anchor_duty'] == m['anchor_duty'] and m['cycles'] > 0
+    # the cost of transport: the gait node counts the actuators' work from the commands and
+    # the fold angles it receives, step by step (a streamed sum: approx in the last bits)
+    for key in ('actuator_work_J', 'net_actuator_work_J', 'work_per_metre_J_m',
+                'cost_of_transport'):
+        assert crawled[key] == pytest.approx(m[key], rel=1e-9), key
+    assert m['actuator_work_J'] > 0
     with BagReader(bag) as reader:
         a = bag_arrays(reader)
         _log_times_are_sim_times(reader, s.dt)

@@ -66,7 +66,8 @@ def crawl_parameters(task: str, quick: bool = False, *, weights_file: str = '',
             'fit_s': s.train - s.washout - s.dt, 'closed_loop_s': closed_s, 'ridge': 0.0,
             'state_noise': s.state_noise,
             **({} if training else {'every_s': spec.span('every')})}},
-        'gait': {'ros__parameters': {'dt': s.dt, 'turn': float(turn), 'state_period': 0.01}},
+        'gait': {'ros__parameters': {'dt': s.dt, 'turn': float(turn), 'state_period': 0.01,
+                                     'command_joints': list(joints)}},
     }
 NODES = ('simulator', 'readout', 'task')
 

@@ -27,7 +27,7 @@ from ..reservoir.targets import PATTERNS, limit_cycle_period
 from ..reservoir.layout import ReservoirLayout
 from .dynamics import Anchors, CrawlRecord, CrawlWork, Ground, crawl_loop, crawl_step
 from .robot import Crawler, CrawlerDesign, build_crawler
-from .state import G, actuator_work, locomotion, steady_start
+from .state import actuator_work, locomotion, steady_start, transport_cost
 
 __all__ = ['GaitSettings', 'CrawlerReservoir', 'train_gait', 'run_gait', 'turn_grip',
            'gait_targets', 'run_locomotion', 'cost_of_transport', 'heading', 'anchor_slip',
@@ -341,18 +341,19 @@ def cost_of_transport(res: CrawlerReservoir, rec: dict[str, np.ndarray],
     driven by, crease lengths at rest), per metre travelled and as the dimensionless cost of
     transport W / (m g d) (d the steady span's travel along the first body axis)."""
     m, fb = res.crawler.model, res.feedback_ids
+    column = {int(c): i for i, c in enumerate(res.sensor_ids)}
+    if not all(int(c) in column for c in fb):
+        raise ParameterError('sensor_ids', 'without some feedback creases',
+                             'every feedback crease sensed (its fold angle sets the work)')
     k0 = steady_start(len(rec['z']), dt, GAIT_PERIOD)
     kl = m.hinge_k[fb] * m.bar_l0[m.hinge_bar[fb]]
     base = m.sheet.rest_angles[fb]
     z_in = np.vstack([np.zeros((1, rec['z'].shape[1])), rec['z'][:-1]])   # drives each step
     rest = base + res.w_fb * np.tanh(z_in[:, res.feedback_group])
     before = np.vstack([base[None], rest[:-1]])
-    positive, net = actuator_work(kl, rec['phi'][k0:, fb], rest[k0:], before[k0:])
-    travel = figures['displacement_per_cycle_mm'] * figures['cycles'] * 1e-3
-    weight = float(m.mass.sum()) * G
-    return {'actuator_work_J': positive, 'net_actuator_work_J': net,
-            'work_per_metre_J_m': positive / travel if travel > 0 else float('inf'),
-            'cost_of_transport': positive / (weight * travel) if travel > 0 else float('inf')}
+    fold = rec['phi'][k0:, [column[int(c)] for c in fb]]
+    positive, net = actuator_work(kl, fold, rest[k0:], before[k0:])
+    return transport_cost(positive, net, figures, float(m.mass.sum()))
 
 
 def run_gait(res: CrawlerReservoir, weights: np.ndarray, duration: float, turn: float = 0.0,

@@ -12,7 +12,8 @@ import numpy as np
 from ..errors import ParameterError
 
 __all__ = ['BodyTracker', 'CrawlerStateSample', 'gait_phase', 'locomotion', 'steady_start',
-           'steady_sample', 'actuator_work', 'SKIP_CYCLES', 'G']
+           'steady_sample', 'actuator_work', 'transport_cost', 'ActuatorWorkMeter',
+           'SKIP_CYCLES', 'G']
 
 G = 9.81                  # m/s^2, for the cost of transport
 
@@ -127,3 +128,70 @@ def actuator_work(kl: np.ndarray, fold: np.ndarray, rest: np.ndarray,
     counts what a motor has to deliver (it cannot take energy back)."""
     d = 0.5 * kl * ((fold - rest) ** 2 - (fold - rest_before) ** 2)
     return float(np.clip(d, 0.0, None).sum()), float(d.sum())
+
+
+def transport_cost(positive: float, net: float, figures: dict, mass: float) -> dict[str, float]:
+    """The cost-of-transport figures from the steady span's actuator work [J] and the
+    locomotion ``figures`` (its travel: displacement per cycle x cycles): work per metre and
+    the dimensionless W / (m g d), ``mass`` the robot's [kg]."""
+    travel = figures['displacement_per_cycle_mm'] * figures['cycles'] * 1e-3
+    return {'actuator_work_J': positive, 'net_actuator_work_J': net,
+            'work_per_metre_J_m': positive / travel if travel > 0 else float('inf'),
+            'cost_of_transport': positive / (mass * G * travel) if travel > 0 else float('inf')}
+
+
+class ActuatorWorkMeter:
+    """actuator_work one step at a time, as the gait node sees a run over DDS: the k-th
+    command (the actuated creases' absolute rest angles, driving step k) and sample k's
+    mid-step fold angles of the same creases, on two topics in either order.  Sums the work
+    over the whole run and over the steady span from ``k_steady`` on (which of the two
+    counts is known only once the run's length is, as for steady_start)."""
+
+    def __init__(self, kl: np.ndarray, base: np.ndarray, k_steady: int) -> None:
+        self.kl = np.asarray(kl, dtype=float)
+        self.base = np.asarray(base, dtype=float)       # the rest angles before command 0
+        self.k_steady = k_steady
+        self.commands: dict[int, np.ndarray] = {}
+        self.folds: dict[int, np.ndarray] = {}
+        self.n_commands = 0
+        self.done = 0                                   # steps counted so far
+        self.previous = self.base
+        self.total = [0.0, 0.0]                         # positive, net from step 0
+        self.steady = [0.0, 0.0]                        # from k_steady
+
+    def command(self, rest: np.ndarray) -> None:
+        rest = np.asarray(rest, dtype=float)
+        if rest.shape != self.kl.shape:
+            raise ParameterError('command', f'{rest.size} values', f'{self.kl.size} rest angles')
+        self.commands[self.n_commands] = rest
+        self.n_commands += 1
+        self._count()
+
+    def sample(self, k: int, fold: np.ndarray) -> None:
+        if k < self.done or k in self.folds:
+            raise ParameterError('sample', k, f'a step not yet counted (>= {self.done})')
+        self.folds[k] = np.asarray(fold, dtype=float)
+        self._count()
+
+    def _count(self) -> None:
+        while self.done in self.folds and self.done in self.commands:
+            k = self.done
+            rest = self.commands.pop(k)
+            positive, net = actuator_work(self.kl, self.folds.pop(k)[None], rest[None],
+                                          self.previous[None])
+            self.total[0] += positive
+            self.total[1] += net
+            if k >= self.k_steady:
+                self.steady[0] += positive
+                self.steady[1] += net
+            self.previous = rest
+            self.done += 1
+
+    def work(self, n_samples: int) -> tuple[float, float]:
+        """(positive, net) work [J] over the steady span of a run of ``n_samples`` (the
+        whole run when it is too short for one, as steady_start).  Every one of its steps
+        must have been counted: a lost command or sample is an error, not a smaller sum."""
+        if self.done < n_samples:
+            raise ParameterError('actuator work', f'{self.done} of {n_samples} steps counted',
+                                 'a command and a sample for every step')
+        return tuple(self.steady if n_samples - 1 > self.k_steady else self.total)

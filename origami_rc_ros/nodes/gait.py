@@ -10,6 +10,9 @@ commands.  The turning input ``turn`` in [-1, 1] (may be changed while running) 
 strength of the left anchors to 1 - turn and of the right ones to 1 + turn (> 0 turns left).
 Every ``state_period`` s it publishes CrawlerState on gait/crawler_state: body position,
 heading, forward velocity over the last gait period, distance, gait phase atan2(z1, z2).
+With ``command_joints`` (the simulator's) it also reads the feedback commands and counts the
+actuated creases' work step by step (crawler.state.ActuatorWorkMeter) for the run's cost of
+transport, as run_gait does in process.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from origami_rc_ros.msg import (AnchorState, CrawlerState, ReadoutOutput, SimulatorStatus,
                                 TaskScore)
@@ -29,7 +33,8 @@ from ..config import DesignConfig
 from ..crawler.dynamics import update_anchors
 from ..crawler.gait import GAIT_PERIOD, turn_grip
 from ..crawler.robot import CrawlerDesign, build_crawler
-from ..crawler.state import BodyTracker, CrawlerStateSample, locomotion, steady_sample
+from ..crawler.state import (ActuatorWorkMeter, BodyTracker, CrawlerStateSample, locomotion,
+                             steady_sample, transport_cost)
 from ..errors import MessageRefused
 from ..physics.errors import OrigamiError, ParameterError
 from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_id,
@@ -67,17 +72,34 @@ class GaitNode(Node):
             self, 'min_subscribers', 0, 'wait for this many anchor-command subscribers before '
             'the first command (e.g. simulator and a recorder)', read_only=True,
             int_range=(0, 1000))
+        self.command_joints = [j for j in declare(
+            self, 'command_joints', [''], 'the simulator\'s command order, to count the '
+            'actuators\' work (cost of transport); empty: not counted', read_only=True) if j]
         self.band = band
         reject_unknown_parameters(self)
 
     def build(self) -> None:
         """The crawler's anchors and rows, the body tracker, the run's bookkeeping."""
-        self.crawler = build_crawler(CrawlerDesign(anchor_band=self.band))
+        # the commanded creases are the actuated ones: their stiffness is k_crease_actuated
+        self.command_ids = np.array([crease_id(j) for j in self.command_joints], dtype=np.int64)
+        design = CrawlerDesign(anchor_band=self.band)
+        n_creases = build_crawler(design).model.n_creases
+        if len(self.command_ids) and self.command_ids.max() >= n_creases:
+            raise ParameterError('command_joints', self.command_joints,
+                                 f'creases of the crawler (crease_000 .. '
+                                 f'{crease_name(n_creases - 1)})')
+        self.crawler = build_crawler(design, actuated=self.command_ids)
         self.names = list(self.crawler.anchor_names)
         self.n_creases = self.crawler.model.n_creases
         used = sorted({int(c) for c in self.crawler.anchor_creases.ravel() if c >= 0})
         self.needed = [crease_name(c) for c in used]
         self.states = JointStateReader(self.dt, self.match_names)   # nodes/raw.py
+        self.work_meter: ActuatorWorkMeter | None = None
+        if self.command_joints:
+            m, ids = self.crawler.model, self.command_ids
+            self.work_meter = ActuatorWorkMeter(m.hinge_k[ids] * m.bar_l0[m.hinge_bar[ids]],
+                                                m.sheet.rest_angles[ids], steady_sample(
+                                                    self.dt, GAIT_PERIOD))
         self.anchored = np.zeros(len(self.names), dtype=np.bool_)
         self.ref: np.ndarray | None = None
         self.row_angles = np.full(len(self.names), math.nan)
@@ -117,6 +139,9 @@ class GaitNode(Node):
         self.create_subscription(PoseStamped, TOPICS['body_pose'], self.on_pose, QOS_LOCKSTEP)
         self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
         self.create_subscription(TaskScore, TOPICS['score'], self.on_score, QOS_STATUS)
+        if self.work_meter is not None:
+            self.create_subscription(Float64MultiArray, TOPICS['commands'], self.on_command,
+                                     QOS_LOCKSTEP)
         self.get_logger().info(f'{len(self.names)} anchors, band {self.band} rad, turn '
                                f'{self.turn_input:+g}')
 
@@ -142,6 +167,8 @@ class GaitNode(Node):
     def maybe_finish(self) -> None:
         if self.finished or self.final_step is None or self.last_pose_k < self.final_step:
             return
+        if self.work_meter is not None and self.work_meter.done <= self.final_step:
+            return                           # a command still on its way (another topic)
         if self.result_file and self.last is not None:
             write_result(self.result_file, self.first, self.last, self.final_step + 1,
                          self.locomotion(),
@@ -158,15 +185,21 @@ class GaitNode(Node):
         k0 = self.k_steady if long_run else 0
         duty, n = ((self.duty_steady, self.duty_samples[1]) if long_run
                    else (self.duty_all, self.duty_samples[0]))
-        return locomotion((first.x, first.y, first.heading), (steady.x, steady.y),
-                          (last.x, last.y, last.heading), (self.final_step - k0) * self.dt,
-                          GAIT_PERIOD, (duty / max(n, 1)).tolist())
+        figures = locomotion((first.x, first.y, first.heading), (steady.x, steady.y),
+                             (last.x, last.y, last.heading), (self.final_step - k0) * self.dt,
+                             GAIT_PERIOD, (duty / max(n, 1)).tolist())
+        if self.work_meter is not None:
+            figures.update(transport_cost(*self.work_meter.work(self.final_step + 1), figures,
+                                          float(self.crawler.model.mass.sum())))
+        return figures
 
     def on_pose_missing(self) -> None:
         if not self.finished:
-            raise OrigamiError(f'gait: the final score came, but the body pose of the last '
-                               f'step {self.final_step} did not within 10 s (last: '
-                               f'{self.last_pose_k})')
+            counted = ('' if self.work_meter is None else
+                       f', steps with command and sample: {self.work_meter.done}')
+            raise OrigamiError(f'gait: the final score came, but the body pose or the command '
+                               f'of the last step {self.final_step} did not within 10 s (last '
+                               f'pose: {self.last_pose_k}{counted})')
 
     def on_state(self, data: bytes) -> None:
         try:
@@ -186,7 +219,17 @@ class GaitNode(Node):
             self.duty_samples[1] += 1
         self.row_angles = (phi[self.row_creases] * self.row_mask).sum(axis=1) / self.row_count
         self.last_k = k
+        if self.work_meter is not None:
+            self.work_meter.sample(k, phi[self.command_ids])
         self.try_command()
+
+    def on_command(self, msg: Float64MultiArray) -> None:
+        try:
+            self.work_meter.command(np.asarray(msg.data))
+        except ParameterError as exc:
+            self.refuse(f'command {self.work_meter.n_commands}: {exc}')
+            return
+        self.maybe_finish()
 
     def on_output(self, msg: ReadoutOutput) -> None:
         if len(msg.output) >= 2:
