@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -210,6 +212,65 @@ def test_crawl_command_writes_figures_and_refuses_short_runs(cli, tmp_path):
     assert code == 2 and '--duration' in err and 'Traceback' not in err
     code, _, err = cli(['crawl', '--turn', '3', '--out-dir', tmp_path])
     assert code == 2 and 'turn' in err
+
+
+def test_delayed_states_hold_the_samples_before_the_run():
+    from origami_rc_ros.crawler.gait import delayed_states
+    phi = np.arange(12.0).reshape(6, 2)
+    assert delayed_states(phi, np.zeros((0, 2))) is phi          # no delay: phi itself
+    history = np.array([[-2.0, -1.0], [-4.0, -3.0]])
+    x = delayed_states(phi, history)
+    np.testing.assert_array_equal(x[:, :2], phi)
+    np.testing.assert_array_equal(x[:, 2:], np.vstack([history, phi[:4]]))
+    held = delayed_states(phi, history, hold_first=True)         # a run from rest
+    np.testing.assert_array_equal(held[:2, 2:], [phi[0], phi[0]])
+    np.testing.assert_array_equal(held[2:, 2:], phi[:4])
+    with pytest.raises(ParameterError, match='gait.delay'):
+        GaitSettings(delay=0.0005).validate()                    # half a step
+    with pytest.raises(ParameterError, match='gait.reverse_wave'):
+        GaitSettings(reverse_wave=1).validate()
+    from origami_rc_ros.bringup.parameters import crawl_settings
+    for key, value in (('delay', 0.1), ('reverse_wave', True)):
+        with pytest.raises(ParameterError, match=key):           # not over DDS yet
+            crawl_settings(overrides={key: value})
+
+
+def test_delayed_closed_loop_reads_what_delayed_states_says():
+    """The compiled closed loop's outputs are the readout of delayed_states of its own
+    record, across two runs (the second continues the first's history)."""
+    s = GaitSettings(train=6.0, washout=1.0, closed_loop=1.0, settle=0.5, delay=0.05)
+    res = CrawlerReservoir(s, CrawlerDesign(mirrored=True))
+    res.settle()
+    rng = np.random.default_rng(0)
+    w = rng.normal(0, 0.05, (1 + 2 * 44, 2))
+    w[0] = 0.0
+    first = res.run(400, weights=w, z_prev=np.zeros(2))
+    held = np.tile(first['phi'][:1], (50, 1))
+    np.testing.assert_array_equal(first['states'][:, 44:], np.vstack([held, first['phi']])[:400])
+    second = res.run(300, weights=w, z_prev=first['z_prev'])
+    np.testing.assert_array_equal(second['states'][:50, 44:], first['phi'][-50:])
+    for rec in (first, second):
+        np.testing.assert_allclose(rec['z'], w[0] + rec['states'] @ w[1:], rtol=0, atol=1e-12)
+    assert np.abs(np.diff(first['z'], axis=0)).max() > 1e-6          # the outputs moved
+    with pytest.raises(ParameterError, match='weights'):
+        res.run(10, weights=np.zeros((45, 2)))                   # weights without the delay
+
+
+@pytest.mark.slow
+def test_mirrored_crawler_with_a_delayed_readout_learns_the_gait_and_goes_straight(cli,
+                                                                                   tmp_path):
+    """Issue 15 item 2: the mirror-symmetric robot does not drift sideways, and with the
+    readout also reading the angles 0.2 s ago it learns the gait (below the paper's MSE) and
+    crawls forward from rest (layout seed 0)."""
+    code, out, err = cli(['crawl', '--mirrored', '--delay', '0.2', '--duration', '16',
+                          '--out-dir', tmp_path, '--json', tmp_path / 'r.json'])
+    assert code == 0, err
+    r = json.loads((tmp_path / 'r.json').read_text())
+    assert r['training']['mse_combined'] <= 3.9e-4                # measured 1.5e-6
+    g = r['gait']
+    assert g['distance_m'] > 5e-3                                # forward from rest
+    assert abs(g['sideways_m']) < 1e-9 and abs(g['heading_change_deg']) < 1e-9
+    assert g['last_window_aligned_nmse'] < 0.05                  # on the target cycle
 
 
 def test_locomotion_figures_are_measured_along_the_first_body_axis():

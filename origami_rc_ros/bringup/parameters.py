@@ -25,6 +25,13 @@ def crawl_settings(quick: bool = False, overrides: dict[str, Any] | None = None)
     from ..crawler.gait import GaitSettings
     s = replace(GaitSettings(**TASKS['crawl_training'].values(quick)), **(overrides or {}))
     s.validate()
+    # the readout node reads the current sample only and builds the default feedback groups
+    # (issue 15: these run in process for now, origami-rc crawl --delay / --reverse-wave)
+    if s.delay:
+        raise ParameterError('delay', s.delay, '0 over DDS (in process: origami-rc crawl)')
+    if s.reverse_wave:
+        raise ParameterError('reverse_wave', True, 'false over DDS (in process: origami-rc '
+                                                   'crawl)')
     return s
 
 

@@ -23,6 +23,14 @@ def add_crawl_parser(sub, json_option) -> None:
     p.add_argument('--turn', type=real(-1.0, 1.0), default=0.0,
                    help='turning input in [-1, 1] (> 0: left), sets the two sides\' grip')
     p.add_argument('--layout-seed', type=SEED, default=0, help='feedback crease draw (default 0)')
+    p.add_argument('--mirrored', action='store_true',
+                   help='right strip the mirror image of the left (a mirror-symmetric robot)')
+    p.add_argument('--reverse-wave', action='store_true',
+                   help='z2 drives the front feedback groups and z1 the back ones (the other '
+                        'wave direction)')
+    p.add_argument('--delay', type=real(0.0, 1.0), default=0.0,
+                   help='the readout also reads the fold angles this many s ago (default 0; '
+                        '0.1 with --mirrored: docs/CRAWLER.md)')
     p.add_argument('--out-dir', default='out/crawl')
     json_option(p)
     p.set_defaults(func=cmd_crawl)
@@ -38,12 +46,15 @@ def cmd_crawl(args: argparse.Namespace) -> dict[str, Any]:
         raise ParameterError('--duration', args.duration, f'>= {3 * GAIT_PERIOD} s (three cycles)')
     turn_grip(np.array([0, 1]), args.turn)          # checked before the training
     t0 = time.perf_counter()
-    s = GaitSettings(seed=args.layout_seed)
-    res = CrawlerReservoir(s)
+    from ..crawler.robot import CrawlerDesign
+    s = GaitSettings(seed=args.layout_seed, delay=args.delay, reverse_wave=args.reverse_wave)
+    s.validate()
+    design = CrawlerDesign(mirrored=args.mirrored)
+    res = CrawlerReservoir(s, design)
     # the gait keeps every node position per step (x_every=1), plus angles and outputs
     check_run_memory('--duration', args.duration, s.dt, 3 * res.crawler.model.sheet.n_nodes + 64)
     weights, train, _ = train_gait(res)
-    res = CrawlerReservoir(s)
+    res = CrawlerReservoir(s, design)
     g = run_gait(res, weights, args.duration, turn=args.turn, x_every=1)
     m, rec = g['metrics'], g['record']
     out = Path(args.out_dir)

@@ -211,12 +211,17 @@ def crawl_step(x, v, acc, dt, args, anchors, ground, work, phi, centroid, strain
 
 @njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
 def crawl_loop(x, v, acc, n_steps, dt, args, layout, anchors, ground, z_drive, closed, weights,
-               z_prev, use_anchors, capture_ref, record, strain_limit, wrap_margin):
+               z_prev, history, hold_first, use_anchors, capture_ref, record, strain_limit,
+               wrap_margin):
     """n_steps of the crawler (model ``args``: kernels.ModelArrays, crease ``layout``:
     reservoir.loop.LayoutArrays, its inputs unused).  Feedback crease k gets
     phi0 + W_fb tanh(z) with z = z_drive[s] (teacher forcing: the teacher of step s, already
     delayed) or, when ``closed``, the readout output (``weights``) of the previous step
-    (z_prev, updated in place).  After each step the anchoring rule (update_anchors, against
+    (z_prev, updated in place).  With a ``history`` of d > 0 samples (d, n_sensors: the
+    sensor angles of the d samples before this run, oldest first; with ``hold_first`` the
+    run's first sample stands for all of them, as for a run from rest) the readout reads
+    sample s and sample s - d, [phi_s, phi_(s-d)] (crawler.gait.delayed_states); d = 0:
+    phi_s alone.  After each step the anchoring rule (update_anchors, against
     ``anchors.ref``; with ``capture_ref`` the first step's fold angles become the reference)
     sets ``anchors.anchored`` for the next step, as the gait node does over DDS.  Records
     (:class:`CrawlRecord`) the mid-step sensor angles, the outputs, the anchor states and
@@ -233,6 +238,9 @@ def crawl_loop(x, v, acc, n_steps, dt, args, layout, anchors, ground, z_drive, c
     fb_rest = np.empty(fb_ids.shape[0])
     z = np.empty(n_out)
     centroid = np.empty(3)
+    n_s = sensor_ids.shape[0]
+    d = history.shape[0]
+    state = np.empty(2 * n_s if d > 0 else n_s)
     n = x.shape[0]
     work = CrawlWork(np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n))
     for s in range(n_steps):
@@ -245,10 +253,16 @@ def crawl_loop(x, v, acc, n_steps, dt, args, layout, anchors, ground, z_drive, c
                             strain_limit, wrap_margin)
         if status != kernels.STATUS_OK:
             return status, s
-        for i in range(sensor_ids.shape[0]):
+        for i in range(n_s):
             rec_phi[s, i] = phi[sensor_ids[i]]
         if closed:
-            readout_output(weights, rec_phi[s], z)
+            for i in range(n_s):
+                state[i] = rec_phi[s, i]
+            if d > 0:
+                for i in range(n_s):
+                    state[n_s + i] = (rec_phi[s - d, i] if s >= d else
+                                      rec_phi[0, i] if hold_first else history[s, i])
+            readout_output(weights, state, z)
             for j in range(n_out):
                 z_prev[j] = z[j]
                 record.z[s, j] = z[j]

@@ -30,6 +30,7 @@ from .robot import Crawler, CrawlerDesign, build_crawler
 from .state import actuator_work, locomotion, steady_start, transport_cost
 
 __all__ = ['GaitSettings', 'CrawlerReservoir', 'train_gait', 'run_gait', 'turn_grip',
+           'delayed_states',
            'gait_targets', 'run_locomotion', 'cost_of_transport', 'heading', 'anchor_slip',
            'GAIT_PATTERN', 'GAIT_PERIOD']
 
@@ -51,6 +52,8 @@ class GaitSettings:
     seed: int = 0
     noise_seed: int = 1
     dt: float = 1e-3
+    delay: float = 0.0             # s: the readout also reads the fold angles this long ago
+    reverse_wave: bool = False     # z2 drives the front groups and z1 the back ones
 
     def validate(self) -> None:
         for name in ('train', 'closed_loop', 'dt', 'w_fb'):
@@ -65,6 +68,16 @@ class GaitSettings:
             raise ParameterError('gait.washout', self.washout, f'< train = {self.train} s')
         if not 0 < self.feedback_fraction <= 1:
             raise ParameterError('gait.feedback_fraction', self.feedback_fraction, '(0, 1]')
+        if not isinstance(self.reverse_wave, bool):
+            raise ParameterError('gait.reverse_wave', self.reverse_wave, 'true or false')
+        if not (np.isfinite(self.delay) and 0 <= self.delay <= 1.0
+                and abs(self.delay / self.dt - round(self.delay / self.dt)) < 1e-9):
+            raise ParameterError('gait.delay', self.delay,
+                                 f'[0, 1] s, a whole number of steps of {self.dt} s')
+
+    @property
+    def delay_steps(self) -> int:
+        return int(round(self.delay / self.dt))
 
 
 GAIT_PATTERN = TASKS['crawl_training'].pattern     # 'peristaltic'
@@ -73,6 +86,22 @@ GAIT_PERIOD = limit_cycle_period(GAIT_PATTERN)
 
 def gait_targets(t: np.ndarray) -> np.ndarray:
     return PATTERNS[GAIT_PATTERN](t)
+
+
+def delayed_states(phi: np.ndarray, history: np.ndarray, hold_first: bool = False
+                   ) -> np.ndarray:
+    """The readout's states of a run: [phi_s, phi_(s-d)] per sample s (n, 2 n_sensors), the
+    samples before the run from ``history`` (d, n_sensors, oldest first), or, with
+    ``hold_first``, the run's first sample in their place; d = 0: phi itself.
+    A delayed copy of the sensors gives the readout signals a mirror-symmetric robot, whose
+    two strips fold alike, does not have otherwise (docs/CRAWLER.md)."""
+    d = len(history)
+    if d == 0:
+        return phi
+    if hold_first:
+        history = np.tile(phi[:1], (d, 1))
+    past = np.vstack([history, phi])[:len(phi)]
+    return np.hstack([phi, past])
 
 
 def heading(x: np.ndarray, crawler: Crawler) -> float:
@@ -111,6 +140,10 @@ class CrawlerReservoir:
         self.w_fb = w
         self.sensor_ids = np.arange(self.crawler.model.n_creases, dtype=np.int64)
         m = self.crawler.model
+        # the last delay_steps sensor samples (oldest first), for the delayed readout; a run
+        # from rest has none: its first sample stands for them (as a readout node sees it)
+        self.history = np.zeros((s.delay_steps, len(self.sensor_ids)))
+        self.hold_first = True
         c, d = self.crawler, self.crawler.design
         self.x = m.sheet.nodes.copy()
         self.v = np.zeros_like(self.x)
@@ -187,7 +220,7 @@ class CrawlerReservoir:
                                      'a strip symmetric front to back')
             for off in (0, nc):                       # left strip, then the same on the right
                 ids += [int(k) + off, int(mirror) + off]
-                groups += [0, 1]
+                groups += [1, 0] if s.reverse_wave else [0, 1]
                 weights += [float(wk), -float(wk)]
         return np.array(ids, dtype=np.int64), np.array(groups, dtype=np.int64), np.array(weights)
 
@@ -245,16 +278,26 @@ class CrawlerReservoir:
             grip=np.empty((n_steps, n_anchors)), centroid=np.empty((n_steps, 3)),
             x=np.empty((n_steps // x_every if x_every else 0, m.n_nodes, 3)), x_every=x_every,
             x_first=np.full((m.n_nodes, 3), np.nan))
+        n_state = len(self.sensor_ids) * (2 if s.delay_steps else 1)
+        if closed and w.shape != (1 + n_state, 2):
+            raise ParameterError('weights', w.shape, f'({1 + n_state}, 2) for '
+                                 f'{len(self.sensor_ids)} sensors and delay {s.delay} s')
         status, done = crawl_loop(
             self.x, self.v, self.acc, n_steps, s.dt, self.args, self.layout_arrays, self.anchors,
-            self.ground, z_drive, closed, w, zp, anchors, anchors and self.capture_ref, record,
-            STRAIN_LIMIT, WRAP_MARGIN)
+            self.ground, z_drive, closed, w, zp, self.history, self.hold_first, anchors,
+            anchors and self.capture_ref, record, STRAIN_LIMIT, WRAP_MARGIN)
         rec = record._asdict()
         del rec['x_every']
         if status != kernels.STATUS_OK:
             raise self.diverged(status, done, self.t + done * s.dt)
         if anchors:
             self.capture_ref = False
+        rec['states'] = delayed_states(record.phi, self.history, self.hold_first)
+        if s.delay_steps and n_steps:
+            past = np.tile(record.phi[:1], (s.delay_steps, 1)) if self.hold_first \
+                else self.history
+            self.history = np.vstack([past, record.phi])[-s.delay_steps:]
+            self.hold_first = False
         self.t += n_steps * s.dt
         rec['z_prev'] = zp
         return rec
@@ -267,6 +310,7 @@ class CrawlerReservoir:
         if n:
             self.run(n, anchors=False)
         self.capture_ref = True
+        self.hold_first = True          # the settling is not seen by the readout
 
 
 def train_gait(res: CrawlerReservoir, anchors: bool = True
@@ -290,10 +334,11 @@ def train_gait(res: CrawlerReservoir, anchors: bool = True
     # the fit ends one step before the training does: the last sample's target would come with
     # the first closed-loop step's teacher signal, which the node pipeline does not send
     w1 = n - 1
-    weights = fit_readout(rec['phi'][w0:w1], target[w0:w1], noise=s.state_noise, rng=rng)
-    z_last = Reservoir.output(weights, rec['phi'][-1])
+    states = rec['states']
+    weights = fit_readout(states[w0:w1], target[w0:w1], noise=s.state_noise, rng=rng)
+    z_last = Reservoir.output(weights, states[-1])
     cl = res.run(m, weights=weights, z_prev=z_last, anchors=anchors)
-    fitted = weights[0] + rec['phi'][w0:w1] @ weights[1:]
+    fitted = weights[0] + states[w0:w1] @ weights[1:]
     metrics = {**task.score(target[n:], cl['z'], s.dt),
                'train_mse': mse(target[w0:w1], fitted).tolist(), 'steps_scored': m}
     return weights, metrics, {'t_closed': t[n:], 'target_closed': target[n:], 'z_closed': cl['z']}
