@@ -67,6 +67,8 @@ readout:
     - crease_011
     - crease_041
     - crease_033
+    delay: 0.2
+    reverse_wave: false
     weights_file: ''
     use_teacher: true
 task:

@@ -21,7 +21,7 @@ def test_two_strips_bridge_and_anchor_rows():
     c = build_crawler()
     m = c.model
     assert m.n_nodes == 2 * 27 and m.n_creases == 2 * 22 and c.strip_creases == 22
-    assert len(c.bridge_bars) == 9 + 8                      # a rung per row, a zig-zag between
+    assert len(c.bridge_bars) == 9 + 2 * 8              # a rung per row, crossed diagonals
     rung = m.bar_nodes[c.bridge_bars[0]]
     assert np.isclose(np.linalg.norm(np.subtract(*m.sheet.nodes[rung])), 0.008)
     assert np.isclose(m.bar_ea[c.bridge_bars[0]], 10 * 100.0 * 0.008)
@@ -84,7 +84,7 @@ def test_mirrored_robot_folds_and_walks_mirror_symmetrically():
     assert len(c.bridge_bars) == 9 + 2 * 8                  # rungs and both diagonals per bay
     assert moved > 1e-3                                     # it folded and moved
     assert mirror < 1e-12 and folds < 1e-10                 # measured 1e-16 m, 7e-15 rad
-    _, mirror_t, folds_t, _ = drive(CrawlerDesign())
+    _, mirror_t, folds_t, _ = drive(CrawlerDesign(mirrored=False))
     assert mirror_t > 1e-3 and folds_t > 1e-2             # measured 12 mm, 0.13 rad
     with pytest.raises(ParameterError, match='crawler.mirrored'):
         CrawlerDesign(mirrored=1)
@@ -93,7 +93,7 @@ def test_mirrored_robot_folds_and_walks_mirror_symmetrically():
 def test_robot_rests_on_the_ground_and_zero_feedback_goes_nowhere():
     """Settled under gravity on the ground, unactuated: it stays where it is."""
     res = CrawlerReservoir(QUICK)
-    w = np.zeros((1 + len(res.sensor_ids), 2))
+    w = np.zeros((1 + res.n_states, 2))
     out = run_gait(res, w, 4.0)
     m = out['metrics']
     # from the first sample on (the settled sheet still creeps 0.7 um in 4 s)
@@ -196,8 +196,29 @@ def test_the_sign_of_the_turning_input_sets_the_sign_of_the_heading_change(train
     assert left['heading_change_deg'] > straight['heading_change_deg'] + 1.0
     assert right['heading_change_deg'] < straight['heading_change_deg'] - 0.2
     assert left['heading_change_deg'] > 0 > right['heading_change_deg']
+    # the mirror-symmetric robot with its symmetric readout: +u and -u are mirror images
+    # (before the readout was made symmetric: +6.5 / -4.6 deg at u = +-0.9)
+    assert right['heading_change_deg'] == pytest.approx(-left['heading_change_deg'], rel=1e-6)
+    assert right['sideways_m'] == pytest.approx(-left['sideways_m'], rel=1e-6)
+    assert abs(straight['sideways_m']) < 1e-12 and abs(straight['heading_change_deg']) < 1e-9
     with pytest.raises(ParameterError, match='turn'):
         turn_grip(np.array([0, 1]), 1.5)
+
+
+def test_the_symmetric_readout_changes_nothing_while_the_robot_moves_symmetrically():
+    from origami_rc_ros.crawler.gait import mirror_symmetric
+    rng = np.random.default_rng(2)
+    w = rng.normal(size=(1 + 4 * 3, 2))                 # 3 creases per strip, two copies
+    sym = mirror_symmetric(w, 3)
+    blocks = sym[1:].reshape(2, 2, 3, 2)
+    np.testing.assert_array_equal(blocks[:, 0], blocks[:, 1])
+    half = rng.normal(size=(5, 2, 3))                   # a symmetric motion: L == R
+    states = np.concatenate([half[:, :1], half[:, :1], half[:, 1:], half[:, 1:]],
+                            axis=1).reshape(5, 12)
+    np.testing.assert_allclose(states @ sym[1:], states @ w[1:], rtol=1e-12, atol=1e-12)
+    assert not np.allclose(sym, w)
+    with pytest.raises(ParameterError, match='weights'):
+        mirror_symmetric(w[:-1], 3)
 
 
 @pytest.mark.slow
@@ -229,10 +250,10 @@ def test_delayed_states_hold_the_samples_before_the_run():
         GaitSettings(delay=0.0005).validate()                    # half a step
     with pytest.raises(ParameterError, match='gait.reverse_wave'):
         GaitSettings(reverse_wave=1).validate()
-    from origami_rc_ros.bringup.parameters import crawl_settings
-    for key, value in (('delay', 0.1), ('reverse_wave', True)):
-        with pytest.raises(ParameterError, match=key):           # not over DDS yet
-            crawl_settings(overrides={key: value})
+    from origami_rc_ros.bringup.parameters import crawl_parameters
+    readout = crawl_parameters('crawl_training', overrides={'delay': 0.1, 'reverse_wave': True}
+                               )['readout']['ros__parameters']
+    assert readout['delay'] == 0.1 and readout['reverse_wave'] is True      # to the node
 
 
 def test_delayed_closed_loop_reads_what_delayed_states_says():

@@ -25,13 +25,6 @@ def crawl_settings(quick: bool = False, overrides: dict[str, Any] | None = None)
     from ..crawler.gait import GaitSettings
     s = replace(GaitSettings(**TASKS['crawl_training'].values(quick)), **(overrides or {}))
     s.validate()
-    # the readout node reads the current sample only and builds the default feedback groups
-    # (issue 15: these run in process for now, origami-rc crawl --delay / --reverse-wave)
-    if s.delay:
-        raise ParameterError('delay', s.delay, '0 over DDS (in process: origami-rc crawl)')
-    if s.reverse_wave:
-        raise ParameterError('reverse_wave', True, 'false over DDS (in process: origami-rc '
-                                                   'crawl)')
     return s
 
 
@@ -67,6 +60,7 @@ def crawl_parameters(task: str, quick: bool = False, *, weights_file: str = '',
             'w_fb': s.w_fb, 'feedback_scale': 1.0, 'state_noise': s.state_noise,
             'teacher_noise': s.teacher_noise, 'noise_seed': s.noise_seed,
             'train_steps': max(n_train, 1), 'command_joints': list(joints),
+            'delay': s.delay, 'reverse_wave': s.reverse_wave,
             'weights_file': '' if training else weights_file, 'use_teacher': training}},
         'task': {'ros__parameters': {
             'task': task, 'dt': s.dt, 'train_s': s.train, 'washout_s': s.washout,

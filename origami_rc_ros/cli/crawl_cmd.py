@@ -23,14 +23,16 @@ def add_crawl_parser(sub, json_option) -> None:
     p.add_argument('--turn', type=real(-1.0, 1.0), default=0.0,
                    help='turning input in [-1, 1] (> 0: left), sets the two sides\' grip')
     p.add_argument('--layout-seed', type=SEED, default=0, help='feedback crease draw (default 0)')
-    p.add_argument('--mirrored', action='store_true',
-                   help='right strip the mirror image of the left (a mirror-symmetric robot)')
+    p.add_argument('--mirrored', action=argparse.BooleanOptionalAction, default=True,
+                   help='right strip the mirror image of the left, a mirror-symmetric robot '
+                        '(default); --no-mirrored: a translated copy (the robot until '
+                        '2026-12-17)')
     p.add_argument('--reverse-wave', action='store_true',
                    help='z2 drives the front feedback groups and z1 the back ones (the other '
                         'wave direction)')
-    p.add_argument('--delay', type=real(0.0, 1.0), default=0.0,
-                   help='the readout also reads the fold angles this many s ago (default 0; '
-                        '0.1 with --mirrored: docs/CRAWLER.md)')
+    p.add_argument('--delay', type=real(0.0, 1.0), default=0.2,
+                   help='the readout also reads the fold angles this many s ago (default '
+                        '0.2; 0: the current ones only, docs/CRAWLER.md)')
     p.add_argument('--out-dir', default='out/crawl')
     json_option(p)
     p.set_defaults(func=cmd_crawl)

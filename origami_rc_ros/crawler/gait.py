@@ -30,7 +30,7 @@ from .robot import Crawler, CrawlerDesign, build_crawler
 from .state import actuator_work, locomotion, steady_start, transport_cost
 
 __all__ = ['GaitSettings', 'CrawlerReservoir', 'train_gait', 'run_gait', 'turn_grip',
-           'delayed_states',
+           'delayed_states', 'mirror_symmetric',
            'gait_targets', 'run_locomotion', 'cost_of_transport', 'heading', 'anchor_slip',
            'GAIT_PATTERN', 'GAIT_PERIOD']
 
@@ -52,7 +52,8 @@ class GaitSettings:
     seed: int = 0
     noise_seed: int = 1
     dt: float = 1e-3
-    delay: float = 0.0             # s: the readout also reads the fold angles this long ago
+    delay: float = 0.2             # s: the readout also reads the fold angles this long ago
+                                   # (0: the current ones only, the default until 2026-12-17)
     reverse_wave: bool = False     # z2 drives the front groups and z1 the back ones
 
     def validate(self) -> None:
@@ -102,6 +103,25 @@ def delayed_states(phi: np.ndarray, history: np.ndarray, hold_first: bool = Fals
         history = np.tile(phi[:1], (d, 1))
     past = np.vstack([history, phi])[:len(phi)]
     return np.hstack([phi, past])
+
+
+def mirror_symmetric(weights: np.ndarray, n_strip: int) -> np.ndarray:
+    """Readout weights of a mirror-symmetric robot made symmetric: each left-strip crease's
+    weight and its mirror crease's (id + n_strip) both become their mean, in every copy of the
+    sensors (rows 1 .., blocks of 2 n_strip: the left strip's creases, then the right's).
+    While the robot moves symmetrically the two creases read the same angle, so only the sum
+    of their weights acts and the outputs do not change; once it moves asymmetrically
+    (turning) the symmetric readout answers +u and -u alike (docs/CRAWLER.md)."""
+    w = np.array(weights, dtype=float)
+    body = w[1:]
+    if len(body) % (2 * n_strip):
+        raise ParameterError('weights', w.shape, f'1 + a multiple of {2 * n_strip} rows')
+    blocks = body.reshape(-1, 2, n_strip, w.shape[1])
+    mean = 0.5 * (blocks[:, 0] + blocks[:, 1])
+    blocks[:, 0] = mean
+    blocks[:, 1] = mean
+    w[1:] = blocks.reshape(body.shape)
+    return w
 
 
 def heading(x: np.ndarray, crawler: Crawler) -> float:
@@ -168,6 +188,11 @@ class CrawlerReservoir:
         self.work = CrawlWork(f=np.empty((n, 3)), vm=np.empty((n, 3)), inv=np.empty(n),
                               drag=np.empty(n))
         self.t = 0.0
+
+    @property
+    def n_states(self) -> int:
+        """The readout's states: the sensors, twice with a delay (delayed_states)."""
+        return len(self.sensor_ids) * (2 if self.settings.delay_steps else 1)
 
     # the anchor and ground state lives in the tuples the kernels read; these are its arrays
     @property
@@ -268,7 +293,7 @@ class CrawlerReservoir:
         closed = weights is not None
         z_drive = (np.zeros((n_steps, 2)) if z_drive is None
                    else np.ascontiguousarray(z_drive, dtype=float))
-        w = (np.zeros((1 + len(self.sensor_ids), 2)) if weights is None
+        w = (np.zeros((1 + self.n_states, 2)) if weights is None
              else np.ascontiguousarray(weights, dtype=float))
         zp = np.zeros(2) if z_prev is None else np.array(z_prev, dtype=float)
         n_anchors = self.crawler.n_anchors
@@ -278,9 +303,8 @@ class CrawlerReservoir:
             grip=np.empty((n_steps, n_anchors)), centroid=np.empty((n_steps, 3)),
             x=np.empty((n_steps // x_every if x_every else 0, m.n_nodes, 3)), x_every=x_every,
             x_first=np.full((m.n_nodes, 3), np.nan))
-        n_state = len(self.sensor_ids) * (2 if s.delay_steps else 1)
-        if closed and w.shape != (1 + n_state, 2):
-            raise ParameterError('weights', w.shape, f'({1 + n_state}, 2) for '
+        if closed and w.shape != (1 + self.n_states, 2):
+            raise ParameterError('weights', w.shape, f'({1 + self.n_states}, 2) for '
                                  f'{len(self.sensor_ids)} sensors and delay {s.delay} s')
         status, done = crawl_loop(
             self.x, self.v, self.acc, n_steps, s.dt, self.args, self.layout_arrays, self.anchors,
@@ -336,6 +360,8 @@ def train_gait(res: CrawlerReservoir, anchors: bool = True
     w1 = n - 1
     states = rec['states']
     weights = fit_readout(states[w0:w1], target[w0:w1], noise=s.state_noise, rng=rng)
+    if res.crawler.design.mirrored:
+        weights = mirror_symmetric(weights, res.crawler.strip_creases)
     z_last = Reservoir.output(weights, states[-1])
     cl = res.run(m, weights=weights, z_prev=z_last, anchors=anchors)
     fitted = weights[0] + states[w0:w1] @ weights[1:]

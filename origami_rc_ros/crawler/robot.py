@@ -53,8 +53,9 @@ class CrawlerDesign:
     anchor_band: float = 0.01             # rad: grip above +band, release below -band
     anchor_damping: float = 20.0          # N s/m tangential grip per node; 0: kinematic
     anchor_engage_time: float = 0.1       # s, time constant of the grip
-    mirrored: bool = False                # right strip the mirror image of the left (and a
+    mirrored: bool = True                 # right strip the mirror image of the left (and a
                                           # cross-braced bridge); False: a translated copy
+                                          # (the default until 2026-12-17)
 
     def to_dict(self) -> dict:
         """JSON-ready (as stored with readout weights), marked as the crawler's."""

@@ -105,13 +105,27 @@ class ReadoutNode(Node):
                          'sensors': sensors, 'w_fb': w_fb, 'w_in': w_in,
                          'feedback_scale': self.scale, 'state_noise': self.state_noise,
                          'teacher_noise': self.teacher_noise, 'noise_seed': self.noise_seed}
+        self.delay_steps = 0
+        self.mirror_strip = 0             # creases per strip of a mirror-symmetric crawler
         if robot == 'crawler':
             from ..crawler.gait import CrawlerReservoir, GaitSettings
             if n_out != 2 or in_frac > 0 or sensors != 'all':
                 raise ParameterError('n_outputs/input_fraction/sensors', (n_out, in_frac, sensors),
                                      "2, 0 and 'all' with robot = crawler")
-            crawler = CrawlerReservoir(GaitSettings(seed=seed, feedback_fraction=fb_frac,
-                                                    w_fb=w_fb, dt=self.dt))
+            gait = GaitSettings()
+            delay = declare(self, 'delay', gait.delay, 'the readout also reads the sample this '
+                            'many s ago (crawler; docs/CRAWLER.md)', read_only=True,
+                            float_range=(0.0, 1.0))
+            reverse = declare(self, 'reverse_wave', gait.reverse_wave, 'z2 drives the front '
+                              'feedback groups, z1 the back ones (crawler)', read_only=True)
+            gait = GaitSettings(seed=seed, feedback_fraction=fb_frac, w_fb=w_fb, dt=self.dt,
+                                delay=delay, reverse_wave=reverse)
+            gait.validate()
+            self.delay_steps = gait.delay_steps
+            self.settings.update(delay=delay, reverse_wave=reverse)
+            crawler = CrawlerReservoir(gait)
+            if crawler.crawler.design.mirrored:
+                self.mirror_strip = crawler.crawler.strip_creases
             self.layout = crawler.layout()
             self.model = crawler.crawler.model
             self.design = crawler.crawler.design.to_dict()
@@ -152,6 +166,9 @@ class ReadoutNode(Node):
         if self.weights_file:
             ro = Readout.load(self.weights_file, design=self.design,
                               layout=self.layout.to_dict())
+            if ro.delay_steps != self.delay_steps:
+                raise ParameterError('weights.delay_steps', ro.delay_steps,
+                                     f'{self.delay_steps} (this node\'s delay)')
             self.weights = ro.weights
             self.scale = float(ro.meta.get('settings', {}).get('feedback_scale', self.scale))
         # the same random stream as the in-process training: teacher noise first, then the fit
@@ -162,6 +179,8 @@ class ReadoutNode(Node):
         self.targets: dict[int, np.ndarray] = {}
         self.teacher: dict[int, TeacherSignal] = {}
         self.samples: dict[int, np.ndarray] = {}     # training samples (until solved)
+        self.recent: dict[int, np.ndarray] = {}      # the last delay_steps + 1 samples
+        self.first_sample: np.ndarray | None = None
         self.last_k = -1
         self.refused = 0               # messages refused (ReadoutOutput.refused_messages)
         self.z_last = np.zeros(n_out)
@@ -222,10 +241,15 @@ class ReadoutNode(Node):
             self.refuse(str(exc))
             return
         self.last_k = k
+        if self.delay_steps:
+            self.recent[k] = phi
+            self.recent.pop(k - self.delay_steps - 1, None)
+            if k == 0:
+                self.first_sample = phi
         if self.weights is None:
             self.samples[k] = phi
         else:
-            self.z_last = self.res.output(self.weights, phi)
+            self.z_last = self.res.output(self.weights, self.state(k, phi))
             self.publish_output(k, self.z_last * self.scale, len(self.layout.feedback_ids) > 0)
         self.try_command()
 
@@ -245,33 +269,48 @@ class ReadoutNode(Node):
             response.success = False
             response.message = f'{len(missing)} of {len(ks)} samples/targets missing for the fit'
             return response
-        states = np.stack([self.samples[k] for k in ks])
+        states = np.stack([self.state(k, self.samples[k]) for k in ks])
         targets = np.stack([self.targets[k] for k in ks]) / self.scale
         self.weights = fit_readout(states, targets,
                                    noise=request.noise if request.noise >= 0 else self.state_noise,
                                    ridge=max(request.ridge, 0.0), rng=self.rng)
+        if self.mirror_strip:             # a mirror-symmetric crawler: as train_gait does
+            from ..crawler.gait import mirror_symmetric
+            self.weights = mirror_symmetric(self.weights, self.mirror_strip)
         fitted = self.weights[0] + states @ self.weights[1:]
         response.train_mse = (mse(targets, fitted) * self.scale ** 2).tolist()
         response.n_samples = len(ks)
         response.success = True
         response.message = 'readout solved; closed loop from the next command on'
-        self.z_last = self.res.output(self.weights, self.samples[self.last_k])
+        self.z_last = self.res.output(self.weights,
+                                      self.state(self.last_k, self.samples[self.last_k]))
         # open loop: the samples that came before the solve (a burst of up to the test span;
         # the gate keeps it within the topic's history for a slow reader such as a recorder)
         for k in sorted(kk for kk in self.samples if kk >= w1):
-            self.publish_output(k, self.res.output(self.weights, self.samples[k]) * self.scale,
-                                False)
+            self.publish_output(k, self.res.output(self.weights, self.state(k, self.samples[k]))
+                                * self.scale, False)
         self.samples.clear()      # training data is not needed (nor kept) after the solve
         self.targets.clear()
         if self.weights_out:
             Readout(weights=self.weights, layout=self.layout.to_dict(), design=self.design,
-                    task='readout_node', meta={'settings': {**self.settings, 'dt': self.res.dt}}
-                    ).save(self.weights_out)
+                    task='readout_node', meta={'settings': {**self.settings, 'dt': self.res.dt}},
+                    delay_steps=self.delay_steps).save(self.weights_out)
         self.get_logger().info(f'solved readout on {len(ks)} samples, '
                                f'train MSE {response.train_mse}')
         return response
 
     # -- logic
+    def state(self, k: int, phi: np.ndarray) -> np.ndarray:
+        """The readout's state of sample k: phi_k, or with a delay d [phi_k, phi_(k-d)] (the
+        run's first sample standing for the ones before it), as crawler.gait.delayed_states
+        in process."""
+        if not self.delay_steps:
+            return phi
+        j = k - self.delay_steps
+        past = (self.first_sample if j < 0 else
+                self.recent[j] if j in self.recent else self.samples[j])
+        return np.concatenate([phi, past])
+
     def refuse(self, why: str) -> None:
         self.refused += 1
         self.get_logger().warn(f'refused message ({self.refused} so far): {why}',

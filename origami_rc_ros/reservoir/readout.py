@@ -67,11 +67,12 @@ def combined_mse(per_output: np.ndarray) -> float:
 class Readout:
     """Trained readout weights plus the design, crease ids and seeds they belong to."""
 
-    weights: np.ndarray                   # (1 + N_s, n_out)
+    weights: np.ndarray                   # (1 + N_s, n_out), (1 + 2 N_s, n_out) with a delay
     layout: dict                          # ReservoirLayout.to_dict()
     design: dict                          # DesignConfig.to_dict()
     task: str = ''
     meta: dict = field(default_factory=dict)
+    delay_steps: int = 0                  # > 0: the states are [phi_k, phi_(k-d)] (crawler)
 
     def output(self, phi: np.ndarray) -> np.ndarray:
         return self.weights[0] + np.asarray(phi) @ self.weights[1:]
@@ -80,7 +81,8 @@ class Readout:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         header = {'format': READOUT_FORMAT, 'version': __version__, 'task': self.task,
-                  'layout': self.layout, 'design': self.design, 'meta': self.meta}
+                  'layout': self.layout, 'design': self.design, 'meta': self.meta,
+                  'delay_steps': int(self.delay_steps)}
         tmp = path.with_name(path.name + '.tmp.npz')
         np.savez(tmp, weights=self.weights, header=np.array(json.dumps(header)))
         tmp.replace(path)    # never leave a half-written weights file under the real name
@@ -112,9 +114,14 @@ class Readout:
                 or 'sensor_ids' not in lay or 'n_outputs' not in lay:
             raise ParameterError('weights.header', 'incomplete', 'a header with layout and design')
         n_s = len(lay['sensor_ids'])
-        if weights.shape != (1 + n_s, lay['n_outputs']):
+        delay_steps = header.get('delay_steps', 0)
+        if not isinstance(delay_steps, int) or delay_steps < 0:
+            raise ParameterError('weights.delay_steps', delay_steps, 'an integer >= 0')
+        n_states = n_s * (2 if delay_steps else 1)
+        if weights.shape != (1 + n_states, lay['n_outputs']):
             raise ParameterError('weights.shape', weights.shape,
-                                 f'(1 + N_s, n_outputs) = {(1 + n_s, lay["n_outputs"])}')
+                                 f'(1 + N_s{" x 2 (delayed copy)" if delay_steps else ""}, '
+                                 f'n_outputs) = {(1 + n_states, lay["n_outputs"])}')
         if not np.all(np.isfinite(weights)):
             raise ParameterError('weights', 'contains NaN/Inf', 'finite readout weights')
         if design is not None and header['design'] != design:
@@ -128,4 +135,5 @@ class Readout:
                                  f'made for another crease layout (differs in {diff})',
                                  'weights trained with this layout')
         return cls(weights=weights, layout=lay, design=header['design'],
-                   task=header.get('task', ''), meta=header.get('meta', {}))
+                   task=header.get('task', ''), meta=header.get('meta', {}),
+                   delay_steps=delay_steps)
