@@ -8,7 +8,8 @@ the delayed copy gives it the missing signals.  Each row: the default training (
 teacher forcing, 15 s washout, 10 s closed loop scored), then 40 s from total rest.
 
     python bench/crawler_delay.py [--seeds 0 1 ...] [--delays 0.05 0.1 0.2]
-                                  [--reverse-delays 0.1 0.2] [--out docs/crawler_delay.json]
+                                  [--reverse-delays 0.1 0.2] [--input-fraction 0.5]
+                                  [--out docs/crawler_delay.json]
 """
 
 from __future__ import annotations
@@ -30,10 +31,11 @@ from origami_rc_ros.physics.errors import SimulationDiverged  # noqa: E402
 PAPER_MSE = 3.9e-4
 
 
-def crawl(seed: int, delay: float, reverse: bool) -> dict:
-    s = GaitSettings(seed=seed, delay=delay, reverse_wave=reverse)
+def crawl(seed: int, delay: float, reverse: bool, input_fraction: float) -> dict:
+    s = GaitSettings(seed=seed, delay=delay, reverse_wave=reverse, input_fraction=input_fraction)
     d = CrawlerDesign(mirrored=True)
-    row = {'seed': seed, 'delay_s': delay, 'reverse_wave': reverse}
+    row = {'seed': seed, 'delay_s': delay, 'reverse_wave': reverse,
+           'input_fraction': input_fraction}
     try:
         weights, metrics, _ = train_gait(CrawlerReservoir(s, d))
         g = run_gait(CrawlerReservoir(s, d), weights, 40.0, x_every=1)['metrics']
@@ -61,13 +63,16 @@ def main() -> None:
     ap.add_argument('--delays', type=float, nargs='+', default=[0.05, 0.1, 0.2])
     ap.add_argument('--reverse-delays', type=float, nargs='+', default=[0.1, 0.2],
                     help='the delays also run with the other wave direction')
+    ap.add_argument('--input-fraction', type=float, default=0.0,
+                    help='input creases (the turning input, 0 during the gait); 0: none, as '
+                         'in docs/crawler_delay.json; 0.5: the default since 2026-12-17')
     ap.add_argument('--out', default=None)
     args = ap.parse_args()
     rows = []
     variants = [(d, False) for d in args.delays] + [(d, True) for d in args.reverse_delays]
     for seed in args.seeds:
         for delay, reverse in variants:
-            rows.append(crawl(seed, delay, reverse))
+            rows.append(crawl(seed, delay, reverse, args.input_fraction))
             print(json.dumps(rows[-1], default=float), flush=True)
     table = {f'delay {d:g} s{", reversed wave" if r else ""}':
              summary([x for x in rows if x['delay_s'] == d and x['reverse_wave'] == r])

@@ -88,7 +88,7 @@ LAYOUTS = {  # name: (feedback layout, mirrored robot, reservoir class)
 def crawl(layout: str, seed: int) -> dict:
     make_layout, mirrored, reservoir = LAYOUTS[layout]
     CrawlerReservoir._layout = staticmethod(make_layout)
-    s = GaitSettings(seed=seed)
+    s = GaitSettings(seed=seed, delay=0.0, input_fraction=0.0)   # the readout of the angles
     d = CrawlerDesign(mirrored=mirrored)
     # the actuator work needs every feedback crease's fold angle, which left_sensors lacks
     gait.cost_of_transport = (lambda *a: {}) if reservoir is LeftSensors else COST

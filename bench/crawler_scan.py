@@ -26,8 +26,10 @@ from origami_rc_ros.crawler.robot import CrawlerDesign  # noqa: E402
 
 def row(label: str, design: dict | None = None, settings: dict | None = None,
         turns=(0.0,)) -> dict:
-    d = CrawlerDesign(**(design or {}))
-    s = GaitSettings(**(settings or {}))
+    # the robot these scans were taken on (docs/CRAWLER.md "Measured"): a translated copy of
+    # the strip, the readout of the current angles, turning through the grips
+    d = CrawlerDesign(**{'mirrored': False, **(design or {})})
+    s = GaitSettings(**{'delay': 0.0, 'input_fraction': 0.0, **(settings or {})})
     w, m, _ = train_gait(CrawlerReservoir(s, d))
     out = {'row': label, 'design': design or {}, 'settings': settings or {},
            'closed_loop_mse': m['mse_combined'], 'train_mse': m['train_mse']}

@@ -8,6 +8,18 @@ simulator:
     missing_command_policy: hold
     max_steps: 110000
     command_joints:
+    - crease_002
+    - crease_003
+    - crease_009
+    - crease_015
+    - crease_020
+    - crease_021
+    - crease_024
+    - crease_025
+    - crease_031
+    - crease_037
+    - crease_042
+    - crease_043
     - crease_006
     - crease_001
     - crease_028
@@ -38,7 +50,10 @@ readout:
     n_outputs: 2
     layout_seed: 0
     feedback_fraction: 0.5
-    input_fraction: 0.0
+    input_fraction: 0.5
+    w_in: 0.1
+    input_hold: 10.0
+    turn: 0.0
     sensors: all
     w_fb: 0.5
     feedback_scale: 1.0
@@ -47,6 +62,18 @@ readout:
     noise_seed: 1
     train_steps: 100000
     command_joints:
+    - crease_002
+    - crease_003
+    - crease_009
+    - crease_015
+    - crease_020
+    - crease_021
+    - crease_024
+    - crease_025
+    - crease_031
+    - crease_037
+    - crease_042
+    - crease_043
     - crease_006
     - crease_001
     - crease_028
@@ -87,6 +114,18 @@ gait:
     turn: 0.0
     state_period: 0.01
     command_joints:
+    - crease_002
+    - crease_003
+    - crease_009
+    - crease_015
+    - crease_020
+    - crease_021
+    - crease_024
+    - crease_025
+    - crease_031
+    - crease_037
+    - crease_042
+    - crease_043
     - crease_006
     - crease_001
     - crease_028

@@ -107,7 +107,13 @@ class CrawlerPlant:
         self.anchor_names = tuple(self.reservoir.crawler.anchor_names)
 
     def prepare(self, command_ids: np.ndarray) -> None:
-        # the crawler's model is built by CrawlerReservoir (its feedback creases actuated)
+        # the commanded creases are the actuated ones (their stiffness): rebuilt if the
+        # default layout's are not those (another layout seed, input creases)
+        if set(map(int, command_ids)) != set(map(int, self.model.actuated)):
+            from .crawler.gait import CrawlerReservoir
+            self.reservoir = CrawlerReservoir(self.reservoir.settings, actuated=command_ids)
+            self.model = self.reservoir.crawler.model
+            self.sheet = self.model.sheet
         self.reservoir.settle()               # at rest on the ground before step 0
         self.state = State(x=self.reservoir.x, v=self.reservoir.v)
 

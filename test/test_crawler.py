@@ -205,6 +205,39 @@ def test_the_sign_of_the_turning_input_sets_the_sign_of_the_heading_change(train
         turn_grip(np.array([0, 1]), 1.5)
 
 
+def test_input_creases_turn_through_the_reservoir():
+    """Issue 15 item 3: input creases, half the left strip's non-feedback creases with
+    -w_in and their mirrors with +w_in; the feedback draw does not change with them; the
+    training input holds each value input_hold s, the first at 0.  Without input creases
+    the turn goes into the grips."""
+    from dataclasses import replace
+    from origami_rc_ros.crawler.gait import training_input
+    res = CrawlerReservoir(QUICK)
+    nc = res.crawler.strip_creases
+    k = len(res.input_ids) // 2
+    assert k == round(0.5 * (nc - len(res.feedback_ids) // 2))
+    np.testing.assert_array_equal(res.input_ids[k:], res.input_ids[:k] + nc)
+    np.testing.assert_array_equal(res.w_in, np.r_[np.full(k, -0.1), np.full(k, 0.1)])
+    assert not set(res.input_ids) & set(res.feedback_ids)
+    assert set(res.crawler.model.actuated) == set(res.input_ids) | set(res.feedback_ids)
+    plain = CrawlerReservoir(replace(QUICK, input_fraction=0.0))
+    np.testing.assert_array_equal(plain.feedback_ids, res.feedback_ids)
+    assert len(plain.input_ids) == 0
+    lay = res.layout()
+    assert list(lay.actuated_ids) == list(res.input_ids) + list(res.feedback_ids)
+    u = training_input(25000, GaitSettings())
+    assert np.all(u[:10000] == 0.0) and np.all(np.abs(u) <= 1.0)
+    assert len(np.unique(u)) == 3 and np.all(u[10000:20000] == u[10000])
+    w = np.zeros((1 + res.n_states, 2))
+    run_gait(plain, np.zeros((1 + plain.n_states, 2)), 0.5, turn=0.5)
+    np.testing.assert_array_equal(plain.grip_scale[plain.crawler.anchor_side == 0], 0.5)
+    run_gait(res, w, 0.5, turn=0.5)
+    np.testing.assert_array_equal(res.grip_scale, 1.0)
+    np.testing.assert_allclose(res.crawler.model.rest_angles[res.input_ids],
+                               res.crawler.model.sheet.rest_angles[res.input_ids]
+                               + np.tanh(0.5) * res.w_in, rtol=0, atol=1e-15)
+
+
 def test_the_symmetric_readout_changes_nothing_while_the_robot_moves_symmetrically():
     from origami_rc_ros.crawler.gait import mirror_symmetric
     rng = np.random.default_rng(2)

@@ -125,8 +125,8 @@ def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
     assert np.array_equal(a['body_pose']['position'], gait['record']['centroid'])
     # anchor command k + 1 is the decision after sample k: in process, anchored[k]
     assert np.array_equal(a['anchors']['anchored'][1:], gait['record']['anchored'])
-    assert np.allclose(a['anchors']['grip_strength'][0],
-                       np.where(build_crawler().anchor_side == 0, 0.5, 1.5))
+    # the turn goes into the reservoir's input creases (the readout's turn), the grips stay 1
+    assert np.all(a['anchors']['grip_strength'] == 1.0)
     assert len(a['crawler_state']['t']) == 600
     assert gait['record']['anchored'].any()                   # the anchors did switch
     assert (tmp_path / 'crawl.png').stat().st_size > 0

@@ -39,7 +39,9 @@ def crawl_parameters(task: str, quick: bool = False, *, weights_file: str = '',
     spec = get_task(task, robot='crawler')
     s = crawl_settings(quick, overrides)
     turn_grip(np.array([0, 1]), turn)
-    joints = [f'crease_{k:03d}' for k in CrawlerReservoir(s).feedback_ids]
+    res = CrawlerReservoir(s)
+    joints = [f'crease_{k:03d}' for k in res.layout().actuated_ids]   # inputs, then feedback
+    by_input = len(res.input_ids) > 0      # the turn goes into the reservoir, else the grips
     training = spec.trained
     if not training and not weights_file:
         raise ParameterError('weights_file', weights_file,
@@ -56,7 +58,9 @@ def crawl_parameters(task: str, quick: bool = False, *, weights_file: str = '',
             'max_command_deviation': command_deviation(s.w_fb)}},
         'readout': {'ros__parameters': {
             'robot': 'crawler', 'dt': s.dt, 'n_outputs': 2, 'layout_seed': s.seed,
-            'feedback_fraction': s.feedback_fraction, 'input_fraction': 0.0, 'sensors': 'all',
+            'feedback_fraction': s.feedback_fraction, 'input_fraction': s.input_fraction,
+            'w_in': s.w_in, 'input_hold': s.input_hold,
+            'turn': float(turn) if by_input else 0.0, 'sensors': 'all',
             'w_fb': s.w_fb, 'feedback_scale': 1.0, 'state_noise': s.state_noise,
             'teacher_noise': s.teacher_noise, 'noise_seed': s.noise_seed,
             'train_steps': max(n_train, 1), 'command_joints': list(joints),
@@ -67,7 +71,8 @@ def crawl_parameters(task: str, quick: bool = False, *, weights_file: str = '',
             'fit_s': s.train - s.washout - s.dt, 'closed_loop_s': closed_s, 'ridge': 0.0,
             'state_noise': s.state_noise,
             **({} if training else {'every_s': spec.span('every')})}},
-        'gait': {'ros__parameters': {'dt': s.dt, 'turn': float(turn), 'state_period': 0.01,
+        'gait': {'ros__parameters': {'dt': s.dt, 'turn': 0.0 if by_input else float(turn),
+                                     'state_period': 0.01,
                                      'command_joints': list(joints)}},
     }
 NODES = ('simulator', 'readout', 'task')

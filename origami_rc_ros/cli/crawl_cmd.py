@@ -27,6 +27,9 @@ def add_crawl_parser(sub, json_option) -> None:
                    help='right strip the mirror image of the left, a mirror-symmetric robot '
                         '(default); --no-mirrored: a translated copy (the robot until '
                         '2026-12-17)')
+    p.add_argument('--input-fraction', type=real(0.0, 1.0), default=0.5,
+                   help='input creases for the turning input (default 0.5 of a strip\'s '
+                        'non-feedback creases; 0: turning through the grips)')
     p.add_argument('--reverse-wave', action='store_true',
                    help='z2 drives the front feedback groups and z1 the back ones (the other '
                         'wave direction)')
@@ -49,7 +52,8 @@ def cmd_crawl(args: argparse.Namespace) -> dict[str, Any]:
     turn_grip(np.array([0, 1]), args.turn)          # checked before the training
     t0 = time.perf_counter()
     from ..crawler.robot import CrawlerDesign
-    s = GaitSettings(seed=args.layout_seed, delay=args.delay, reverse_wave=args.reverse_wave)
+    s = GaitSettings(seed=args.layout_seed, delay=args.delay, reverse_wave=args.reverse_wave,
+                     input_fraction=args.input_fraction)
     s.validate()
     design = CrawlerDesign(mirrored=args.mirrored)
     res = CrawlerReservoir(s, design)

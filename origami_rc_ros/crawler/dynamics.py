@@ -210,11 +210,13 @@ def crawl_step(x, v, acc, dt, args, anchors, ground, work, phi, centroid, strain
 
 
 @njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
-def crawl_loop(x, v, acc, n_steps, dt, args, layout, anchors, ground, z_drive, closed, weights,
+def crawl_loop(x, v, acc, n_steps, dt, args, layout, anchors, ground, z_drive, in_offsets,
+               closed, weights,
                z_prev, history, hold_first, use_anchors, capture_ref, record, strain_limit,
                wrap_margin):
     """n_steps of the crawler (model ``args``: kernels.ModelArrays, crease ``layout``:
-    reservoir.loop.LayoutArrays, its inputs unused).  Feedback crease k gets
+    reservoir.loop.LayoutArrays).  Input crease k gets phi0 + in_offsets[s, k] (turning);
+    feedback crease k gets
     phi0 + W_fb tanh(z) with z = z_drive[s] (teacher forcing: the teacher of step s, already
     delayed) or, when ``closed``, the readout output (``weights``) of the previous step
     (z_prev, updated in place).  With a ``history`` of d > 0 samples (d, n_sensors: the
@@ -243,7 +245,10 @@ def crawl_loop(x, v, acc, n_steps, dt, args, layout, anchors, ground, z_drive, c
     state = np.empty(2 * n_s if d > 0 else n_s)
     n = x.shape[0]
     work = CrawlWork(np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n))
+    in_ids = layout.input_ids
     for s in range(n_steps):
+        for k in range(in_ids.shape[0]):
+            rest_angles[in_ids[k]] = layout.input_base[k] + in_offsets[s, k]
         zc = z_prev if closed else z_drive[s]
         feedback_rest_angles(layout.feedback_base, layout.feedback_w, layout.feedback_group, zc,
                              fb_rest)

@@ -20,7 +20,7 @@ from ..physics import kernels
 from ..physics.errors import ParameterError, SimulationDiverged
 from ..physics.integrate import State, divergence_cause
 from ..physics.model import Materials
-from ..reservoir.loop import LayoutArrays, Reservoir
+from ..reservoir.loop import LayoutArrays, Reservoir, weighted_tanh
 from ..reservoir.readout import fit_readout, mse
 from ..reservoir.registry import TASKS
 from ..reservoir.targets import PATTERNS, limit_cycle_period
@@ -30,7 +30,7 @@ from .robot import Crawler, CrawlerDesign, build_crawler
 from .state import actuator_work, locomotion, steady_start, transport_cost
 
 __all__ = ['GaitSettings', 'CrawlerReservoir', 'train_gait', 'run_gait', 'turn_grip',
-           'delayed_states', 'mirror_symmetric',
+           'delayed_states', 'mirror_symmetric', 'training_input',
            'gait_targets', 'run_locomotion', 'cost_of_transport', 'heading', 'anchor_slip',
            'GAIT_PATTERN', 'GAIT_PERIOD']
 
@@ -55,6 +55,14 @@ class GaitSettings:
     delay: float = 0.2             # s: the readout also reads the fold angles this long ago
                                    # (0: the current ones only, the default until 2026-12-17)
     reverse_wave: bool = False     # z2 drives the front groups and z1 the back ones
+    # turning through the reservoir (issue 15 item 3): input creases, a fraction of the left
+    # strip's creases that are not feedback creases, rest angle phi0 + w_in tanh(u), and their
+    # mirror creases on the right strip phi0 - w_in tanh(u); trained with a random input
+    # held input_hold s at a time.  0: no input creases (turning through the grips, the
+    # default until 2026-12-17).
+    input_fraction: float = 0.5
+    w_in: float = 0.1              # rad
+    input_hold: float = 10.0       # s
 
     def validate(self) -> None:
         for name in ('train', 'closed_loop', 'dt', 'w_fb'):
@@ -69,6 +77,12 @@ class GaitSettings:
             raise ParameterError('gait.washout', self.washout, f'< train = {self.train} s')
         if not 0 < self.feedback_fraction <= 1:
             raise ParameterError('gait.feedback_fraction', self.feedback_fraction, '(0, 1]')
+        if not 0 <= self.input_fraction <= 1:
+            raise ParameterError('gait.input_fraction', self.input_fraction, '[0, 1]')
+        for name in ('w_in', 'input_hold'):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ParameterError(f'gait.{name}', v, '> 0')
         if not isinstance(self.reverse_wave, bool):
             raise ParameterError('gait.reverse_wave', self.reverse_wave, 'true or false')
         if not (np.isfinite(self.delay) and 0 <= self.delay <= 1.0
@@ -149,12 +163,16 @@ class CrawlerReservoir:
     """
 
     def __init__(self, settings: GaitSettings | None = None, design: CrawlerDesign | None = None,
-                 materials: Materials | None = None) -> None:
+                 materials: Materials | None = None, actuated: np.ndarray | None = None) -> None:
         self.settings = s = settings or GaitSettings()
         s.validate()
         probe = build_crawler(design, materials)
         fb, group, w = self._layout(probe, s)
-        self.crawler = build_crawler(design, materials, actuated=fb)
+        self.input_ids, self.w_in = self._inputs(probe, s, fb)
+        # the actuated creases (stiffness k_crease_actuated): the layout's input and feedback
+        # creases, or those a simulator node is commanded (``actuated``: its command_joints)
+        self.crawler = build_crawler(design, materials, actuated=np.concatenate(
+            [self.input_ids, fb]) if actuated is None else np.asarray(actuated, dtype=np.int64))
         self.feedback_ids = fb
         self.feedback_group = group
         self.w_fb = w
@@ -181,7 +199,7 @@ class CrawlerReservoir:
         self.centroid = self.x.mean(axis=0)
         self.args = m.kernel_args()
         self.layout_arrays = LayoutArrays(
-            input_ids=np.zeros(0, dtype=np.int64), input_base=np.zeros(0),
+            input_ids=self.input_ids, input_base=m.sheet.rest_angles[self.input_ids].copy(),
             feedback_ids=fb, feedback_base=m.sheet.rest_angles[fb].copy(), feedback_w=w,
             feedback_group=group, sensor_ids=self.sensor_ids)
         n = len(self.x)                 # step(): the kernel's scratch, allocated once
@@ -249,13 +267,42 @@ class CrawlerReservoir:
                 weights += [float(wk), -float(wk)]
         return np.array(ids, dtype=np.int64), np.array(groups, dtype=np.int64), np.array(weights)
 
+    @staticmethod
+    def _inputs(c: Crawler, s: GaitSettings, feedback: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """Input creases: input_fraction of the left strip's creases that are not feedback
+        creases (drawn with the layout seed, a stream of their own, so the feedback draw does
+        not change), each with its mirror crease (id + n_strip) on the right strip and the
+        opposite weight: +u folds the two halves apart."""
+        nc = c.strip_creases
+        free = np.setdiff1d(np.arange(nc), feedback)
+        k = int(round(s.input_fraction * len(free)))
+        if k == 0:
+            return np.zeros(0, dtype=np.int64), np.zeros(0)
+        rng = np.random.default_rng([s.seed, 15])
+        left = np.sort(rng.permutation(free)[:k])
+        ids = np.concatenate([left, left + nc]).astype(np.int64)
+        # u > 0 turns the robot to the left (counter-clockwise), as the grip turning
+        return ids, np.concatenate([np.full(k, -s.w_in), np.full(k, s.w_in)])
+
+    def input_offsets(self, u: np.ndarray) -> np.ndarray:
+        """(n, n_in) rest-angle offsets w_in tanh(u) of the input creases for inputs u (n,)."""
+        u = np.ascontiguousarray(np.repeat(np.asarray(u, dtype=float)[:, None],
+                                           len(self.w_in), axis=1))
+        out = np.empty(u.shape)
+        # the same compiled tanh as reservoir.loop (the readout node's input commands)
+        weighted_tanh(self.w_in, np.arange(len(self.w_in)), u, out)
+        return out
+
     def layout(self) -> ReservoirLayout:
-        """The feedback layout as the readout node takes it (no input creases, every crease
-        a sensor, two outputs)."""
-        return ReservoirLayout(n_creases=self.crawler.model.n_creases, input_ids=(),
+        """The crease layout as the readout node takes it (input creases if any, every
+        crease a sensor, two outputs)."""
+        return ReservoirLayout(n_creases=self.crawler.model.n_creases,
+                               input_ids=tuple(map(int, self.input_ids)),
                                feedback_ids=tuple(map(int, self.feedback_ids)),
                                feedback_group=tuple(map(int, self.feedback_group)),
-                               sensor_ids=tuple(map(int, self.sensor_ids)), w_in=(),
+                               sensor_ids=tuple(map(int, self.sensor_ids)),
+                               w_in=tuple(map(float, self.w_in)),
                                w_fb=tuple(map(float, self.w_fb)), n_outputs=2,
                                seed=self.settings.seed)
 
@@ -286,7 +333,8 @@ class CrawlerReservoir:
     def run(self, n_steps: int, z_drive: np.ndarray | None = None,
             weights: np.ndarray | None = None,
             z_prev: np.ndarray | None = None,
-            anchors: bool = True, x_every: int = 0) -> dict[str, np.ndarray]:
+            anchors: bool = True, x_every: int = 0,
+            u: np.ndarray | float = 0.0) -> dict[str, np.ndarray]:
         """n_steps from the current state: teacher forcing with z_drive (n_steps, 2), or the
         closed loop with weights (from z_prev); anchors: apply the anchoring rule."""
         m, s = self.crawler.model, self.settings
@@ -308,7 +356,8 @@ class CrawlerReservoir:
                                  f'{len(self.sensor_ids)} sensors and delay {s.delay} s')
         status, done = crawl_loop(
             self.x, self.v, self.acc, n_steps, s.dt, self.args, self.layout_arrays, self.anchors,
-            self.ground, z_drive, closed, w, zp, self.history, self.hold_first, anchors,
+            self.ground, z_drive, self.input_offsets(np.broadcast_to(u, (n_steps,))), closed,
+            w, zp, self.history, self.hold_first, anchors,
             anchors and self.capture_ref, record, STRAIN_LIMIT, WRAP_MARGIN)
         rec = record._asdict()
         del rec['x_every']
@@ -317,6 +366,7 @@ class CrawlerReservoir:
         if anchors:
             self.capture_ref = False
         rec['states'] = delayed_states(record.phi, self.history, self.hold_first)
+        rec['u'] = np.array(np.broadcast_to(u, (n_steps,)), dtype=float)
         if s.delay_steps and n_steps:
             past = np.tile(record.phi[:1], (s.delay_steps, 1)) if self.hold_first \
                 else self.history
@@ -337,6 +387,16 @@ class CrawlerReservoir:
         self.hold_first = True          # the settling is not seen by the readout
 
 
+def training_input(n: int, s: GaitSettings) -> np.ndarray:
+    """The turning input u during teacher forcing (input creases only): uniform in [-1, 1],
+    held ``input_hold`` s at a time, the first hold at 0 (so that the readout also learns the
+    cycle at zero input), drawn from a stream of its own (the teacher noise's is unchanged)."""
+    hold = max(1, int(round(s.input_hold / s.dt)))
+    levels = np.random.default_rng([s.noise_seed, 15]).uniform(-1.0, 1.0, n // hold + 1)
+    levels[0] = 0.0
+    return np.repeat(levels, hold)[:n]
+
+
 def train_gait(res: CrawlerReservoir, anchors: bool = True
                ) -> tuple[np.ndarray, dict[str, Any], dict[str, np.ndarray]]:
     """Settles, teacher-forces for ``train`` s, fits the readout on the span after the washout,
@@ -353,7 +413,8 @@ def train_gait(res: CrawlerReservoir, anchors: bool = True
     teacher = target[:n] + (s.teacher_noise * rng.standard_normal((n, 2)) if s.teacher_noise
                             else 0)
     z_drive = np.vstack([np.zeros((1, 2)), teacher[:-1]])          # one step delay
-    rec = res.run(n, z_drive=z_drive, anchors=anchors)
+    u = training_input(n, s) if len(res.input_ids) else 0.0
+    rec = res.run(n, z_drive=z_drive, anchors=anchors, u=u)
     w0 = int(round(s.washout / s.dt))
     # the fit ends one step before the training does: the last sample's target would come with
     # the first closed-loop step's teacher signal, which the node pipeline does not send
@@ -407,22 +468,25 @@ def run_locomotion(rec: dict[str, np.ndarray], heading_first: float, heading_las
 
 def cost_of_transport(res: CrawlerReservoir, rec: dict[str, np.ndarray],
                       figures: dict[str, Any], dt: float) -> dict[str, float]:
-    """The feedback creases' actuator work over the steady span (crawler.state.actuator_work:
-    the step's mid-step fold angles, the rest angles W tanh(z) of the output each step is
-    driven by, crease lengths at rest), per metre travelled and as the dimensionless cost of
-    transport W / (m g d) (d the steady span's travel along the first body axis)."""
-    m, fb = res.crawler.model, res.feedback_ids
+    """The actuated creases' work over the steady span (crawler.state.actuator_work: the
+    step's mid-step fold angles, the rest angles each step is driven by, W_in tanh(u) of the
+    input creases and W tanh(z) of the feedback creases, crease lengths at rest), per metre
+    travelled and as the dimensionless cost of transport W / (m g d) (d the steady span's
+    travel along the first body axis)."""
+    m = res.crawler.model
+    ids = np.concatenate([res.input_ids, res.feedback_ids])     # the command order
     column = {int(c): i for i, c in enumerate(res.sensor_ids)}
-    if not all(int(c) in column for c in fb):
-        raise ParameterError('sensor_ids', 'without some feedback creases',
-                             'every feedback crease sensed (its fold angle sets the work)')
+    if not all(int(c) in column for c in ids):
+        raise ParameterError('sensor_ids', 'without some actuated creases',
+                             'every actuated crease sensed (its fold angle sets the work)')
     k0 = steady_start(len(rec['z']), dt, GAIT_PERIOD)
-    kl = m.hinge_k[fb] * m.bar_l0[m.hinge_bar[fb]]
-    base = m.sheet.rest_angles[fb]
+    kl = m.hinge_k[ids] * m.bar_l0[m.hinge_bar[ids]]
+    base = m.sheet.rest_angles[ids]
     z_in = np.vstack([np.zeros((1, rec['z'].shape[1])), rec['z'][:-1]])   # drives each step
-    rest = base + res.w_fb * np.tanh(z_in[:, res.feedback_group])
+    rest = np.hstack([base[:len(res.input_ids)] + res.input_offsets(rec['u']),
+                      base[len(res.input_ids):] + res.w_fb * np.tanh(z_in[:, res.feedback_group])])
     before = np.vstack([base[None], rest[:-1]])
-    fold = rec['phi'][k0:, [column[int(c)] for c in fb]]
+    fold = rec['phi'][k0:, [column[int(c)] for c in ids]]
     positive, net = actuator_work(kl, fold, rest[k0:], before[k0:])
     return transport_cost(positive, net, figures, float(m.mass.sum()))
 
@@ -434,10 +498,14 @@ def run_gait(res: CrawlerReservoir, weights: np.ndarray, duration: float, turn: 
     figures the gait node reports over DDS), the phase-aligned recovery of the target cycle
     (as the stability task) and, with x_every = 1, the slip of engaged anchors."""
     s = res.settings
-    res.grip_scale[:] = turn_grip(res.crawler.anchor_side, turn)
+    # with input creases the turn goes into the reservoir; without, into the grips
+    by_input = len(res.input_ids) > 0
+    grip = turn_grip(res.crawler.anchor_side, turn)            # checks the range
+    res.grip_scale[:] = turn_grip(res.crawler.anchor_side, 0.0) if by_input else grip
     res.settle()
     n = int(round(duration / s.dt))
-    rec = res.run(n, weights=weights, z_prev=np.zeros(2), x_every=x_every)
+    rec = res.run(n, weights=weights, z_prev=np.zeros(2), x_every=x_every,
+                  u=turn if by_input else 0.0)
     metrics = run_locomotion(rec, heading(rec['x_first'], res.crawler),
                              heading(res.x, res.crawler), s.dt)
     metrics.update(cost_of_transport(res, rec, metrics, s.dt))

@@ -107,22 +107,32 @@ class ReadoutNode(Node):
                          'teacher_noise': self.teacher_noise, 'noise_seed': self.noise_seed}
         self.delay_steps = 0
         self.mirror_strip = 0             # creases per strip of a mirror-symmetric crawler
+        self.gait = None                  # the crawler's GaitSettings
         if robot == 'crawler':
             from ..crawler.gait import CrawlerReservoir, GaitSettings
-            if n_out != 2 or in_frac > 0 or sensors != 'all':
-                raise ParameterError('n_outputs/input_fraction/sensors', (n_out, in_frac, sensors),
-                                     "2, 0 and 'all' with robot = crawler")
+            if n_out != 2 or sensors != 'all':
+                raise ParameterError('n_outputs/sensors', (n_out, sensors),
+                                     "2 and 'all' with robot = crawler")
             gait = GaitSettings()
             delay = declare(self, 'delay', gait.delay, 'the readout also reads the sample this '
                             'many s ago (crawler; docs/CRAWLER.md)', read_only=True,
                             float_range=(0.0, 1.0))
             reverse = declare(self, 'reverse_wave', gait.reverse_wave, 'z2 drives the front '
                               'feedback groups, z1 the back ones (crawler)', read_only=True)
+            hold = declare(self, 'input_hold', gait.input_hold, 'the training input holds each '
+                           'value this many s (crawler with input creases)', read_only=True,
+                           float_range=(1e-3, 1e4))
+            self.turn = declare(
+                self, 'turn', 0.0, 'turning input u in [-1, 1] (> 0: left) on the input '
+                'creases once in closed loop (crawler with input creases)',
+                on_set=lambda v: setattr(self, 'turn', float(v)), float_range=(-1.0, 1.0))
             gait = GaitSettings(seed=seed, feedback_fraction=fb_frac, w_fb=w_fb, dt=self.dt,
-                                delay=delay, reverse_wave=reverse)
+                                delay=delay, reverse_wave=reverse, input_fraction=in_frac,
+                                w_in=w_in, input_hold=hold)
             gait.validate()
+            self.gait = gait
             self.delay_steps = gait.delay_steps
-            self.settings.update(delay=delay, reverse_wave=reverse)
+            self.settings.update(delay=delay, reverse_wave=reverse, input_hold=hold)
             crawler = CrawlerReservoir(gait)
             if crawler.crawler.design.mirrored:
                 self.mirror_strip = crawler.crawler.strip_creases
@@ -173,6 +183,11 @@ class ReadoutNode(Node):
             self.scale = float(ro.meta.get('settings', {}).get('feedback_scale', self.scale))
         # the same random stream as the in-process training: teacher noise first, then the fit
         self.rng = np.random.default_rng(self.noise_seed)
+        # the crawler's turning input while teacher-forced, as train_gait (crawler.gait)
+        self.training_u = None
+        if self.gait is not None and len(self.layout.input_ids):
+            from ..crawler.gait import training_input
+            self.training_u = training_input(self.train_steps, self.gait)
         self.noise = self.rng.standard_normal((self.train_steps, n_out)) \
             if self.teacher_noise > 0 else np.zeros((self.train_steps, n_out))
         self.phis: list[np.ndarray] = []
@@ -345,7 +360,10 @@ class ReadoutNode(Node):
                 if self.teacher_noise > 0 and 1 <= k <= len(self.noise) and len(sig.teacher):
                     z_cmd = z_cmd + self.teacher_noise * self.noise[k - 1]
             u = None
-            if sig is not None and len(sig.input):   # one value for all input creases, or one each
+            if self.training_u is not None:        # the crawler: training input, then the turn
+                u = np.array([self.training_u[k] if not closed and k < len(self.training_u)
+                              else self.turn])
+            elif sig is not None and len(sig.input):   # one value for all input creases, or each
                 u = np.array(sig.input, dtype=float) if len(sig.input) == 1 \
                     else np.array(sig.input, dtype=float)[None, :]
             cmd_in = (self.res.input_commands(u, 1)[0] if len(self.layout.input_ids)

@@ -23,7 +23,7 @@ from ..physics.integrate import FixedStepIntegrator, State, divergence_cause
 from ..physics.model import Model
 from .layout import ReservoirLayout
 
-__all__ = ['Reservoir', 'LayoutArrays', 'readout_output', 'feedback_rest_angles']
+__all__ = ['Reservoir', 'LayoutArrays', 'readout_output', 'feedback_rest_angles', 'weighted_tanh']
 
 
 @njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
@@ -60,7 +60,7 @@ def _feedback_commands(base, w_fb, group, z, out):
 
 
 @njit(cache=True, error_model='numpy')
-def _weighted_tanh(w, columns, z, out):
+def weighted_tanh(w, columns, z, out):
     """out[s, k] = w[k] tanh(z[s, columns[k]]) with the same tanh as the closed loop."""
     for s in range(z.shape[0]):
         for k in range(w.shape[0]):
@@ -185,7 +185,7 @@ class Reservoir:
         if u.shape != (n_steps, n_in):
             raise ParameterError('input', u.shape, f'({n_steps},) or ({n_steps}, {n_in})')
         out = np.empty((n_steps, n_in))
-        _weighted_tanh(self.w_in, np.arange(n_in), u, out)
+        weighted_tanh(self.w_in, np.arange(n_in), u, out)
         return out
 
     def feedback_commands(self, z: np.ndarray) -> np.ndarray:
