@@ -9,6 +9,7 @@ teacher forcing, 15 s washout, 10 s closed loop scored), then 40 s from total re
 
     python bench/crawler_delay.py [--seeds 0 1 ...] [--delays 0.05 0.1 0.2]
                                   [--reverse-delays 0.1 0.2] [--input-fraction 0.5]
+                                  [--anchor-damping 1000]
                                   [--out docs/crawler_delay.json]
 """
 
@@ -31,11 +32,12 @@ from origami_rc_ros.physics.errors import SimulationDiverged  # noqa: E402
 PAPER_MSE = 3.9e-4
 
 
-def crawl(seed: int, delay: float, reverse: bool, input_fraction: float) -> dict:
+def crawl(seed: int, delay: float, reverse: bool, input_fraction: float,
+          anchor_damping: float) -> dict:
     s = GaitSettings(seed=seed, delay=delay, reverse_wave=reverse, input_fraction=input_fraction)
-    d = CrawlerDesign(mirrored=True)
+    d = CrawlerDesign(mirrored=True, anchor_damping=anchor_damping)
     row = {'seed': seed, 'delay_s': delay, 'reverse_wave': reverse,
-           'input_fraction': input_fraction}
+           'input_fraction': input_fraction, 'anchor_damping': anchor_damping}
     try:
         weights, metrics, _ = train_gait(CrawlerReservoir(s, d))
         g = run_gait(CrawlerReservoir(s, d), weights, 40.0, x_every=1)['metrics']
@@ -66,13 +68,15 @@ def main() -> None:
     ap.add_argument('--input-fraction', type=float, default=0.0,
                     help='input creases (the turning input, 0 during the gait); 0: none, as '
                          'in docs/crawler_delay.json; 0.5: the default since 2026-12-17')
+    ap.add_argument('--anchor-damping', type=float, default=20.0,
+                    help='N s/m grip (20: as in docs/crawler_delay.json)')
     ap.add_argument('--out', default=None)
     args = ap.parse_args()
     rows = []
     variants = [(d, False) for d in args.delays] + [(d, True) for d in args.reverse_delays]
     for seed in args.seeds:
         for delay, reverse in variants:
-            rows.append(crawl(seed, delay, reverse, args.input_fraction))
+            rows.append(crawl(seed, delay, reverse, args.input_fraction, args.anchor_damping))
             print(json.dumps(rows[-1], default=float), flush=True)
     table = {f'delay {d:g} s{", reversed wave" if r else ""}':
              summary([x for x in rows if x['delay_s'] == d and x['reverse_wave'] == r])

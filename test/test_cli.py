@@ -185,7 +185,10 @@ def test_write_config_keeps_the_turn(tmp_path, cli):
     out = tmp_path / 'crawl.yaml'
     assert cli(['bringup', 'crawl', '--weights', 'w.npz', '--turn', '0.5', '--write-config',
                 out])[0] == 0
-    assert yaml.safe_load(out.read_text())['gait']['ros__parameters']['turn'] == 0.5
+    params = yaml.safe_load(out.read_text())
+    # the turn goes into the reservoir's input creases (the readout's), the grips stay even
+    assert params['readout']['ros__parameters']['turn'] == 0.5
+    assert params['gait']['ros__parameters']['turn'] == 0.0
 
 
 def test_an_invalid_run_exits_4_with_its_result(tmp_path, cli, monkeypatch):

@@ -238,6 +238,21 @@ def test_input_creases_turn_through_the_reservoir():
                                + np.tanh(0.5) * res.w_in, rtol=0, atol=1e-15)
 
 
+def test_mse_from_rest_aligns_the_phase_once_and_counts_the_start():
+    """The paper's Fig. 7 (c) figure: the run's own phase is not an error, its start from rest
+    is."""
+    from origami_rc_ros.crawler.gait import mse_from_rest
+    dt = 1e-3
+    t = (np.arange(16000) + 0.5) * dt
+    on_cycle = gait_targets(t + 1.3)                          # another phase, on the cycle
+    assert mse_from_rest(on_cycle, dt) < 1e-20
+    from_rest = on_cycle * np.minimum(t / 4.0, 1.0)[:, None]  # grows onto it over a period
+    late = mse_from_rest(from_rest, dt)
+    assert 1e-3 < late < 0.5
+    np.testing.assert_allclose(late, np.linalg.norm(np.mean((from_rest - on_cycle) ** 2, axis=0)),
+                               rtol=1e-6)
+
+
 def test_the_symmetric_readout_changes_nothing_while_the_robot_moves_symmetrically():
     from origami_rc_ros.crawler.gait import mirror_symmetric
     rng = np.random.default_rng(2)

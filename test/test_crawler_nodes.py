@@ -113,6 +113,8 @@ def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
                 'cost_of_transport'):
         assert crawled[key] == pytest.approx(m[key], rel=1e-9), key
     assert m['actuator_work_J'] > 0
+    # the paper's MSE from rest (Fig. 7 c), from the closed-loop outputs over DDS
+    assert result['crawler']['mse_from_rest'] == m['mse_from_rest'] > 0
     with BagReader(bag) as reader:
         a = bag_arrays(reader)
         _log_times_are_sim_times(reader, s.dt)

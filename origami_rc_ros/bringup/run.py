@@ -161,6 +161,13 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
         result['crawler'] = json.loads(crawl_file.read_text()) if crawl_file.is_file() else None
         files['crawler'] = str(crawl_file)
         refused = (result['crawler'] or {}).get('refused_messages', 0)
+        if not spec.trained and result['crawler'] is not None:      # the gait from rest
+            import numpy as np
+            from ..crawler.gait import mse_from_rest
+            with np.load(result_file, allow_pickle=False) as d:
+                z = np.asarray(d['output'], dtype=float)
+            dt = float(params_dict['simulator']['ros__parameters']['dt'])
+            result['crawler']['mse_from_rest'] = mse_from_rest(z, dt)   # as run_gait
         if refused:                  # the gait ran on fewer samples than the simulator sent
             score['valid'] = False
             score.setdefault('invalid', []).append(f'the gait node refused {refused} '

@@ -21,7 +21,7 @@ from ..physics.errors import ParameterError, SimulationDiverged
 from ..physics.integrate import State, divergence_cause
 from ..physics.model import Materials
 from ..reservoir.loop import LayoutArrays, Reservoir, weighted_tanh
-from ..reservoir.readout import fit_readout, mse
+from ..reservoir.readout import combined_mse, fit_readout, mse
 from ..reservoir.registry import TASKS
 from ..reservoir.targets import PATTERNS, limit_cycle_period
 from ..reservoir.layout import ReservoirLayout
@@ -30,7 +30,7 @@ from .robot import Crawler, CrawlerDesign, build_crawler
 from .state import actuator_work, locomotion, steady_start, transport_cost
 
 __all__ = ['GaitSettings', 'CrawlerReservoir', 'train_gait', 'run_gait', 'turn_grip',
-           'delayed_states', 'mirror_symmetric', 'training_input',
+           'delayed_states', 'mirror_symmetric', 'training_input', 'mse_from_rest',
            'gait_targets', 'run_locomotion', 'cost_of_transport', 'heading', 'anchor_slip',
            'GAIT_PATTERN', 'GAIT_PERIOD']
 
@@ -397,6 +397,17 @@ def training_input(n: int, s: GaitSettings) -> np.ndarray:
     return np.repeat(levels, hold)[:n]
 
 
+def mse_from_rest(z: np.ndarray, dt: float) -> float:
+    """The paper's figure for the gait (Fig. 7 c, 3.9e-4): the MSE of the closed-loop outputs
+    z (n, 2) of a run from total rest against the target cycle, over the whole run including
+    the start from rest, the targets shifted once to the run's phase (crawler.plots.
+    aligned_targets: a run from rest has its own); combined over the outputs as every MSE here
+    (reservoir.readout.combined_mse)."""
+    from .plots import aligned_targets
+    t = (np.arange(len(z)) + 0.5) * dt
+    return combined_mse(mse(aligned_targets(t, z), z))
+
+
 def train_gait(res: CrawlerReservoir, anchors: bool = True
                ) -> tuple[np.ndarray, dict[str, Any], dict[str, np.ndarray]]:
     """Settles, teacher-forces for ``train`` s, fits the readout on the span after the washout,
@@ -516,5 +527,6 @@ def run_gait(res: CrawlerReservoir, weights: np.ndarray, duration: float, turn: 
         score = task.score(task.signals(0, n, s.dt).target, rec['z'], s.dt)
         metrics['recovered_after_s'] = score['recovered_by_s']
         metrics['last_window_aligned_nmse'] = score['windows'][-1]['aligned_nmse']
+    metrics['mse_from_rest'] = mse_from_rest(rec['z'], s.dt)
     metrics['turn'] = turn
     return {'metrics': metrics, 'record': rec}
