@@ -1,6 +1,7 @@
 """Issue 15, items 1 and 4: the crawler's anchors with today's controller (the defaults,
-layout seed 0): kinematic anchors, Coulomb friction on the ground and a scan of the grip
-strength and engage time.  Each row: the default training, then 40 s from total rest.
+layout seed 0): kinematic anchors, Coulomb friction on the ground, a scan of the grip
+strength and engage time, and spring anchors (``anchor_stiffness``: held where they engaged,
+ramped in with the grip).  Each row: the default training, then 40 s from total rest.
 
     python bench/crawler_anchors.py [--out docs/crawler_anchors.json]
 """
@@ -24,7 +25,9 @@ ROWS = ([{'anchor_damping': 0.0}, {'anchor_damping': 0.0, 'friction': 0.2}, {'fr
         + [{'anchor_damping': c} for c in (20.0, 50.0, 100.0, 200.0, 500.0, 1000.0, 1200.0,
                                            1500.0, 2000.0, 3000.0)]
         + [{'anchor_damping': 1000.0, 'anchor_engage_time': 0.05},
-           {'anchor_damping': 1500.0, 'anchor_engage_time': 0.2}])
+           {'anchor_damping': 1500.0, 'anchor_engage_time': 0.2}]
+        + [{'anchor_stiffness': k} for k in (200.0, 1000.0, 5000.0)]
+        + [{'anchor_stiffness': 1000.0, 'anchor_damping': 100.0}])
 
 
 def row(design: dict) -> dict:

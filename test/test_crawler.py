@@ -164,6 +164,26 @@ def test_gripping_anchors_hold_their_nodes():
     assert anchor_slip(rec['x'], rec['grip'], ids) < 5e-3
 
 
+def test_spring_anchors_hold_their_nodes_where_they_engaged():
+    """anchor_stiffness > 0: a tangential spring to the engage point, ramped in with the grip:
+    under the same teacher-forced folding an engaged node drifts far less than with the
+    viscous grip alone."""
+    def slip(design):
+        res = CrawlerReservoir(QUICK, design)
+        res.settle()
+        n = 8000
+        t = (np.arange(n) + 0.5) * QUICK.dt
+        rec = res.run(n, z_drive=np.vstack([np.zeros((1, 2)), gait_targets(t)[:-1]]),
+                      x_every=1)
+        return anchor_slip(rec['x'], rec['grip'], res.crawler.anchor_nodes)
+    viscous, spring = slip(CrawlerDesign()), slip(CrawlerDesign(anchor_stiffness=5000.0))
+    assert spring < 0.25 * viscous and spring > 0
+    with pytest.raises(ParameterError, match='anchor_stiffness'):
+        CrawlerDesign(anchor_stiffness=-1.0)
+    with pytest.raises(ParameterError, match='anchor_stiffness'):
+        CrawlerDesign(anchor_stiffness=10.0, anchor_damping=0.0)
+
+
 @pytest.fixture(scope='module')
 def trained():
     res = CrawlerReservoir()

@@ -33,6 +33,9 @@ class Anchors(NamedTuple):
     grip: np.ndarray                # (n_anchors,) state: grip in [0, 1], follows anchored
     grip_scale: np.ndarray          # (n_anchors,) grip strength per anchor (turning)
     ref: np.ndarray                 # (n_hinges,) fold angles the measure is taken against
+    stiffness: float                # N/m tangential spring to the engage point (0: none)
+    held: np.ndarray                # (n_anchors,) bool, state: its engage point is set
+    points: np.ndarray              # (n, 2) state: each node's engage point [m]
 
 
 class Ground(NamedTuple):
@@ -54,6 +57,7 @@ class CrawlWork(NamedTuple):
     vm: np.ndarray                  # (n, 3) predicted midpoint velocities
     inv: np.ndarray                 # (n,) 1/m_p, 0 where an ideal anchor holds the node
     drag: np.ndarray                # (n,) the grips' tangential drag coefficients
+    spring: np.ndarray              # (n,) the grips' tangential spring constants
 
 
 class CrawlRecord(NamedTuple):
@@ -137,10 +141,13 @@ def crawl_step(x, v, acc, dt, args, anchors, ground, work, phi, centroid, strain
     model ``args`` (kernels.ModelArrays) with the rest angles as they are.  The anchor grips
     (:class:`Anchors`) first follow ``anchored`` (first-order, time constant engage_time);
     with anchor damping c > 0 a grip is a tangential drag c * grip_scale * grip on its row's
-    nodes, integrated implicitly (stable however strong), with c = 0 an engaged anchor holds
-    its nodes fixed (ideal kinematic anchor).  ``ground``: :class:`Ground`.  Writes the
-    mid-step fold angles into phi and the centroid after the step; returns the kernel status.
-    ``work``: :class:`CrawlWork`, scratch allocated once by the caller."""
+    nodes, plus with anchor stiffness k > 0 a spring k * grip_scale * grip pulling each node
+    back to where it was when the anchor engaged (so an engaged anchor holds its nodes up to
+    F / k, ramped in with the grip), both integrated implicitly (stable however strong); with
+    c = 0 an engaged anchor holds its nodes fixed (ideal kinematic anchor).  ``ground``:
+    :class:`Ground`.  Writes the mid-step fold angles into phi and the centroid after the
+    step; returns the kernel status.  ``work``: :class:`CrawlWork`, scratch allocated once by
+    the caller."""
     mass = args.mass
     gravity = args.gravity
     anchor_nodes = anchors.nodes
@@ -153,16 +160,28 @@ def crawl_step(x, v, acc, dt, args, anchors, ground, work, phi, centroid, strain
     vm = work.vm
     inv = work.inv
     drag = work.drag
+    spring = work.spring
+    points = anchors.points
+    anchor_k = anchors.stiffness
     n = x.shape[0]
     rate = np.empty(0)
     for a in range(n):
         inv[a] = 1.0 / mass[a]
         drag[a] = 0.0
+        spring[a] = 0.0
     for g in range(anchor_nodes.shape[0]):
         grip[g] += ((1.0 if anchored[g] else 0.0) - grip[g]) * min(1.0, dt / anchor_tau)
+        if anchor_k > 0.0:
+            if anchored[g] and not anchors.held[g]:      # engaged now: here it holds
+                for a in anchor_nodes[g]:
+                    points[a, 0] = x[a, 0]
+                    points[a, 1] = x[a, 1]
+            anchors.held[g] = anchored[g]
         for a in anchor_nodes[g]:
             if anchor_c > 0.0:
                 drag[a] = anchor_c * grip_scale[g] * grip[g]
+                if anchor_k > 0.0:
+                    spring[a] = anchor_k * grip_scale[g] * grip[g]
             elif anchored[g]:
                 inv[a] = 0.0
     h = 0.5 * dt
@@ -185,7 +204,13 @@ def crawl_step(x, v, acc, dt, args, anchors, ground, work, phi, centroid, strain
     cz = 0.0
     for a in range(n):
         for c in range(3):
-            if c < 2 and drag[a] > 0.0:
+            if c < 2 and spring[a] > 0.0:
+                # the spring at the end-of-step position x + h vn, implicitly in vn
+                fs = f[a, c] - spring[a] * (x[a, c] - points[a, c])
+                vn = (v[a, c] + dt * fs * inv[a]) / (1.0 + dt * (drag[a] + h * spring[a]) * inv[a])
+                acc[a, c] = (vn - v[a, c]) / dt
+                v[a, c] = vn
+            elif c < 2 and drag[a] > 0.0:
                 vn = (v[a, c] + dt * f[a, c] * inv[a]) / (1.0 + dt * drag[a] * inv[a])
                 acc[a, c] = (vn - v[a, c]) / dt
                 v[a, c] = vn
@@ -244,7 +269,7 @@ def crawl_loop(x, v, acc, n_steps, dt, args, layout, anchors, ground, z_drive, i
     d = history.shape[0]
     state = np.empty(2 * n_s if d > 0 else n_s)
     n = x.shape[0]
-    work = CrawlWork(np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n))
+    work = CrawlWork(np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n), np.empty(n))
     in_ids = layout.input_ids
     for s in range(n_steps):
         for k in range(in_ids.shape[0]):

@@ -191,7 +191,8 @@ class CrawlerReservoir:
             damping=d.anchor_damping, engage_time=d.anchor_engage_time,
             anchored=np.zeros(c.n_anchors, dtype=np.bool_), grip=np.zeros(c.n_anchors),
             grip_scale=np.ones(c.n_anchors),                    # per anchor: turning
-            ref=m.sheet.rest_angles.copy())
+            ref=m.sheet.rest_angles.copy(), stiffness=d.anchor_stiffness,
+            held=np.zeros(c.n_anchors, dtype=np.bool_), points=self.x[:, :2].copy())
         self.ground = Ground(stiffness=d.ground_stiffness, damping=d.ground_damping,
                              friction=d.friction, friction_stiffness=d.friction_stiffness,
                              friction_damping=d.friction_damping, stick=self.x[:, :2].copy())
@@ -204,7 +205,7 @@ class CrawlerReservoir:
             feedback_group=group, sensor_ids=self.sensor_ids)
         n = len(self.x)                 # step(): the kernel's scratch, allocated once
         self.work = CrawlWork(f=np.empty((n, 3)), vm=np.empty((n, 3)), inv=np.empty(n),
-                              drag=np.empty(n))
+                              drag=np.empty(n), spring=np.empty(n))
         self.t = 0.0
 
     @property

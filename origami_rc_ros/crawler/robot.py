@@ -52,6 +52,8 @@ class CrawlerDesign:
     friction_damping: float = 1.0         # N s/m, tangential damper of a node in contact
     anchor_band: float = 0.01             # rad: grip above +band, release below -band
     anchor_damping: float = 20.0          # N s/m tangential grip per node; 0: kinematic
+    anchor_stiffness: float = 0.0         # N/m tangential spring to the point where the anchor
+                                          # engaged, ramped in with the grip (0: none)
     anchor_engage_time: float = 0.1       # s, time constant of the grip
     mirrored: bool = True                 # right strip the mirror image of the left (and a
                                           # cross-braced bridge); False: a translated copy
@@ -81,6 +83,11 @@ class CrawlerDesign:
         _check('anchor_band', self.anchor_band, 0.0, 1.0, 'rad')
         if not (np.isfinite(self.anchor_damping) and self.anchor_damping >= 0):
             raise ParameterError('crawler.anchor_damping', self.anchor_damping, '>= 0 N s/m')
+        if not (np.isfinite(self.anchor_stiffness) and self.anchor_stiffness >= 0):
+            raise ParameterError('crawler.anchor_stiffness', self.anchor_stiffness, '>= 0 N/m')
+        if self.anchor_stiffness > 0 and self.anchor_damping == 0:
+            raise ParameterError('crawler.anchor_stiffness', self.anchor_stiffness,
+                                 '0 with kinematic anchors (anchor_damping 0)')
         _check('anchor_engage_time', self.anchor_engage_time, 0.0, unit='s')
         if not isinstance(self.mirrored, bool):
             raise ParameterError('crawler.mirrored', self.mirrored, 'true or false')
