@@ -47,7 +47,8 @@ def test_crawler_plant_steps_as_the_crawler_reservoir():
     from origami_rc_ros.crawler.gait import CrawlerReservoir, GaitSettings
     plant = make_plant('crawler', DesignConfig(), 1e-3)
     assert isinstance(plant, CrawlerPlant) and len(plant.anchor_names) > 0
-    plant.prepare(np.asarray(plant.reservoir.feedback_ids))
+    # the simulator's command_joints: the layout's input creases, then its feedback creases
+    plant.prepare(np.asarray(plant.reservoir.layout().actuated_ids))
     ref = CrawlerReservoir(GaitSettings(dt=1e-3))
     ref.settle()
     n = len(plant.anchor_names)
@@ -64,6 +65,14 @@ def test_crawler_plant_steps_as_the_crawler_reservoir():
     assert np.array_equal(centroid, ref.centroid) and np.isfinite(heading)
     plant.release_anchors()
     assert not plant.reservoir.anchored.any()
+    # commanded creases other than the default layout's (another layout seed): those are the
+    # actuated ones, with the actuated creases' stiffness
+    other = make_plant('crawler', DesignConfig(), 1e-3)
+    ids = np.asarray(plant.reservoir.feedback_ids)
+    other.prepare(ids)
+    assert set(other.model.actuated) == set(ids.tolist())
+    k = other.model.hinge_k
+    assert len(set(k[ids])) == 1 and k[ids][0] != k[plant.reservoir.input_ids][0]
 
 
 def test_unknown_plant_is_refused():
