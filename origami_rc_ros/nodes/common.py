@@ -388,9 +388,11 @@ def run_node(factory: Callable[[], Node], spin: Callable[[Node], None] | None = 
         code = 3
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (_rclpy.RCLError, _rclpy.InvalidHandle):
-        # Ctrl-C or SIGTERM between a check of the context and a publish: rclpy refuses the
-        # call on the shut-down context, which is the requested end, not a failure
+    except Exception:               # noqa: BLE001 - re-raised unless the context is down
+        # Ctrl-C or SIGTERM mid-callback: what rclpy raises once the context is shut down
+        # (RCLError or InvalidHandle between a check of the context and a publish; once in a
+        # CI run of 2026-12-17 a pybind11 "Unable to convert call argument '0' to Python
+        # object" from the events executor handing over a message) is the requested end
         if node is None or node.context.ok():
             raise
     finally:
