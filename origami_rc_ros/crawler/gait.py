@@ -340,6 +340,7 @@ class CrawlerReservoir:
         closed loop with weights (from z_prev); anchors: apply the anchoring rule."""
         m, s = self.crawler.model, self.settings
         closed = weights is not None
+        u = np.array(np.broadcast_to(u, (n_steps,)), dtype=float)
         z_drive = (np.zeros((n_steps, 2)) if z_drive is None
                    else np.ascontiguousarray(z_drive, dtype=float))
         w = (np.zeros((1 + self.n_states, 2)) if weights is None
@@ -357,7 +358,7 @@ class CrawlerReservoir:
                                  f'{len(self.sensor_ids)} sensors and delay {s.delay} s')
         status, done = crawl_loop(
             self.x, self.v, self.acc, n_steps, s.dt, self.args, self.layout_arrays, self.anchors,
-            self.ground, z_drive, self.input_offsets(np.broadcast_to(u, (n_steps,))), closed,
+            self.ground, z_drive, self.input_offsets(u), closed,
             w, zp, self.history, self.hold_first, anchors,
             anchors and self.capture_ref, record, STRAIN_LIMIT, WRAP_MARGIN)
         rec = record._asdict()
@@ -366,11 +367,12 @@ class CrawlerReservoir:
             raise self.diverged(status, done, self.t + done * s.dt)
         if anchors:
             self.capture_ref = False
-        rec['states'] = delayed_states(record.phi, self.history, self.hold_first)
-        rec['u'] = np.array(np.broadcast_to(u, (n_steps,)), dtype=float)
+        # the samples before this run as the readout saw them (the first one, from rest)
+        past = (np.tile(record.phi[:1], (s.delay_steps, 1)) if self.hold_first
+                else self.history)
+        rec['states'] = delayed_states(record.phi, past)
+        rec['u'] = u
         if s.delay_steps and n_steps:
-            past = np.tile(record.phi[:1], (s.delay_steps, 1)) if self.hold_first \
-                else self.history
             self.history = np.vstack([past, record.phi])[-s.delay_steps:]
             self.hold_first = False
         self.t += n_steps * s.dt
