@@ -4,7 +4,7 @@ OrigamiError; the bag subpackage adds its own below it (bag/errors.py)."""
 from __future__ import annotations
 
 __all__ = ['OrigamiError', 'ParameterError', 'SimulationDiverged', 'EquilibriumError',
-           'InvalidRun', 'MessageRefused']
+           'InvalidRun', 'MessageRefused', 'ClusterError']
 
 
 class OrigamiError(Exception):
@@ -49,3 +49,8 @@ class InvalidRun(OrigamiError, RuntimeError):
 class MessageRefused(OrigamiError, ValueError):
     """A message a node cannot use (wrong names or lengths, non-finite values, undecodable):
     the node refuses it with a warning, counts it, and goes on."""
+
+
+class ClusterError(OrigamiError, RuntimeError):
+    """The distributed engine cannot run the work: no scheduler at the address given, or a
+    worker that runs other origami_rc_ros sources than the client."""

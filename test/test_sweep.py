@@ -4,6 +4,7 @@ classification, parallel determinism, summaries and ``origami-rc sweep``."""
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -123,16 +124,46 @@ def test_run_case_scores_and_classifies_failures():
     assert r['failed'] and r['failure'] == 'off_cycle' and r['cycle_nmse'] >= 0.05
 
 
+def _rows(results):
+    """The results without their wall time (the one field that differs between runs)."""
+    return [{k: v for k, v in r.items() if k != 'wall_s'} for r in results]
+
+
 @pytest.mark.slow
-def test_parallel_sweep_equals_serial():
+def test_dask_sweep_equals_serial_bit_for_bit():
     cases = study_cases('feedback', TINY, SMALL)
-    seen = []
-    serial = run_sweep(cases, quick=True, jobs=1)
-    parallel = run_sweep(cases, quick=True, jobs=2, on_result=lambda i, r: seen.append(i))
-    assert seen == [0, 1]
-    for a, b in zip(serial, parallel):
-        assert a['mse_combined'] == b['mse_combined'] and a['seed'] == b['seed']
+    seen, reports = [], []
+    serial = [run_case(c, quick=True) for c in cases]
+    parallel = run_sweep(cases, quick=True, workers=2, on_result=lambda i, r: seen.append(i),
+                         on_progress=reports.append)
+    assert sorted(seen) == [0, 1]                   # each handed over as it finished
+    assert _rows(parallel) == _rows(serial)         # every field, every bit
     assert serial[0]['mse_combined'] != serial[1]['mse_combined']    # two layouts
+    last = reports[-1]
+    assert (last.done, last.total, last.workers) == (2, 2, 2) and last.eta == 0
+
+
+def test_cluster_refuses_bad_addresses_and_foreign_workers(monkeypatch):
+    from origami_rc_ros.errors import ClusterError
+    from origami_rc_ros.reservoir import cluster
+    for bad in ('127.0.0.1:8786', 'http://127.0.0.1:8786', 'tcp://127.0.0.1'):
+        with pytest.raises(ParameterError, match='scheduler.*tcp://HOST:PORT'):
+            with cluster.open_client(bad):
+                pass
+    with pytest.raises(ParameterError, match='workers'):
+        with cluster.open_client('tcp://127.0.0.1:1', workers=2):
+            pass
+    monkeypatch.setattr(cluster, 'CONNECT_TIMEOUT', 1.0)
+    with pytest.raises(ClusterError, match='no Dask scheduler answers at tcp://127.0.0.1:1'):
+        with cluster.open_client('tcp://127.0.0.1:1'):
+            pass
+    # a worker with other sources than the client refuses the task
+    with pytest.raises(ClusterError, match='other origami_rc_ros sources'):
+        cluster._checked_call(len, [1], 'f' * 64)
+    assert cluster._checked_call(len, [1, 2], cluster.package_fingerprint()) == 2
+    p = cluster.Progress(done=3, total=12, elapsed=6.0, workers=2)
+    assert p.rate == 0.5 and p.eta == 18.0 and cluster.format_eta(p.eta) == '18 s'
+    assert cluster.format_eta(3725) == '1 h 2 min' and cluster.format_eta(math.inf) == '?'
 
 
 def test_summarize_statistics_over_working_designs():

@@ -1,4 +1,5 @@
-"""``origami-rc sweep STUDY ...``: the paper's parametric studies (section 4), in process.
+"""``origami-rc sweep STUDY ...``: the paper's parametric studies (section 4) on Dask: an
+embedded LocalCluster (default) or a running scheduler (``--scheduler tcp://host:port``).
 
 Each study writes, in ``--out-dir``: ``STUDY.jsonl`` (one line per design, appended as each
 finishes, so an interrupted sweep keeps what it has and ``--resume`` goes on from there),
@@ -20,7 +21,7 @@ from typing import Any
 from ..physics.errors import ParameterError
 from .args import integer
 
-__all__ = ['add_sweep_parser', 'cmd_sweep']
+__all__ = ['add_sweep_parser', 'cmd_sweep', 'best_layouts']
 
 
 def add_sweep_parser(sub, design_options, json_option) -> None:
@@ -38,8 +39,16 @@ def add_sweep_parser(sub, design_options, json_option) -> None:
                    help='quadratic and/or van_der_pol (default both; geometry: quadratic)')
     p.add_argument('--quick', action='store_true',
                    help='shorter training (50 s, 10 s washout, 30 s fit) for a fast look')
-    p.add_argument('--jobs', type=integer(1, 4096), default=os.cpu_count() or 1,
-                   help='worker processes (default: all cores)')
+    p.add_argument('--jobs', type=integer(1, 4096), default=None,
+                   help='worker processes of the embedded Dask LocalCluster (default: one per '
+                        'core)')
+    p.add_argument('--scheduler', default=None, metavar='ADDRESS',
+                   help='run on the Dask cluster of this scheduler (tcp://HOST:PORT, started '
+                        "with 'dask scheduler' and 'dask worker') instead of a LocalCluster")
+    p.add_argument('--base-layouts', default=None, metavar='FEEDBACK_JSON',
+                   help="the feedback study's results (feedback.json of an earlier sweep): its "
+                        'best layout per task becomes the base design of the mass, stiffness, '
+                        'imperfection and geometry studies, as in the paper')
     p.add_argument('--resume', action='store_true',
                    help='keep the designs already in STUDY.jsonl and run only the others')
     p.add_argument('--out-dir', default='out/sweep')
@@ -49,17 +58,23 @@ def add_sweep_parser(sub, design_options, json_option) -> None:
 
 
 def cmd_sweep(args: argparse.Namespace, design) -> dict[str, Any]:
+    from ..reservoir.cluster import Progress, format_eta
     from ..reservoir.sweep import (STUDIES, SweepOptions, run_sweep, study_cases, summarize)
     from ..reservoir.sweep_plots import plot_study
     studies = list(STUDIES) if args.studies == ['all'] else args.studies
     bad = [s for s in studies if s not in STUDIES]
     if bad:
         raise ParameterError('study', bad[0], f"one of {', '.join(STUDIES)} or 'all'")
-    if not isinstance(args.jobs, int) or not 1 <= args.jobs <= 64:
+    if args.jobs is not None and (not isinstance(args.jobs, int) or not 1 <= args.jobs <= 64):
         raise ParameterError('--jobs', args.jobs, 'an integer in [1, 64]')
+    if args.jobs is not None and args.scheduler is not None:
+        raise ParameterError('--jobs', args.jobs, "unset with --scheduler (the cluster's "
+                             "workers are started with 'dask worker')")
     # --dt of the design options: time step and control period of every design
     kw: dict[str, Any] = {'designs': args.designs, 'grid': args.grid,
                           'dt': float(design.simulation.dt)}
+    if args.base_layouts:
+        kw['base_layouts'] = best_layouts(Path(args.base_layouts), design)
     if args.tasks:
         kw['tasks'] = tuple(args.tasks)
     opt = SweepOptions(**kw)
@@ -74,21 +89,27 @@ def cmd_sweep(args: argparse.Namespace, design) -> dict[str, Any]:
         todo = [c for c in cases if c.index not in have]
         if not args.resume:
             log.write_text('')
-        print(f'sweep {study}: {len(cases)} designs ({len(have)} kept), {args.jobs} jobs',
+        engine = (f'Dask scheduler {args.scheduler}' if args.scheduler else
+                  f'Dask LocalCluster of {args.jobs or os.cpu_count() or 1} workers')
+        print(f'sweep {study}: {len(cases)} designs ({len(have)} kept), on {engine}',
               file=sys.stderr, flush=True)
         with log.open('a') as f:
-            def keep(i: int, res: dict[str, Any]) -> None:
+            def keep(i: int, res: dict[str, Any]) -> None:      # as each design finishes
                 f.write(json.dumps(res) + '\n')
                 f.flush()
-                if (i + 1) % 10 == 0 or i + 1 == len(todo):
-                    print(f'  {study}: {len(have) + i + 1}/{len(cases)} '
-                          f'({time.perf_counter() - t0:.0f} s)', file=sys.stderr, flush=True)
-            fresh = run_sweep(todo, quick=args.quick, jobs=args.jobs, on_result=keep)
+
+            def progress(p: Progress) -> None:
+                print(f'  {study}: {len(have) + p.done}/{len(cases)} designs, '
+                      f'{p.rate * 3600:.0f}/h, ETA {format_eta(p.eta)}, {p.workers} workers '
+                      f'({p.elapsed:.0f} s)', file=sys.stderr, flush=True)
+            fresh = run_sweep(todo, quick=args.quick, workers=args.jobs,
+                              scheduler=args.scheduler, on_result=keep, on_progress=progress)
         by_index = {**have, **{r['index']: r for r in fresh}}
         results = [by_index[c.index] for c in cases]
         rows = summarize(results)
         plot = plot_study(study, results, rows, out / f'{study}.png')
         record = {'study': study, 'options': asdict(opt), 'quick': args.quick,
+                  'engine': engine,
                   'design': design.to_dict(), 'wall_s': time.perf_counter() - t0,
                   'summary': rows, 'results': results}
         (out / f'{study}.json').write_text(json.dumps(record, indent=1) + '\n')
@@ -98,6 +119,34 @@ def cmd_sweep(args: argparse.Namespace, design) -> dict[str, Any]:
         _print_rows(study, rows, record['wall_s'])
     (out / 'sweep.md').write_text(_markdown(summary))
     return summary
+
+
+def best_layouts(path: Path, design) -> tuple[tuple[str, int], ...]:
+    """Per task, the layout seed of the best working design of the feedback study in
+    ``path`` (an earlier sweep's feedback.json) at the base design's size."""
+    field = '--base-layouts'
+    group = f'FB {design.geometry.n}x{design.geometry.m}'
+    try:
+        rec = json.loads(path.read_text())
+    except OSError as exc:
+        raise ParameterError(field, str(path), f'a readable file ({exc.strerror})') from None
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        raise ParameterError(field, str(path), "the feedback.json of 'origami-rc sweep "
+                             "feedback'") from None
+    if not isinstance(rec, dict) or rec.get('study') != 'feedback' \
+            or not isinstance(rec.get('summary'), list):
+        raise ParameterError(field, str(path), "the feedback.json of 'origami-rc sweep "
+                             "feedback' (study 'feedback' with a summary)")
+    out = []
+    for row in rec['summary']:
+        if isinstance(row, dict) and row.get('group') == group and row.get('best'):
+            seed = row['best'].get('seed')
+            if isinstance(seed, int) and not isinstance(seed, bool):
+                out.append((row['task'], seed))
+    if not out:
+        raise ParameterError(field, str(path), f'a feedback study with a working {group} '
+                             'design (the base design\'s size)')
+    return tuple(out)
 
 
 def _resume(log: Path, cases) -> dict[int, dict[str, Any]]:

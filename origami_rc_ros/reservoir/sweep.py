@@ -1,15 +1,16 @@
 """Parametric studies of the paper (section 4): how the origami design sets the MSE.
 
 Every study is a list of :class:`SweepCase` (one design, one task), run by :func:`run_case`
-(in worker processes by :func:`run_sweep`) and summarised per group by :func:`summarize`:
+(on Dask workers by :func:`run_sweep`: an embedded LocalCluster or a scheduler's cluster)
+and summarised per group by :func:`summarize`:
 
 * ``feedback`` (paper "FB"): random feedback crease distributions (layout seeds) of the 9x9
   and of the 7x7 sheet;
 * ``mass`` ("M"), ``stiffness`` ("K"), ``imperfection`` ("V"): the base design (layout seed
-  of the task's defaults) with random nodal masses in [1, 50] g (and in [1, 13] g, the base
-  mean of 7 g), random passive crease
-  stiffnesses in [0.005, 0.5] N/(m rad), or random vertex perturbations (Table 3, correlation
-  length 4a; the amplitude chi is a list, Table 3's 0.4a among them);
+  of the task's defaults, or ``SweepOptions.base_layouts``, e.g. the feedback study's best)
+  with random nodal masses in [1, 50] g (and in [1, 13] g, the base mean of 7 g), random
+  passive crease stiffnesses in [0.005, 0.5] N/(m rad), or random vertex perturbations
+  (Table 3, correlation length 4a; the amplitude chi is a list, Table 3's 0.4a among them);
 * ``geometry``: a grid of crease length ratios a/b and sector angles gamma at fold angles
   theta = 50, 60, 70 deg (a fixed), the quadratic limit cycle only (paper Fig. 6);
 * ``actuators``: feedback fractions 0.2 - 0.5 with N_s = N and N_s = N_a (paper Fig. 7).
@@ -29,11 +30,9 @@ failures are counted by kind.  Nothing here imports ROS.
 from __future__ import annotations
 
 import math
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor
-from contextlib import nullcontext
 from dataclasses import dataclass, field, replace
+from functools import partial
 from typing import Any, Callable, Iterable
 
 import numpy as np
@@ -44,12 +43,13 @@ from ..physics.analysis import omega_max
 from ..physics.errors import EquilibriumError, OrigamiError, ParameterError, SimulationDiverged
 from ..physics.geometry import Imperfection, build_sheet
 from ..physics.model import build_model
+from .cluster import Progress, map_streaming, open_client
 from .tasks import pattern_generation
 from .registry import TaskSettings, default_settings
 from .scoring import CycleTemplate
 
 __all__ = ['STUDIES', 'SweepCase', 'SweepOptions', 'study_cases', 'run_case', 'run_sweep',
-           'summarize', 'FAIL_NMSE']
+           'summarize', 'case_key', 'FAIL_NMSE']
 
 STUDIES = ('feedback', 'mass', 'stiffness', 'imperfection', 'geometry', 'actuators')
 TASKS = ('quadratic', 'van_der_pol')
@@ -80,6 +80,10 @@ class SweepOptions:
     gamma_deg: tuple[float, float] = (35.0, 80.0)
     theta_deg: tuple[float, ...] = (50.0, 60.0, 70.0)
     dt: float = 1e-3                # s, time step and control period of every case (paper: 1 ms)
+    # (task, layout seed): the base design's feedback layout in the studies that vary the base
+    # design (mass, stiffness, imperfection, geometry), as the paper took its best FB layout;
+    # a task not named keeps its default layout seed
+    base_layouts: tuple[tuple[str, int], ...] = ()
 
     def validate(self) -> None:
         if self.designs is not None and (not isinstance(self.designs, int) or self.designs < 1):
@@ -101,6 +105,12 @@ class SweepOptions:
             raise ParameterError('theta_deg', list(self.theta_deg), 'fold angles in (0, 90) deg')
         if not (isinstance(self.dt, float) and 1e-5 <= self.dt <= 1e-2):
             raise ParameterError('dt', self.dt, '[1e-5, 1e-2] s')
+        names = [t for t, _ in self.base_layouts]
+        for task, seed in self.base_layouts:
+            if task not in TASKS or names.count(task) > 1:
+                raise ParameterError('base_layouts', task, f'each of {TASKS} at most once')
+            if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+                raise ParameterError(f'base_layouts[{task}]', seed, 'a layout seed >= 0')
 
 
 @dataclass(frozen=True)
@@ -145,8 +155,13 @@ def study_cases(study: str, options: SweepOptions | None = None,
     a = base.geometry.a
     cases: list[SweepCase] = []
 
+    base_seed = dict(opt.base_layouts)
+
     def add(group: str, task: str, params: dict, design: DesignConfig, **settings) -> None:
         design = design.with_overrides(simulation={'dt': opt.dt})
+        if study not in ('feedback', 'actuators') and task in base_seed:
+            settings['seed'] = base_seed[task]
+            params = {**params, 'layout_seed': base_seed[task]}
         cases.append(SweepCase(study, group, task, len(cases), params, design.to_dict(),
                                {**settings, 'dt': opt.dt}))
 
@@ -228,26 +243,27 @@ def _run_case(case: SweepCase, quick: bool) -> dict[str, Any]:
     return out
 
 
-def _run_one(args: tuple[SweepCase, bool]) -> dict[str, Any]:
-    return run_case(*args)
+def case_key(case: SweepCase) -> str:
+    """The case's task name on the cluster (what the Dask dashboard shows)."""
+    return f'sweep-{case.study}-{case.task}-{case.index}'
 
 
-def run_sweep(cases: list[SweepCase], quick: bool = False, jobs: int = 1,
-              on_result: Callable[[int, dict[str, Any]], None] | None = None
+def run_sweep(cases: list[SweepCase], quick: bool = False, workers: int | None = None,
+              scheduler: str | None = None,
+              on_result: Callable[[int, dict[str, Any]], None] | None = None,
+              on_progress: Callable[[Progress], None] | None = None
               ) -> list[dict[str, Any]]:
-    """Runs the cases, ``jobs`` processes at a time; results in the order of ``cases``, each
-    also handed to ``on_result(i, result)`` as soon as it (and every one before it) is in."""
-    if not isinstance(jobs, int) or jobs < 1:
-        raise ParameterError('jobs', jobs, f'an integer in [1, {os.cpu_count()}]')
-    results: list[dict[str, Any]] = []
-    work = [(c, quick) for c in cases]
-    with ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else nullcontext() as pool:
-        done = pool.map(_run_one, work, chunksize=1) if pool else map(_run_one, work)
-        for i, res in enumerate(done):
-            results.append(res)
-            if on_result:
-                on_result(i, res)
-    return results
+    """Runs the cases on Dask (:mod:`.cluster`): an embedded LocalCluster of ``workers``
+    processes (default one per core) or the cluster of ``scheduler`` (``tcp://host:port``).
+    Returns the results in the order of ``cases``; each is also handed to
+    ``on_result(i, result)`` as soon as it is in (in the order they finish), and
+    ``on_progress`` gets a :class:`~.cluster.Progress` at least every 5 s.  The results are
+    those of :func:`run_case` in this process, bit for bit."""
+    if not cases:
+        return []
+    with open_client(scheduler, workers) as client:
+        return map_streaming(client, partial(run_case, quick=quick), cases,
+                             [case_key(c) for c in cases], on_result, on_progress)
 
 
 def summarize(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
