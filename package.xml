@@ -30,10 +30,11 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-threadpoolctl</exec_depend>
-  <!-- no rosdep keys (pip): install with `pip install mcap mcap-ros2-support rosbags` -->
+  <!-- no rosdep keys (pip): install with `pip install mcap mcap-ros2-support rosbags distributed` -->
   <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-mcap-ros2-support-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-distributed-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
