@@ -1,4 +1,5 @@
-"""Resumable parallel runs for the bench scripts (boundary_presets.py, noise_grid.py).
+"""Resumable parallel runs for the bench scripts (boundary_presets.py, noise_grid.py), on
+the sweeps' Dask engine (origami_rc_ros.reservoir.cluster: an embedded LocalCluster).
 
 Every job's row streams into a JSONL file as it finishes (flushed, so an interrupted run keeps
 what it has); a re-run skips the jobs whose rows are already there.
@@ -7,10 +8,17 @@ what it has); a re-run skips the jobs whose rows are already there.
 from __future__ import annotations
 
 import json
+import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any, Callable, Hashable, Sequence
+
+import cloudpickle
+
+from origami_rc_ros.reservoir.cluster import format_eta, map_streaming, open_client
+
+# the workers cannot import this folder's modules: send this one's functions by value
+cloudpickle.register_pickle_by_value(sys.modules[__name__])
 
 __all__ = ['run_jobs']
 
@@ -19,8 +27,9 @@ def run_jobs(fn: Callable[..., dict], jobs: Sequence[tuple], job_key: Callable[[
              row_key: Callable[[dict], Hashable], rows_path: str | Path, workers: int,
              label: Callable[[dict], str]) -> list[dict[str, Any]]:
     """Runs ``fn(*job)`` for every job without a row in ``rows_path`` (``row_key(row) ==
-    job_key(job)``), ``workers`` processes at a time, printing each row's ``label`` with the
-    progress and an ETA.  Returns the rows of ``jobs``: those found and those just run."""
+    job_key(job)``) on a LocalCluster of ``workers`` processes, printing each row's ``label``
+    with the progress and an ETA.  ``fn`` must be a module-level function of the script.
+    Returns the rows of ``jobs``: those found and those just run."""
     rows_path = Path(rows_path)
     rows_path.parent.mkdir(parents=True, exist_ok=True)
     done = [json.loads(x) for x in rows_path.read_text().splitlines() if x.strip()] \
@@ -29,14 +38,27 @@ def run_jobs(fn: Callable[..., dict], jobs: Sequence[tuple], job_key: Callable[[
     todo = [j for j in jobs if job_key(j) not in have]
     print(f'{len(jobs)} runs, {len(jobs) - len(todo)} already in {rows_path}', flush=True)
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=workers) as pool, rows_path.open('a') as fh:
-        for k, fut in enumerate(as_completed([pool.submit(fn, *j) for j in todo]), 1):
-            row = fut.result()
-            fh.write(json.dumps(row) + '\n')
-            fh.flush()
-            done.append(row)
-            el = time.perf_counter() - t0
-            print(f'[{k}/{len(todo)} {el:.0f} s, ETA {el / k * (len(todo) - k):.0f} s] '
-                  f'{label(row)}', flush=True)
+    if todo:
+        with open_client(workers=workers) as client, rows_path.open('a') as fh:
+            def keep(_: int, row: dict) -> None:
+                fh.write(json.dumps(row) + '\n')
+                fh.flush()
+                done.append(row)
+                k = len(done) - (len(jobs) - len(todo))
+                el = time.perf_counter() - t0
+                print(f'[{k}/{len(todo)} {el:.0f} s, ETA {format_eta(el / k * (len(todo) - k))}] '
+                      f'{label(row)}', flush=True)
+            map_streaming(client, _Star(fn), todo, [f'bench-{i}' for i in range(len(todo))],
+                          on_result=keep)
     wanted = {job_key(j) for j in jobs}
     return [r for r in done if row_key(r) in wanted]
+
+
+class _Star:
+    """fn(*job) as a picklable callable."""
+
+    def __init__(self, fn: Callable[..., dict]) -> None:
+        self.fn = fn
+
+    def __call__(self, job: tuple) -> dict:
+        return self.fn(*job)
