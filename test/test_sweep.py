@@ -166,6 +166,38 @@ def test_cluster_refuses_bad_addresses_and_foreign_workers(monkeypatch):
     assert cluster.format_eta(3725) == '1 h 2 min' and cluster.format_eta(math.inf) == '?'
 
 
+def test_base_layouts_from_the_feedback_study(tmp_path):
+    from origami_rc_ros.cli.sweep_cmd import best_layouts
+    opt = SweepOptions(designs=2, base_layouts=(('quadratic', 32), ('van_der_pol', 15)))
+    for study in ('mass', 'stiffness', 'imperfection', 'geometry'):
+        for c in study_cases(study, opt):
+            want = 32 if c.task == 'quadratic' else 15
+            assert c.settings['seed'] == want and c.params['layout_seed'] == want
+    # the feedback and actuator studies draw their own layouts
+    assert [c.settings['seed'] for c in study_cases('feedback', opt)][:2] == [0, 1]
+    assert 'layout_seed' not in study_cases('actuators', opt)[0].params
+    assert 'seed' not in study_cases('stiffness', SweepOptions(designs=1))[0].settings
+    for bad in ((('colour', 1),), (('quadratic', -1),), (('quadratic', 1), ('quadratic', 2))):
+        with pytest.raises(ParameterError, match='base_layouts'):
+            SweepOptions(base_layouts=bad).validate()
+    rows = [{'task': 'quadratic', 'group': 'FB 7x7', 'best': {'seed': 3}},
+            {'task': 'quadratic', 'group': 'FB 9x9', 'best': {'seed': 32}},
+            {'task': 'van_der_pol', 'group': 'FB 9x9', 'best': None}]      # none worked
+    path = tmp_path / 'feedback.json'
+    path.write_text(json.dumps({'study': 'feedback', 'summary': rows}))
+    assert best_layouts(path, DesignConfig()) == (('quadratic', 32),)
+    with pytest.raises(ParameterError, match='--base-layouts.*working FB 5x5'):
+        best_layouts(path, SMALL)
+    path.write_text(json.dumps({'study': 'mass', 'summary': rows}))
+    with pytest.raises(ParameterError, match="--base-layouts.*study 'feedback'"):
+        best_layouts(path, DesignConfig())
+    path.write_bytes(b'\x80garbage')
+    with pytest.raises(ParameterError, match='--base-layouts'):
+        best_layouts(path, DesignConfig())
+    with pytest.raises(ParameterError, match='readable file'):
+        best_layouts(tmp_path / 'missing.json', DesignConfig())
+
+
 def test_summarize_statistics_over_working_designs():
     res = [{'task': 'quadratic', 'group': 'G', 'failed': False, 'failure': None,
             'mse_combined': v, 'seed': i, 'index': i} for i, v in enumerate((1e-4, 3e-4))]
@@ -202,6 +234,7 @@ def test_sweep_command_writes_results_and_resumes(tmp_path, cli):
     assert 'sweep feedback: 2 designs (1 kept)' in err
     again = json.loads((out / 'feedback.json').read_text())['results']
     assert [r['mse_combined'] for r in again] == [r['mse_combined'] for r in rec['results']]
+    assert 'N_s = N_a, 0.3N' in (out / 'sweep.md').read_text()   # the earlier run's study stays
     code, _, err = cli(['sweep', 'colour', '--out-dir', out])
     assert code == 2 and 'study' in err and 'feedback' in err
 

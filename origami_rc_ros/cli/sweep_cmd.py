@@ -4,7 +4,8 @@ embedded LocalCluster (default) or a running scheduler (``--scheduler tcp://host
 Each study writes, in ``--out-dir``: ``STUDY.jsonl`` (one line per design, appended as each
 finishes, so an interrupted sweep keeps what it has and ``--resume`` goes on from there),
 ``STUDY.json`` (options, every result, the group summary), ``STUDY.png`` (the paper-style
-figure) and a Markdown table of the groups in ``sweep.md``.
+figure) and a Markdown table of the groups of every study in ``--out-dir`` in ``sweep.md``
+(those of this run and those an earlier run left there).
 """
 
 from __future__ import annotations
@@ -117,7 +118,7 @@ def cmd_sweep(args: argparse.Namespace, design) -> dict[str, Any]:
                                                      'plot': str(plot)},
                           'wall_s': record['wall_s']}
         _print_rows(study, rows, record['wall_s'])
-    (out / 'sweep.md').write_text(_markdown(summary))
+    (out / 'sweep.md').write_text(_markdown(_all_studies(out, summary)))
     return summary
 
 
@@ -191,6 +192,24 @@ def _print_rows(study: str, rows, wall: float) -> None:
 
 def _failures(r) -> str:
     return ', '.join(f'{v} {k}' for k, v in r['failures'].items())
+
+
+def _all_studies(out: Path, summary: dict[str, Any]) -> dict[str, Any]:
+    """This run's studies and those an earlier run wrote into ``out``, in STUDIES order."""
+    from ..reservoir.sweep import STUDIES
+    every = {}
+    for study in STUDIES:
+        if study in summary:
+            every[study] = summary[study]
+            continue
+        try:
+            rec = json.loads((out / f'{study}.json').read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            continue                  # none there, or not one of ours: not in the table
+        if isinstance(rec, dict) and rec.get('study') == study \
+                and isinstance(rec.get('summary'), list):
+            every[study] = {'summary': rec['summary']}
+    return every
 
 
 def _markdown(summary: dict[str, Any]) -> str:
