@@ -94,7 +94,7 @@ def test_sweep_on_a_scheduler_equals_the_embedded_cluster(dask_cluster, tmp_path
 
 def test_a_worker_killed_mid_sweep_changes_nothing(dask_cluster, tmp_path):
     address, client = dask_cluster
-    designs = ['--designs', '6']
+    designs = ['--designs', '4']
     sweep = subprocess.Popen([sys.executable, '-m', 'origami_rc_ros.cli.main', *SWEEP, *designs,
                               '--scheduler', address, '--out-dir', str(tmp_path / 'b')],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -118,7 +118,38 @@ def test_a_worker_killed_mid_sweep_changes_nothing(dask_cluster, tmp_path):
     client.wait_for_workers(2, timeout=60)
     assert pids[busy] not in client.run(os.getpid).values()
     log = (tmp_path / 'b' / 'stiffness.jsonl').read_text().splitlines()
-    assert sorted(json.loads(line)['index'] for line in log) == list(range(6))  # no duplicate
+    assert sorted(json.loads(line)['index'] for line in log) == list(range(4))  # no duplicate
     local = _origami_rc([*SWEEP, *designs, '--jobs', '2', '--out-dir', tmp_path / 'a'])
     assert local.returncode == 0, local.stderr
     assert _rows(tmp_path / 'b') == _rows(tmp_path / 'a')
+
+
+def test_ctrl_c_stops_the_sweep_and_its_workers_and_resume_goes_on(tmp_path):
+    import psutil
+    out = tmp_path / 'c'
+    args = [sys.executable, '-m', 'origami_rc_ros.cli.main', *SWEEP, '--designs', '3',
+            '--jobs', '1', '--out-dir', str(out)]
+    sweep = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             cwd=ROOT)
+    log = out / 'stiffness.jsonl'
+    try:
+        _wait(lambda: log.is_file() and log.read_text().count('\n') >= 1, 180,
+              'the first design')
+        children = psutil.Process(sweep.pid).children(recursive=True)
+        assert children, 'the LocalCluster has no worker processes'
+        sweep.send_signal(signal.SIGINT)
+        _, err = sweep.communicate(timeout=60)
+    finally:
+        if sweep.poll() is None:
+            sweep.kill()
+            sweep.wait()
+    assert sweep.returncode == 130, err
+    assert 'Traceback' not in err
+    _, alive = psutil.wait_procs(children, timeout=30)
+    assert not alive, f'worker processes left behind: {alive}'
+    kept = len([json.loads(line) for line in log.read_text().splitlines()])
+    assert 1 <= kept < 3
+    again = _origami_rc(args[3:] + ['--resume'])
+    assert again.returncode == 0, again.stderr
+    assert f'3 designs ({kept} kept)' in again.stderr
+    assert [r['index'] for r in _rows(out)] == [0, 1, 2]

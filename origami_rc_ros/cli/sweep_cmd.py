@@ -91,7 +91,7 @@ def cmd_sweep(args: argparse.Namespace, design) -> dict[str, Any]:
         if not args.resume:
             log.write_text('')
         engine = (f'Dask scheduler {args.scheduler}' if args.scheduler else
-                  f'Dask LocalCluster of {args.jobs or os.cpu_count() or 1} workers')
+                  _plural(f'Dask LocalCluster of {args.jobs or os.cpu_count() or 1} worker'))
         print(f'sweep {study}: {len(cases)} designs ({len(have)} kept), on {engine}',
               file=sys.stderr, flush=True)
         with log.open('a') as f:
@@ -101,8 +101,9 @@ def cmd_sweep(args: argparse.Namespace, design) -> dict[str, Any]:
 
             def progress(p: Progress) -> None:
                 print(f'  {study}: {len(have) + p.done}/{len(cases)} designs, '
-                      f'{p.rate * 3600:.0f}/h, ETA {format_eta(p.eta)}, {p.workers} workers '
-                      f'({p.elapsed:.0f} s)', file=sys.stderr, flush=True)
+                      f'{p.rate * 3600:.0f}/h, ETA {format_eta(p.eta)}, '
+                      f'{_plural(f"{p.workers} worker")} ({p.elapsed:.0f} s)', file=sys.stderr,
+                      flush=True)
             fresh = run_sweep(todo, quick=args.quick, workers=args.jobs,
                               scheduler=args.scheduler, on_result=keep, on_progress=progress)
         by_index = {**have, **{r['index']: r for r in fresh}}
@@ -120,6 +121,11 @@ def cmd_sweep(args: argparse.Namespace, design) -> dict[str, Any]:
         _print_rows(study, rows, record['wall_s'])
     (out / 'sweep.md').write_text(_markdown(_all_studies(out, summary)))
     return summary
+
+
+def _plural(text: str) -> str:
+    """'2 worker' -> '2 workers', '1 worker' stays."""
+    return text if text.rsplit(' ', 2)[-2] == '1' else text + 's'
 
 
 def best_layouts(path: Path, design) -> tuple[tuple[str, int], ...]:

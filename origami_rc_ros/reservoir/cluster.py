@@ -79,15 +79,16 @@ def package_fingerprint() -> str:
 @contextmanager
 def open_client(scheduler: str | None = None, workers: int | None = None) -> Iterator[Any]:
     """A ``distributed.Client``: on an embedded LocalCluster of ``workers`` processes (default:
-    one per core), one thread each, no dashboard; or connected to ``scheduler``."""
+    one per core), one thread each; or connected to ``scheduler``."""
     from distributed import Client, LocalCluster
     if scheduler is None:
         n = (os.cpu_count() or 1) if workers is None else workers
         if not isinstance(n, int) or n < 1:
             raise ParameterError('workers', workers, 'an integer >= 1')
-        # processes: the kernels hold the GIL; one thread: one design per core at a time
+        # processes: the kernels hold the GIL; one thread: one design per core at a time;
+        # the scheduler's HTTP server on a free port, so that two sweeps never collide
         with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                          dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
+                          dashboard_address=':0', silence_logs=logging.ERROR) as cluster, \
                 Client(cluster) as client:
             yield client
         return
