@@ -90,8 +90,11 @@ def findings(res: dict[str, list[dict]]) -> list[dict[str, Any]]:
                 f'{len(small) - len(b)}', bool(_med(a) < _med(b)))
         base = base_mse(res, task)
         for study, group, name, paper in (
-                ('mass', 'M 1-50 g', 'random mass changes the MSE markedly',
+                ('mass', 'M 1-50 g', 'random mass (1 - 50 g) changes the MSE markedly',
                  'highly sensitive: random nodal masses raise or lower the MSE significantly'),
+                ('mass', 'M 1-13 g', 'random mass (1 - 13 g, the base mean) changes the MSE '
+                 'markedly', 'highly sensitive: random nodal masses raise or lower the MSE '
+                 'significantly'),
                 ('stiffness', 'K', 'random crease stiffness is at par',
                  'much less sensitive; at par with the base design')):
             rs = _sel(res, study, task, group)
