@@ -127,7 +127,8 @@ def test_a_worker_killed_mid_sweep_changes_nothing(dask_cluster, tmp_path):
 def test_ctrl_c_stops_the_sweep_and_its_workers_and_resume_goes_on(tmp_path):
     import psutil
     out = tmp_path / 'c'
-    args = [sys.executable, '-m', 'origami_rc_ros.cli.main', *SWEEP, '--designs', '3',
+    n = 8                                # enough that the sweep is still running at the SIGINT
+    args = [sys.executable, '-m', 'origami_rc_ros.cli.main', *SWEEP, '--designs', str(n),
             '--jobs', '1', '--out-dir', str(out)]
     sweep = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                              cwd=ROOT)
@@ -148,8 +149,8 @@ def test_ctrl_c_stops_the_sweep_and_its_workers_and_resume_goes_on(tmp_path):
     _, alive = psutil.wait_procs(children, timeout=30)
     assert not alive, f'worker processes left behind: {alive}'
     kept = len([json.loads(line) for line in log.read_text().splitlines()])
-    assert 1 <= kept < 3
+    assert 1 <= kept < n
     again = _origami_rc(args[3:] + ['--resume'])
     assert again.returncode == 0, again.stderr
-    assert f'3 designs ({kept} kept)' in again.stderr
-    assert [r['index'] for r in _rows(out)] == [0, 1, 2]
+    assert f'{n} designs ({kept} kept)' in again.stderr
+    assert [r['index'] for r in _rows(out)] == list(range(n))
