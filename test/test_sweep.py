@@ -237,4 +237,9 @@ def test_sweep_command_writes_results_and_resumes(tmp_path, cli):
     assert 'N_s = N_a, 0.3N' in (out / 'sweep.md').read_text()   # the earlier run's study stays
     code, _, err = cli(['sweep', 'colour', '--out-dir', out])
     assert code == 2 and 'study' in err and 'feedback' in err
+    # a bad scheduler stops the sweep before any log is touched
+    before = (out / 'feedback.jsonl').read_text()
+    code, _, err = cli(args[:2] + ['--scheduler', 'http://nowhere:1'] + args[3:10] + args[12:])
+    assert code == 2 and 'tcp://HOST:PORT' in err
+    assert (out / 'feedback.jsonl').read_text() == before
 

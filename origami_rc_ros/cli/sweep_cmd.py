@@ -59,9 +59,8 @@ def add_sweep_parser(sub, design_options, json_option) -> None:
 
 
 def cmd_sweep(args: argparse.Namespace, design) -> dict[str, Any]:
-    from ..reservoir.cluster import Progress, format_eta
-    from ..reservoir.sweep import (STUDIES, SweepOptions, run_sweep, study_cases, summarize)
-    from ..reservoir.sweep_plots import plot_study
+    from ..reservoir.cluster import open_client
+    from ..reservoir.sweep import (STUDIES, SweepOptions, study_cases)
     studies = list(STUDIES) if args.studies == ['all'] else args.studies
     bad = [s for s in studies if s not in STUDIES]
     if bad:
@@ -82,6 +81,20 @@ def cmd_sweep(args: argparse.Namespace, design) -> dict[str, Any]:
     plans = {s: study_cases(s, opt, design) for s in studies}   # every study checked first
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    engine = (f'Dask scheduler {args.scheduler}' if args.scheduler else
+              f'Dask LocalCluster of {_workers(args.jobs or os.cpu_count() or 1)}')
+    # one cluster for every study, reached before any log is touched (a bad or silent
+    # scheduler stops the sweep with nothing lost)
+    with open_client(args.scheduler, args.jobs) as client:
+        summary = _run_studies(args, design, opt, plans, out, engine, client)
+    (out / 'sweep.md').write_text(_markdown(_all_studies(out, summary)))
+    return summary
+
+
+def _run_studies(args, design, opt, plans, out: Path, engine: str, client) -> dict[str, Any]:
+    from ..reservoir.cluster import Progress, format_eta
+    from ..reservoir.sweep import run_sweep, summarize
+    from ..reservoir.sweep_plots import plot_study
     summary: dict[str, Any] = {}
     for study, cases in plans.items():
         t0 = time.perf_counter()
@@ -90,8 +103,6 @@ def cmd_sweep(args: argparse.Namespace, design) -> dict[str, Any]:
         todo = [c for c in cases if c.index not in have]
         if not args.resume:
             log.write_text('')
-        engine = (f'Dask scheduler {args.scheduler}' if args.scheduler else
-                  _plural(f'Dask LocalCluster of {args.jobs or os.cpu_count() or 1} worker'))
         print(f'sweep {study}: {len(cases)} designs ({len(have)} kept), on {engine}',
               file=sys.stderr, flush=True)
         with log.open('a') as f:
@@ -102,10 +113,9 @@ def cmd_sweep(args: argparse.Namespace, design) -> dict[str, Any]:
             def progress(p: Progress) -> None:
                 print(f'  {study}: {len(have) + p.done}/{len(cases)} designs, '
                       f'{p.rate * 3600:.0f}/h, ETA {format_eta(p.eta)}, '
-                      f'{_plural(f"{p.workers} worker")} ({p.elapsed:.0f} s)', file=sys.stderr,
-                      flush=True)
-            fresh = run_sweep(todo, quick=args.quick, workers=args.jobs,
-                              scheduler=args.scheduler, on_result=keep, on_progress=progress)
+                      f'{_workers(p.workers)} ({p.elapsed:.0f} s)', file=sys.stderr, flush=True)
+            fresh = run_sweep(todo, quick=args.quick, on_result=keep, on_progress=progress,
+                              client=client)
         by_index = {**have, **{r['index']: r for r in fresh}}
         results = [by_index[c.index] for c in cases]
         rows = summarize(results)
@@ -119,13 +129,11 @@ def cmd_sweep(args: argparse.Namespace, design) -> dict[str, Any]:
                                                      'plot': str(plot)},
                           'wall_s': record['wall_s']}
         _print_rows(study, rows, record['wall_s'])
-    (out / 'sweep.md').write_text(_markdown(_all_studies(out, summary)))
     return summary
 
 
-def _plural(text: str) -> str:
-    """'2 worker' -> '2 workers', '1 worker' stays."""
-    return text if text.rsplit(' ', 2)[-2] == '1' else text + 's'
+def _workers(n: int) -> str:
+    return f'{n} worker' if n == 1 else f'{n} workers'
 
 
 def best_layouts(path: Path, design) -> tuple[tuple[str, int], ...]:

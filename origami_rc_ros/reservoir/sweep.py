@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import Any, Callable, Iterable
@@ -251,19 +252,20 @@ def case_key(case: SweepCase) -> str:
 def run_sweep(cases: list[SweepCase], quick: bool = False, workers: int | None = None,
               scheduler: str | None = None,
               on_result: Callable[[int, dict[str, Any]], None] | None = None,
-              on_progress: Callable[[Progress], None] | None = None
-              ) -> list[dict[str, Any]]:
-    """Runs the cases on Dask (:mod:`.cluster`): an embedded LocalCluster of ``workers``
-    processes (default one per core) or the cluster of ``scheduler`` (``tcp://host:port``).
-    Returns the results in the order of ``cases``; each is also handed to
-    ``on_result(i, result)`` as soon as it is in (in the order they finish), and
-    ``on_progress`` gets a :class:`~.cluster.Progress` at least every 5 s.  The results are
-    those of :func:`run_case` in this process, bit for bit."""
+              on_progress: Callable[[Progress], None] | None = None,
+              client: Any = None) -> list[dict[str, Any]]:
+    """Runs the cases on Dask (:mod:`.cluster`): on ``client`` if given (a caller running
+    several studies opens one with :func:`~.cluster.open_client`), else on an embedded
+    LocalCluster of ``workers`` processes (default one per core) or the cluster of
+    ``scheduler`` (``tcp://host:port``).  Returns the results in the order of ``cases``; each
+    is also handed to ``on_result(i, result)`` as soon as it is in (in the order they
+    finish), and ``on_progress`` gets a :class:`~.cluster.Progress` at least every 5 s.  The
+    results are those of :func:`run_case` in this process, bit for bit."""
     if not cases:
         return []
-    with open_client(scheduler, workers) as client:
-        return map_streaming(client, partial(run_case, quick=quick), cases,
-                             [case_key(c) for c in cases], on_result, on_progress)
+    with open_client(scheduler, workers) if client is None else nullcontext(client) as c:
+        return map_streaming(c, partial(run_case, quick=quick), cases,
+                             [case_key(x) for x in cases], on_result, on_progress)
 
 
 def summarize(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
