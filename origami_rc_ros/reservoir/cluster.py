@@ -21,6 +21,7 @@ import math
 import os
 import re
 import time
+import uuid
 from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import lru_cache
@@ -124,7 +125,9 @@ def map_streaming(client: Any, fn: Callable[[Any], dict], items: Sequence[Any],
     order of ``items``.  ``on_result(i, result)`` is called as each finishes (completion
     order), ``on_progress`` at least every ``every`` seconds and once at the end.  ``fn``
     must be importable by the workers (a module-level function).  The first task that raises
-    stops the run: the others are cancelled and its error is raised here."""
+    stops the run: the others are cancelled and its error is raised here.  Each key gets a
+    suffix unique to this call: Dask shares a task between clients that submit the same key,
+    so two sweeps on one scheduler must never name theirs alike."""
     from distributed import wait
     if len(keys) != len(items) or len(set(keys)) != len(keys):
         raise ParameterError('keys', f'{len(keys)} keys', f'one distinct key per item '
@@ -132,7 +135,8 @@ def map_streaming(client: Any, fn: Callable[[Any], dict], items: Sequence[Any],
     t0 = time.perf_counter()
     results: list[dict | None] = [None] * len(items)
     fp = package_fingerprint()
-    futures = [client.submit(_checked_call, fn, item, fp, key=k, pure=False)
+    run = uuid.uuid4().hex[:12]
+    futures = [client.submit(_checked_call, fn, item, fp, key=f'{k}-{run}', pure=False)
                for item, k in zip(items, keys)]
     where = {f.key: i for i, f in enumerate(futures)}
     pending = set(futures)
