@@ -38,13 +38,14 @@ def run_jobs(fn: Callable[..., dict], jobs: Sequence[tuple], job_key: Callable[[
     todo = [j for j in jobs if job_key(j) not in have]
     print(f'{len(jobs)} runs, {len(jobs) - len(todo)} already in {rows_path}', flush=True)
     t0 = time.perf_counter()
+    n_found = len(done)
     if todo:
         with open_client(workers=workers) as client, rows_path.open('a') as fh:
             def keep(_: int, row: dict) -> None:
                 fh.write(json.dumps(row) + '\n')
                 fh.flush()
                 done.append(row)
-                k = len(done) - (len(jobs) - len(todo))
+                k = len(done) - n_found                   # rows of this run so far
                 el = time.perf_counter() - t0
                 print(f'[{k}/{len(todo)} {el:.0f} s, ETA {format_eta(el / k * (len(todo) - k))}] '
                       f'{label(row)}', flush=True)
