@@ -23,7 +23,8 @@ def cli(capsys):
 # Tests that start ROS nodes or an rclpy context. Under pytest-xdist (`make test` runs
 # `-n 2 --dist loadgroup`) they all go to one worker, one after another, so no two DDS runs
 # share the 2 cores, while the pure-logic tests run on the other worker.
-DDS_MODULES = {'test_nodes', 'test_recording', 'test_crawler_nodes', 'test_interfaces'}
+DDS_MODULES = {'test_nodes', 'test_recording', 'test_crawler_nodes', 'test_interfaces',
+               'test_hardware'}
 
 
 def pytest_collection_modifyitems(config, items):

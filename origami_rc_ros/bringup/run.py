@@ -31,14 +31,17 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
             overrides: dict[str, Any] | None = None, *, pattern: str = 'van_der_pol',
             weights_file: str = '', spans: dict[str, float] | None = None,
             record: str | Path | None = None, replay: str | Path | None = None,
-            turn: float = 0.0) -> dict[str, Any]:
+            turn: float = 0.0, realtime: bool = False) -> dict[str, Any]:
     """Runs the task end to end over DDS; returns the score and the children's exit codes.
     ``record``: a recorder node writes every project topic into this bag (MCAP).
     ``replay``: a player node replays the simulator's topics of this bag in lockstep in the
     simulator's place (the readout and task nodes run as against the simulator).
     The solved readout is saved to ``out_dir/<task>_readout.npz``.  ``stability`` without
     ``weights_file`` first runs the ``pattern`` task over DDS (in ``out_dir/<pattern>``) and
-    then the closed loop from total rest with a fresh simulator and readout."""
+    then the closed loop from total rest with a fresh simulator and readout.
+    ``realtime``: the simulator stands in for a robot on the wall clock (``mode: realtime`` at
+    1 kHz): it does not wait for the controller past its first command; the deadline misses
+    and latencies it measured are the result's ``realtime`` (docs/NODES.md, "Real time")."""
     t0 = time.monotonic()
     first = None
     spec = get_task(task, bringup=True)
@@ -65,7 +68,7 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
         # five times larger)
         first = bringup(first_task, out_dir / first_task, design_file, quick, timeout, domain_id,
                         overrides, record=Path(str(record) + '.training')
-                        if record and not crawler else None)
+                        if record and not crawler else None, realtime=realtime)
         weights_file = first['files']['readout']
     params_dict = node_parameters(task, design_file, quick, overrides, pattern=pattern,
                                   weights_file=weights_file, spans=spans, turn=turn)
@@ -78,6 +81,17 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
     crawl_file = (out_dir / f'{task}_crawler.json').resolve()
     if crawler:
         params_dict['gait']['ros__parameters']['result_file'] = str(crawl_file)
+    timing_file = (out_dir / f'{task}_timing.json').resolve()
+    timing_file.unlink(missing_ok=True)
+    if realtime:
+        if replay is not None:
+            raise ParameterError('realtime', realtime, 'False with replay (a bag replays in '
+                                 'lockstep)')
+        params_dict['simulator']['ros__parameters'].update(
+            {'mode': 'realtime', 'real_time_factor': 1.0, 'timing_file': str(timing_file)})
+        for name in ('readout', 'task', 'gait'):
+            if name in params_dict:
+                params_dict[name]['ros__parameters']['realtime'] = True
     if spec.trained:
         params_dict['readout']['ros__parameters']['weights_out'] = str(readout_file)
     first_node = 'simulator'
@@ -184,6 +198,10 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
             files['crawl_plot'] = str(plot_crawl_bag(
                 arrays, out_dir / 'crawl.png',
                 title=f'crawl over DDS (from the bag): {1e3 * dist:.1f} mm'))
+    if realtime:
+        result['realtime'] = (json.loads(timing_file.read_text()) if timing_file.is_file()
+                              else None)
+        files['timing'] = str(timing_file)
     if first is not None:
         result['training_run'] = first
     if not score.get('valid', False):

@@ -465,6 +465,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--replay', metavar='BAG',
                    help='a player replays this bag in the simulator\'s place (lockstep); '
                    'crawl: a recorded crawl bag, with --weights of its readout')
+    p.add_argument('--realtime', action='store_true',
+                   help='the simulator stands in for a robot on the wall clock at 1 kHz (it does '
+                   'not wait for the controller): deadline misses and latency are measured')
     p.add_argument('--write-config', metavar='YAML',
                    help='only write the three nodes\' parameter file and exit')
     p.add_argument('--json', metavar='PATH')
@@ -493,7 +496,8 @@ def cmd_bringup(args: argparse.Namespace) -> dict[str, Any]:
     invalid = None
     try:
         result = bringup(args.name, out, args.config, args.quick, args.timeout, None, overrides,
-                         record=args.record, replay=args.replay, turn=args.turn, **extra)
+                         record=args.record, replay=args.replay, turn=args.turn,
+                         realtime=args.realtime, **extra)
     except InvalidRun as exc:        # scored, but not the run asked for: shown, then exit 4
         if not isinstance(exc.result, dict) or exc.result.get('task') != args.name:
             raise
@@ -533,6 +537,11 @@ def cmd_bringup(args: argparse.Namespace) -> dict[str, Any]:
               f"{sc['mse_combined']:.3e} (per output {', '.join(f'{x:.3e}' for x in sc['mse'])}) "
               f"over {sc['steps_scored']} steps, {result['wall_s']:.1f} s wall; "
               f"exit codes {result['exit_codes']}")
+    for run in ([result['training_run']] if 'training_run' in result else []) + [result]:
+        rt = (run.get('realtime') or {}).get('commands')
+        if rt:
+            from ..nodes.realtime import TimingSummary
+            print(f"real time ({run['task']}): {TimingSummary(**rt).line()}")
     for key, f in result['files'].items():
         # the readout of a run with --weights was read, not written
         print(f"{'read' if key == 'readout' and args.weights else 'wrote'} {f}")

@@ -21,14 +21,16 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.type_support import check_is_valid_msg_type
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                        qos_profile_system_default)
 
 from ..config import DT_RANGE
 from ..dds import apply_isolation
 from ..errors import InvalidRun
 from ..physics.errors import OrigamiError, ParameterError
 
-__all__ = ['TOPICS', 'QOS_LOCKSTEP', 'QOS_STATUS', 'QOS_CLOCK', 'QOS_MARKERS', 'declare',
+__all__ = ['TOPICS', 'QOS_LOCKSTEP', 'QOS_REALTIME', 'QOS_ROS2_CONTROL', 'QOS_STATUS',
+           'QOS_CLOCK', 'QOS_MARKERS', 'declare',
            'crease_name', 'crease_id', 'run_node', 'spin_until_finished', 'ParameterError',
            'stamp', 'stamp_parts', 'wait_for_subscribers', 'start_when_matched', 'AckGate',
            'ACK_EVERY', 'declare_dt', 'write_json', 'SequencedReader',
@@ -70,6 +72,17 @@ TOPICS = {
 QOS_LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Real time (mode realtime): the plant does not wait, so a reader that falls behind (the
+# readout while it solves, about 0.7 s for the Van der Pol fit) must find its samples still
+# queued: 10 s of 1 kHz samples.  A sample lost all the same is counted and makes the run
+# invalid (docs/NODES.md, "Real time").
+QOS_REALTIME = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# ros2_control: joint_state_broadcaster's `joint_states` publisher and
+# forward_command_controller's `~/commands` subscription use rclcpp::SystemDefaultsQoS, the
+# RMW's defaults (docs/NODES.md, "Hardware").
+QOS_ROS2_CONTROL = qos_profile_system_default
 # Status: latched (transient local) so a late joiner sees the current state at once.
 QOS_STATUS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.RELIABLE,

@@ -37,9 +37,9 @@ from ..crawler.state import (ActuatorWorkMeter, BodyTracker, CrawlerStateSample,
                              steady_sample, transport_cost)
 from ..errors import MessageRefused
 from ..physics.errors import OrigamiError, ParameterError
-from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_id,
-                     crease_name, declare, declare_dt, run_node, stamp, start_when_matched,
-                     write_json, reject_unknown_parameters)
+from .common import (ACK_EVERY, AckGate, QOS_LOCKSTEP, QOS_REALTIME, QOS_STATUS, TOPICS,
+                     crease_id, crease_name, declare, declare_dt, run_node, stamp,
+                     start_when_matched, write_json, reject_unknown_parameters)
 from .raw import JointStateReader
 from .readout import msg_step
 
@@ -75,6 +75,10 @@ class GaitNode(Node):
         self.command_joints = [j for j in declare(
             self, 'command_joints', [''], 'the simulator\'s command order, to count the '
             'actuators\' work (cost of transport); empty: not counted', read_only=True) if j]
+        self.realtime = declare(self, 'realtime', False, 'the plant runs on the wall clock '
+                                '(simulator mode realtime, or hardware): no waiting for '
+                                'acknowledgements; lost samples are counted, not waited for',
+                                read_only=True)
         self.band = band
         reject_unknown_parameters(self)
 
@@ -132,11 +136,12 @@ class GaitNode(Node):
         self.pub_anchor = self.create_publisher(AnchorState, TOPICS['anchor_commands'],
                                                 QOS_LOCKSTEP)
         self.pub_state = self.create_publisher(CrawlerState, TOPICS['crawler_state'], QOS_LOCKSTEP)
-        self.gate = AckGate(self)
-        self.create_subscription(JointState, TOPICS['joint_states'], self.on_state, QOS_LOCKSTEP,
+        self.gate = AckGate(self, every=0 if self.realtime else ACK_EVERY)
+        samples = QOS_REALTIME if self.realtime else QOS_LOCKSTEP
+        self.create_subscription(JointState, TOPICS['joint_states'], self.on_state, samples,
                                  raw=True)
         self.create_subscription(ReadoutOutput, TOPICS['readout'], self.on_output, QOS_LOCKSTEP)
-        self.create_subscription(PoseStamped, TOPICS['body_pose'], self.on_pose, QOS_LOCKSTEP)
+        self.create_subscription(PoseStamped, TOPICS['body_pose'], self.on_pose, samples)
         self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
         self.create_subscription(TaskScore, TOPICS['score'], self.on_score, QOS_STATUS)
         if self.work_meter is not None:
@@ -203,10 +208,12 @@ class GaitNode(Node):
 
     def on_state(self, data: bytes) -> None:
         try:
-            k, position = self.states.read_next(data, self.last_k)
+            k, position = self.states.read_next(data, self.last_k, allow_gaps=self.realtime)
         except MessageRefused as exc:
             self.refuse(str(exc))
             return
+        if k > self.last_k + 1:          # real time: samples lost, the run is not the one asked
+            self.refuse(f'joint_states: {k - self.last_k - 1} sample(s) lost before step {k}')
         phi = np.zeros(self.n_creases)
         phi[self.states.selected] = position      # the crease ids of this message's names
         if self.ref is None:                 # the robot at rest: the anchors' reference

@@ -180,11 +180,14 @@ class JointStateReader:
             raise MessageRefused('joint_states: a position is NaN or Inf')
         return stamp_step(data, self.dt), position
 
-    def read_next(self, data: bytes, last_k: int) -> tuple[int, np.ndarray]:
+    def read_next(self, data: bytes, last_k: int,
+                  allow_gaps: bool = False) -> tuple[int, np.ndarray]:
         """``read``, and MessageRefused unless the sample is the one after step ``last_k``
-        (a duplicate, one out of order, a second publisher's)."""
+        (a duplicate, one out of order, a second publisher's).  ``allow_gaps`` (real time:
+        samples a reader fell too far behind for are gone): any later sample; the caller
+        counts the ones lost."""
         k, position = self.read(data)
-        if k != last_k + 1:
+        if k != last_k + 1 and not (allow_gaps and k > last_k):
             raise MessageRefused(f'joint_states: sample for step {k} after step {last_k} (a '
                                  'duplicate or a second publisher)')
         return k, position

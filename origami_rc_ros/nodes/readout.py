@@ -38,8 +38,10 @@ from ..physics.model import build_model
 from ..reservoir.layout import draw_layout
 from ..reservoir.loop import Reservoir
 from ..reservoir.readout import Readout, fit_readout, mse
-from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, crease_name, declare,
-                     declare_dt, run_node, stamp, start_when_matched, reject_unknown_parameters)
+from .common import (ACK_EVERY, AckGate, QOS_LOCKSTEP, QOS_REALTIME, QOS_ROS2_CONTROL,
+                     QOS_STATUS, TOPICS,
+                     crease_name, declare, declare_dt, run_node, stamp, start_when_matched,
+                     reject_unknown_parameters)
 from .raw import JointStateReader, RawMessage
 
 __all__ = ['ReadoutNode', 'check_solve_request', 'check_teacher', 'main']
@@ -99,6 +101,25 @@ class ReadoutNode(Node):
         self.min_subscribers = declare(
             self, 'min_subscribers', 0, 'wait for this many command subscribers before the '
             'first command (e.g. simulator and a recorder)', read_only=True, int_range=(0, 1000))
+        self.realtime = declare(self, 'realtime', False, 'the plant runs on the wall clock '
+                                '(simulator mode realtime, or hardware): no waiting for '
+                                'acknowledgements; lost samples are counted, not waited for',
+                                read_only=True)
+        self.interface = declare(
+            self, 'interface', 'lockstep', "lockstep: this project's simulator (sim-time stamps, "
+            "lockstep QoS); ros2_control: a real sheet's joint_state_broadcaster and "
+            "forward_command_controller (their QoS, samples in arrival order, trained weights)",
+            read_only=True, choices=('lockstep', 'ros2_control'))
+        if self.interface == 'ros2_control':
+            if not self.weights_file:
+                raise ParameterError('weights_file', self.weights_file,
+                                     'trained readout weights (.npz) with interface = '
+                                     'ros2_control')
+            if self.use_teacher:
+                raise ParameterError('use_teacher', self.use_teacher,
+                                     'False with interface = ros2_control (no task node drives '
+                                     'the hardware)')
+            self.realtime = True       # the hardware's clock does not wait either
         # saved with the weights, under the reservoir.tasks.TaskSettings names, so that a
         # stability run (over DDS or in process) rebuilds the same crease layout
         self.settings = {'seed': seed, 'feedback_fraction': fb_frac, 'input_fraction': in_frac,
@@ -206,11 +227,18 @@ class ReadoutNode(Node):
 
     def wire(self) -> None:
         """Publishers, subscriptions and the solve service."""
-        self.pub_cmd = self.create_publisher(Float64MultiArray, TOPICS['commands'], QOS_LOCKSTEP)
+        hardware = self.interface == 'ros2_control'
+        # ros2_control: joint_state_broadcaster publishes and forward_command_controller
+        # subscribes with rclcpp::SystemDefaultsQoS (volatile: a transient-local reader would
+        # not match the broadcaster)
+        self.pub_cmd = self.create_publisher(Float64MultiArray, TOPICS['commands'],
+                                             QOS_ROS2_CONTROL if hardware else QOS_LOCKSTEP)
         self.pub_out = self.create_publisher(ReadoutOutput, TOPICS['readout'], QOS_LOCKSTEP)
-        self.gate = AckGate(self)
-        self.create_subscription(JointState, TOPICS['joint_states'], self.on_state, QOS_LOCKSTEP,
-                                 raw=True)
+        # real time: the plant does not wait, so neither may the readout (common.AckGate)
+        self.gate = AckGate(self, every=0 if self.realtime else ACK_EVERY)
+        self.create_subscription(JointState, TOPICS['joint_states'], self.on_state,
+                                 QOS_ROS2_CONTROL if hardware else
+                                 QOS_REALTIME if self.realtime else QOS_LOCKSTEP, raw=True)
         self.create_subscription(TeacherSignal, TOPICS['teacher'], self.on_teacher, QOS_LOCKSTEP)
         self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
         self.create_service(SolveReadout, TOPICS['solve'], self.on_solve)
@@ -251,10 +279,19 @@ class ReadoutNode(Node):
 
     def on_state(self, data: bytes) -> None:
         try:
-            k, phi = self.states.read_next(data, self.last_k)
+            if self.interface == 'ros2_control':
+                # the hardware's stamps are its clock's: samples count in arrival order, and
+                # the first one (the sheet at rest) starts the closed loop
+                k, phi = self.last_k + 1, self.states.read(data)[1]
+                if not self.started:
+                    self.started, self.next_command = True, 1
+            else:
+                k, phi = self.states.read_next(data, self.last_k, allow_gaps=self.realtime)
         except MessageRefused as exc:
             self.refuse(str(exc))
             return
+        if k > self.last_k + 1:          # real time: samples lost, the run is not the one asked
+            self.refuse(f'joint_states: {k - self.last_k - 1} sample(s) lost before step {k}')
         self.last_k = k
         if self.delay_steps:
             self.recent[k] = phi

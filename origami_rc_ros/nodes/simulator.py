@@ -16,8 +16,11 @@ is (or the command was lost) does the ``missing_command_policy`` apply after
 ``command_timeout`` s: ``hold`` (keep the last command) or ``zero`` (no actuation: rest angles
 back to phi0, as in the paper's failure test), counted as missed.  A run with a missed, refused
 or late command is marked invalid by the task node.  The status goes out on every change and
-once a second.  Free running: steps on a wall-clock timer at ``real_time_factor`` x real time
-with the newest command.
+once a second.  ``free``: steps on the wall clock at ``real_time_factor`` x real time from the
+start, with the newest command (a sheet to watch or record).  ``realtime``: the stand-in for a
+robot (docs/NODES.md, "Real time"): it waits at step 0 for the first command, then steps on
+the wall clock whatever the controller does, with the newest command (zero-order hold), and
+measures every step's deadline and the loop's latency (nodes/realtime.py; ``timing_file``).
 
 Fault injection (the paper's failure test): for ``fault_duration_s`` s of sim time from
 ``fault_start_s`` on, commands are dropped (rest angles phi0: no actuation) and every sensor
@@ -55,12 +58,14 @@ from origami_rc_ros.msg import AnchorState, SimulatorStatus
 from ..config import load_config
 from ..physics.errors import ParameterError, SimulationDiverged
 from ..plants import PLANTS, make_plant
-from .common import (ACK_EVERY, AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_STATUS, TOPICS,
+from .common import (ACK_EVERY, AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_REALTIME,
+                     QOS_STATUS, TOPICS,
                      ReaderWaitSet, SequencedReader, crease_id, crease_name, declare, declare_dt,
-                     run_node, spin_until_finished, stamp, stamp_parts, start_when_matched,
-                     wait_for_subscribers, reject_unknown_parameters)
+                     run_node, stamp, stamp_parts, wait_for_subscribers, write_json,
+                     reject_unknown_parameters)
 from .lockstep import MAX_COMMAND_DEVIATION, CommandSequence, check_command
 from .raw import RawLayout, RawMessage
+from .realtime import DeadlineMeter
 
 __all__ = ['SimulatorNode', 'main', 'check_command', 'check_anchor_command', 'fault_window']
 
@@ -103,10 +108,12 @@ class SimulatorNode(Node):
             raise ParameterError('design_file', design_file, "'' with robot = crawler")
         cfg = load_config(design_file or None)
         self.dt = declare_dt(self, cfg.simulation.dt)
-        self.mode = declare(self, 'mode', 'lockstep', 'lockstep | free', read_only=True,
-                            choices=('lockstep', 'free'))
-        self.rtf = declare(self, 'real_time_factor', 1.0, 'free mode: sim seconds per wall second',
-                           read_only=True, float_range=(1e-3, 1000.0))
+        self.mode = declare(self, 'mode', 'lockstep', 'lockstep | free | realtime',
+                            read_only=True, choices=('lockstep', 'free', 'realtime'))
+        self.rtf = declare(self, 'real_time_factor', 1.0, 'free, realtime: sim seconds per wall '
+                           'second', read_only=True, float_range=(1e-3, 1000.0))
+        self.timing_file = declare(self, 'timing_file', '', 'realtime: write the deadline and '
+                                   'latency summary here (.json) at the end', read_only=True)
         self.timeout = declare(self, 'command_timeout', 1.0,
                                'lockstep: wall seconds to wait for a command',
                                on_set=lambda v: setattr(self, 'timeout', v),
@@ -187,7 +194,13 @@ class SimulatorNode(Node):
         self.rejected = 0
         self.status_wall = 0.0         # wall time of the last status
         self.spin_wall = 0.0           # and of the last turn of the executor (lockstep)
-        self.finished = False          # free running: set after max_steps, ends the spin
+        # realtime: which command (its step index) drives the plant, and the deadlines
+        self.realtime = self.mode == 'realtime'
+        self.seq0: int | None = None
+        self.newest = -1                # index of the newest command taken (realtime)
+        self.newest_anchor = -1
+        self.meter = DeadlineMeter(self.dt / self.rtf, max(self.max_steps, 1))
+        self.anchor_meter = DeadlineMeter(self.dt / self.rtf, max(self.max_steps, 1))
         self.last_warning: dict[str, float] = {}
         self.status_state = SimulatorStatus.WAITING
         self.status_message = ''
@@ -195,7 +208,8 @@ class SimulatorNode(Node):
 
     def wire(self) -> None:
         """Publishers, subscriptions and the free-running timer; the first status."""
-        self.pub_states = self.create_publisher(JointState, TOPICS['joint_states'], QOS_LOCKSTEP)
+        qos_samples = QOS_REALTIME if self.realtime else QOS_LOCKSTEP
+        self.pub_states = self.create_publisher(JointState, TOPICS['joint_states'], qos_samples)
         self.gate = AckGate(self, every=ACK_EVERY if self.mode == 'lockstep' else 0)
         self.pub_clock = self.create_publisher(Clock, '/clock', QOS_CLOCK)
         self.pub_status = self.create_publisher(SimulatorStatus, TOPICS['status'], QOS_STATUS)
@@ -207,15 +221,12 @@ class SimulatorNode(Node):
         self.pub_pose = None
         self.anchor_reader = None
         if self.anchor_names:
-            self.pub_pose = self.create_publisher(PoseStamped, TOPICS['body_pose'], QOS_LOCKSTEP)
+            self.pub_pose = self.create_publisher(PoseStamped, TOPICS['body_pose'], qos_samples)
             self.anchor_reader = SequencedReader(self, AnchorState, TOPICS['anchor_commands'],
                                                  QOS_LOCKSTEP, raw=False)
             readers.append(self.anchor_reader)
         self.command_wait = ReaderWaitSet(self, readers)
         self.publish_status()
-        if self.mode == 'free':          # the recorder (min_subscribers) hears step 0 too
-            start_when_matched(self, self.pub_states, self.min_subscribers,
-                               lambda: self.create_timer(self.dt / self.rtf, self.free_step))
         self.get_logger().info(
             f'{self.plant.description}, {len(self.sensor_ids)} sensor creases, '
             f'{len(self.command_ids)} commanded creases, dt = {self.dt} s, {self.mode} mode, '
@@ -237,6 +248,15 @@ class SimulatorNode(Node):
             why = self.sequence.offer(seq, self.state.step + len(self.pending))
             if why is not None:
                 why = self.sequence_refusal(why, seq - self.sequence.seq0, TOPICS['commands'])
+        if why is None and self.realtime:
+            # one command per sample: the writer's sample seq0 + k is the command for step k
+            self.seq0 = seq if self.seq0 is None else self.seq0
+            k = seq - self.seq0
+            if k <= self.newest:
+                why = f'command for step {k} after the one for step {self.newest}'
+            else:
+                self.newest = k
+                self.meter.command_arrived(k, time.monotonic())
         if why is not None:
             self.refuse(why)
             return
@@ -282,6 +302,14 @@ class SimulatorNode(Node):
         if why is not None:
             self.refuse(why)
             return
+        if self.realtime:
+            k = int(round((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9) / self.dt))
+            if k <= self.newest_anchor:
+                self.refuse(f'anchor command for step {k} after the one for step '
+                            f'{self.newest_anchor}')
+                return
+            self.newest_anchor = k
+            self.anchor_meter.command_arrived(k, time.monotonic())
         g = np.asarray(msg.grip_strength, dtype=float)
         self.pending_anchors.append((np.array(msg.anchored, dtype=np.bool_),
                                      g if g.size else np.ones(len(self.anchor_names))))
@@ -350,6 +378,10 @@ class SimulatorNode(Node):
                 stamp_parts(t_sample), position=phi[self.sensor_ids],
                 velocity=rate[self.sensor_ids] if rate is not None else ())
         self.gate.publish(self.pub_states, data)
+        if self.realtime:
+            now = time.monotonic()
+            self.meter.sample_published(k, now)
+            self.anchor_meter.sample_published(k, now)
         if self.pub_pose is not None:
             self.gate.publish(self.pub_pose, self.body_pose(t_sample))
         self.pub_clock.publish(Clock(clock=stamp(self.state.t)))
@@ -421,25 +453,73 @@ class SimulatorNode(Node):
         return sorted({i.node_name for t in topics for i in self.get_publishers_info_by_topic(t)
                        if i.node_name in self.command_sources})
 
-    def free_step(self) -> None:
-        if self.max_steps and self.state.step >= self.max_steps:
-            self.finish()
-            self.finished = True
-            return
-        self.take_commands()
-        while len(self.pending) > 1:        # newest command wins in free running
+    def run_free(self) -> None:
+        """free / realtime: step k at t0 + k dt / real_time_factor on the wall clock, with the
+        newest command; realtime first waits at step 0 for the controller's first command
+        (and anchor command) and keeps every step's deadline (nodes/realtime.py)."""
+        self.loop_executor = EventsExecutor(context=self.context)
+        self.loop_executor.add_node(self)
+        wait_for_subscribers(self, self.pub_states, self.min_subscribers, self.loop_executor)
+        self.status_state = SimulatorStatus.WAITING
+        self.publish_status()
+        if self.realtime:
+            self.take_commands()
+            self.wait_for_command()     # step 0: the loop starts with the controller
+        period = self.dt / self.rtf
+        t0 = time.monotonic()
+        while rclpy.ok() and (self.max_steps == 0 or self.state.step < self.max_steps):
+            k = self.state.step
+            slot = t0 + k * period
+            while True:                 # commands are taken as they come, until the slot
+                now = time.monotonic()
+                if now - self.spin_wall >= 0.05:      # parameters, as in lockstep
+                    self.spin_wall = now
+                    self.loop_executor.spin_once(timeout_sec=0.0)
+                if now - self.status_wall >= 1.0:
+                    self.publish_status()
+                if now >= slot or not rclpy.ok():
+                    break
+                self.command_wait.wait(min(slot - now, 0.05))
+                self.take_commands()
+            if not rclpy.ok():
+                break
+            now = time.monotonic()
+            self.free_step(k, now - slot, now)
+        self.finish()
+
+    def free_step(self, k: int, lateness: float, now: float) -> None:
+        """One step on the newest command and anchor command (zero-order hold)."""
+        while len(self.pending) > 1:
             self.pending.popleft()
+        while len(self.pending_anchors) > 1:
+            self.pending_anchors.popleft()
         if not self.update_fault() and self.pending:
             self.model.rest_angles[self.command_ids] = self.pending.popleft()
         if self.anchor_names and self.pending_anchors:
-            while len(self.pending_anchors) > 1:
-                self.pending_anchors.popleft()
-            self.apply_anchor_command()
-        self.status_state = SimulatorStatus.RUNNING
+            self.plant.set_anchors(*self.pending_anchors.popleft())
+        if self.realtime:
+            self.meter.step_started(k, self.newest, lateness, now)
+            self.anchor_meter.step_started(k, self.newest_anchor, lateness, now)
+        if self.status_state != SimulatorStatus.RUNNING:
+            self.status_state = SimulatorStatus.RUNNING
+            self.publish_status()
         self.step_and_publish()
+
+    def timing(self) -> dict:
+        """The real-time run's deadlines and latencies (nodes/realtime.py)."""
+        out = {'mode': self.mode, 'real_time_factor': self.rtf, 'dt': self.dt,
+               'commands': self.meter.summary().to_dict()}
+        if self.anchor_names:
+            out['anchor_commands'] = self.anchor_meter.summary().to_dict()
+        return out
 
     def finish(self) -> None:
         self.status_state = SimulatorStatus.DONE
+        if self.realtime:
+            timing = self.timing()
+            self.get_logger().info('real time: ' + self.meter.summary().line())
+            if self.timing_file:
+                write_json(self.timing_file, timing, indent=1)
         if rclpy.ok():          # after SIGINT the context is already shut down
             self.publish_status()
             # the last samples must reach every reader before the process (and its DDS
@@ -518,7 +598,7 @@ class SimulatorNode(Node):
 
 def main(args=None) -> int:
     def spin(node: SimulatorNode) -> None:
-        node.run_lockstep() if node.mode == 'lockstep' else spin_until_finished(node)
+        node.run_lockstep() if node.mode == 'lockstep' else node.run_free()
 
     return run_node(SimulatorNode, spin, args)
 

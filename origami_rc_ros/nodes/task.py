@@ -28,7 +28,8 @@ from ..config import DesignConfig
 from ..errors import InvalidRun
 from ..physics.errors import OrigamiError, ParameterError
 from ..reservoir.registry import CYCLES, TASKS, task_names
-from .common import (AckGate, QOS_LOCKSTEP, QOS_STATUS, TOPICS, declare, declare_dt, run_node,
+from .common import (ACK_EVERY, AckGate, QOS_LOCKSTEP, QOS_REALTIME, QOS_STATUS, TOPICS, declare,
+                     declare_dt, run_node,
                      stamp, start_when_matched, write_json, reject_unknown_parameters)
 from .lockstep import LockstepCounts, lockstep_problems
 from .raw import stamp_step
@@ -83,6 +84,10 @@ class TaskNode(Node):
             self, 'min_subscribers', 0, 'wait for this many teacher subscribers before the '
             'first teacher signal (e.g. readout and a recorder)', read_only=True,
             int_range=(0, 1000))
+        self.realtime = declare(self, 'realtime', False, 'the plant runs on the wall clock '
+                                '(simulator mode realtime, or hardware): no waiting for '
+                                'acknowledgements; lost samples are counted, not waited for',
+                                read_only=True)
         self.result_file = declare(self, 'result_file', '',
                                    'write targets and closed-loop outputs here (.npz) at the end',
                                    read_only=True)
@@ -123,6 +128,7 @@ class TaskNode(Node):
         self.refused_messages = 0      # the readout's count, from its outputs
         self.refused_outputs = 0       # readout outputs this node refused
         self.refused_samples = 0       # sensor samples this node refused
+        self.lost_samples = 0          # real time: samples gone before this node read them
         self.last_k = -1
         self.solving = False
         self.solved = False
@@ -137,11 +143,11 @@ class TaskNode(Node):
     def wire(self) -> None:
         """Publishers, subscriptions and the solve client."""
         self.pub_teacher = self.create_publisher(TeacherSignal, TOPICS['teacher'], QOS_LOCKSTEP)
-        self.gate = AckGate(self)
+        self.gate = AckGate(self, every=0 if self.realtime else ACK_EVERY)
         self.pub_score = self.create_publisher(TaskScore, TOPICS['score'], QOS_STATUS)
         # only the sample's step is needed: read from the raw bytes' stamp (nodes/raw.py)
-        self.create_subscription(JointState, TOPICS['joint_states'], self.on_state, QOS_LOCKSTEP,
-                                 raw=True)
+        self.create_subscription(JointState, TOPICS['joint_states'], self.on_state,
+                                 QOS_REALTIME if self.realtime else QOS_LOCKSTEP, raw=True)
         self.create_subscription(ReadoutOutput, TOPICS['readout'], self.on_output, QOS_LOCKSTEP)
         self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
         self.solver = self.create_client(SolveReadout, TOPICS['solve'])
@@ -166,7 +172,12 @@ class TaskNode(Node):
             k = stamp_step(data, self.dt)
         except struct.error:              # too short to hold a header: not a JointState
             k = None
-        if k is None or k != self.last_k + 1:     # garbage, a duplicate, a second publisher
+        if k is not None and self.realtime and k > self.last_k + 1:
+            # real time: a reader that fell too far behind lost these samples
+            self.lost_samples += k - self.last_k - 1
+            self.get_logger().warn(f'{k - self.last_k - 1} sample(s) lost before step {k}',
+                                   throttle_duration_sec=1.0)
+        elif k is None or k != self.last_k + 1:     # garbage, a duplicate, a second publisher
             self.refused_samples += 1
             self.get_logger().warn(f'refused sample for step {k} after step {self.last_k} '
                                    f'({self.refused_samples} so far)', throttle_duration_sec=1.0)
@@ -277,6 +288,9 @@ class TaskNode(Node):
         if self.refused_samples:
             problems.append(f'the task node refused {self.refused_samples} sensor sample(s) '
                             '(out of step order: a duplicate or a second publisher)')
+        if self.lost_samples:
+            problems.append(f'the task node lost {self.lost_samples} sensor sample(s) (it fell '
+                            'more than the queue behind the real-time plant)')
         if self.refused_outputs:
             problems.append(f'{self.refused_outputs} readout output(s) refused (a second one '
                             'for a step, or of the wrong length)')
