@@ -1,9 +1,15 @@
 """Lockstep closed loop over DDS (issue 4): simulator and readout nodes as processes.
 
-    python bench/bench_lockstep.py [--seconds 20] [--rounds 2] [--out docs/bench_lockstep.json]
+    python bench/bench_lockstep.py [--seconds 20] [--rounds 2] [--ceiling] [--realtime]
+        [--json docs/bench_lockstep.json]
     python bench/bench_lockstep.py --ref REV [--rounds 4] [--out docs/bench_message_path.json]
     python bench/bench_lockstep.py --transports [--rounds 3] [--out docs/bench_transports.json]
 
+Every run alternates a bare rclpy ping-pong between two processes (the DDS ceiling of a loop
+with these messages: a JointState of 112 creases out, 34 commands back) with the lockstep
+loop, and reports their ratio.  ``--ceiling``: only those two.  ``--realtime``: also the
+simulator as a robot on the wall clock at 1 kHz with the same readout: deadline misses and
+the loop's latency distribution (docs/NODES.md, "Real time").
 ``--ref REV``: plain runs only, alternating the nodes of this tree with those of commit REV
 (checked out by ``git worktree`` and put first on the nodes' PYTHONPATH), so both see the same
 machine load; reports the rate ratio (the message path's speed-up).
@@ -59,6 +65,81 @@ try:
 except BaseException:
     pass
 """
+
+
+# the bare rclpy ping-pong: the other end echoes every JointState with a command-sized
+# Float64MultiArray, typed messages in callbacks on an events executor, the loop's QoS
+PONG = """
+import rclpy
+from rclpy.experimental import EventsExecutor
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from origami_rc_ros.nodes.common import QOS_LOCKSTEP
+rclpy.init()
+n = rclpy.create_node('bench_pong')
+pub = n.create_publisher(Float64MultiArray, 'bench/pong', QOS_LOCKSTEP)
+reply = Float64MultiArray(data=[0.5] * 34)
+n.create_subscription(JointState, 'bench/ping', lambda m: pub.publish(reply), QOS_LOCKSTEP)
+ex = EventsExecutor(); ex.add_node(n)
+try:
+    while rclpy.ok():
+        ex.spin_once(timeout_sec=0.1)
+except BaseException:
+    pass
+"""
+
+
+def ping_pong(seconds: float, run: int) -> dict:
+    """A bare rclpy ping-pong between this process and another: a JointState of the loop's
+    size (112 names, positions, velocities) out, a Float64MultiArray of 34 back, the next
+    ping from the reply's callback; round trips per second after a 2 s warm-up."""
+    domain = 150 + (os.getpid() + run) % 80
+    env = ros_env(domain)
+    pong = subprocess.Popen([sys.executable, '-c', PONG], env=env, cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    os.environ.update(env)
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from origami_rc_ros.nodes.common import QOS_LOCKSTEP
+    arrivals: list[float] = []
+    rclpy.init()
+    try:
+        node = rclpy.create_node('bench_ping')
+        pub = node.create_publisher(JointState, 'bench/ping', QOS_LOCKSTEP)
+        ping = JointState(name=[f'crease_{k:03d}' for k in range(112)], position=[0.1] * 112,
+                          velocity=[0.0] * 112)
+
+        def on_pong(_msg) -> None:
+            arrivals.append(time.perf_counter())
+            pub.publish(ping)
+        node.create_subscription(Float64MultiArray, 'bench/pong', on_pong, QOS_LOCKSTEP)
+        executor = EventsExecutor()
+        executor.add_node(node)
+        deadline = time.monotonic() + 60
+        while pub.get_subscription_count() == 0 or node.count_publishers('bench/pong') == 0:
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() > deadline:
+                raise RuntimeError('ping-pong: the other process was not discovered')
+        time.sleep(0.5)
+        pub.publish(ping)
+        t_end = time.monotonic() + 2.0 + seconds
+        while time.monotonic() < t_end:
+            executor.spin_once(timeout_sec=0.05)
+        executor.shutdown()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+        stop({'pong': pong})
+    a = np.array(arrivals)
+    a = a[a > a[0] + 2.0]
+    dt = np.diff(a)
+    return {'mode': 'pingpong', 'steps_measured': int(len(dt)),
+            'steps_per_s': float(len(dt) / (a[-1] - a[0])),
+            'round_trip_median_ms': float(np.median(dt) * 1e3),
+            'round_trip_p99_ms': float(np.percentile(dt, 99) * 1e3),
+            'round_trip_max_ms': float(dt.max() * 1e3)}
 
 
 def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int,
@@ -140,6 +221,74 @@ def measure(tmp: Path, pfile: Path, seconds: float, mode: str, run: int,
             res['recorded_joint_states'] = sum(t.count for t in reader.topics()
                                                if t.topic == '/joint_states')
     return res
+
+
+def measure_bare(tmp: Path, params: dict, seconds: float, run: int,
+                 pythonpath: str | None = None) -> dict:
+    """The lockstep loop with nothing else on its topics: the rate from the simulator's own
+    status (steps and sim time, once a second and on every change), measured between the
+    first status after a 2 s warm-up and the last one ``seconds`` later; the probe reads only
+    the status, so it takes no CPU from the loop (the per-sample probe of ``measure`` is a
+    third reader of every sample)."""
+    from rclpy.executors import SingleThreadedExecutor
+    p = json.loads(json.dumps(params))
+    p['simulator']['ros__parameters']['max_steps'] = 0
+    pfile = write_parameters(tmp / f'bare{run}.yaml', p)
+    env = ros_env(150 + (os.getpid() + run) % 80)
+    if pythonpath:
+        env['PYTHONPATH'] = pythonpath
+    procs = {n: subprocess.Popen([sys.executable, '-m', f'origami_rc_ros.nodes.{n}',
+                                  '--ros-args', '--params-file', str(pfile)], env=env, cwd=ROOT,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             for n in ('simulator', 'readout')}
+    os.environ.update(ros_env(150 + (os.getpid() + run) % 80))
+    import rclpy
+    from origami_rc_ros.msg import SimulatorStatus
+    from origami_rc_ros.nodes.common import QOS_STATUS, TOPICS
+    seen: list[tuple[float, int]] = []
+    rclpy.init()
+    try:
+        node = rclpy.create_node('bench_status_probe')
+        node.create_subscription(SimulatorStatus, TOPICS['status'], lambda m: seen.append(
+            (time.perf_counter(), int(m.step))) if m.state == SimulatorStatus.RUNNING else None,
+            QOS_STATUS)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        deadline = time.monotonic() + 120
+        while (not seen or seen[-1][0] < seen[0][0] + 2.0 + seconds) \
+                and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        executor.shutdown()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+        stop(procs)
+    window = [x for x in seen if x[0] >= seen[0][0] + 2.0]
+    (t0, k0), (t1, k1) = window[0], window[-1]
+    return {'mode': 'bare', 'steps_measured': k1 - k0, 'steps_per_s': (k1 - k0) / (t1 - t0)}
+
+
+def measure_realtime(tmp: Path, params: dict, seconds: float, run: int) -> dict:
+    """The same closed loop with the simulator standing in for a robot (mode realtime, 1 kHz
+    on the wall clock): its deadline misses and the loop's latency (nodes/realtime.py)."""
+    timing = tmp / f'timing{run}.json'
+    p = json.loads(json.dumps(params))
+    p['simulator']['ros__parameters'].update({
+        'mode': 'realtime', 'real_time_factor': 1.0, 'timing_file': str(timing),
+        'max_steps': int(round((seconds + 2.0) / 1e-3))})
+    p['readout']['ros__parameters']['realtime'] = True
+    pfile = write_parameters(tmp / f'realtime{run}.yaml', p)
+    env = ros_env(150 + (os.getpid() + run) % 80)
+    procs = {n: subprocess.Popen([sys.executable, '-m', f'origami_rc_ros.nodes.{n}',
+                                  '--ros-args', '--params-file', str(pfile)], env=env, cwd=ROOT,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             for n in ('simulator', 'readout')}
+    try:
+        procs['simulator'].wait(timeout=seconds + 180)
+    finally:
+        stop(procs)
+    t = json.loads(timing.read_text())['commands']
+    return {'mode': 'realtime', 'steps_measured': t['steps'], 'timing': t}
 
 
 def _with(env: dict, extra: dict) -> dict:
@@ -239,7 +388,12 @@ def main() -> None:
                     help='with --ref: the loop alone, or with a recorder of every topic')
     ap.add_argument('--transports', action='store_true',
                     help='compare the DDS set-ups (LOCALHOST range, loopback profile, UDP only)')
-    ap.add_argument('--out', default=None)
+    ap.add_argument('--ceiling', action='store_true',
+                    help='only the bare ping-pong and the plain loop, alternating')
+    ap.add_argument('--realtime', action='store_true',
+                    help='also the real-time closed loop (simulator mode realtime at 1 kHz): '
+                    'deadline misses and latency')
+    ap.add_argument('--out', '--json', dest='out', default=None)
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix='bench_lockstep_'))
     bag_dir = (Path(tempfile.mkdtemp(prefix='bench_bags_', dir=args.bag_dir)) if args.bag_dir
@@ -252,21 +406,40 @@ def main() -> None:
         compare_transports(args, tmp, pfile)
         return
     runs = []
+    modes = ('pingpong', 'bare') if args.ceiling else ('pingpong', 'bare', 'plain', 'listener',
+                                                       'recording')
     for r in range(args.rounds):        # interleaved, so machine noise hits all alike
-        for mode in ('plain', 'listener', 'recording'):
-            runs.append(measure(tmp, pfile, args.seconds, mode, len(runs), bag_dir))
+        for mode in modes:
+            runs.append(ping_pong(args.seconds, len(runs)) if mode == 'pingpong' else
+                        measure_bare(tmp, params, args.seconds, len(runs)) if mode == 'bare'
+                        else measure(tmp, pfile, args.seconds, mode, len(runs), bag_dir))
             print(json.dumps(runs[-1]), flush=True)
+
+    for r in range(args.rounds if args.realtime else 0):
+        runs.append(measure_realtime(tmp, params, args.seconds, len(runs)))
+        print(json.dumps(runs[-1]), flush=True)
 
     def med(mode: str, key: str) -> float:
         return float(np.median([x[key] for x in runs if x['mode'] == mode]))
-    out = {'command': 'python bench/bench_lockstep.py', 'sheet': '9x9', 'sensors': 112,
+    pairs = [(a, b) for a, b in zip([x for x in runs if x['mode'] == 'pingpong'],
+                                    [x for x in runs if x['mode'] == 'bare'])]
+    out = {'command': ' '.join(['python bench/bench_lockstep.py'] + sys.argv[1:]),
+           'sheet': '9x9', 'sensors': 112,
            'commanded_creases': len(params['simulator']['ros__parameters']['command_joints']),
            'seconds_per_run': args.seconds, 'bag_dir': args.bag_dir or 'temp dir on disk',
            'runs': runs,
-           'steps_per_s': med('plain', 'steps_per_s'),
-           'round_trip_median_ms': med('plain', 'round_trip_median_ms'),
-           'round_trip_p99_ms': med('plain', 'round_trip_p99_ms'),
-           'listener_steps_per_s': med('listener', 'steps_per_s'),
+           'pingpong_steps_per_s': med('pingpong', 'steps_per_s'),
+           'pingpong_round_trip_median_ms': med('pingpong', 'round_trip_median_ms'),
+           'lockstep_steps_per_s': med('bare', 'steps_per_s'),
+           'rate_ratio_lockstep_over_pingpong_per_round': [b['steps_per_s'] / a['steps_per_s']
+                                                           for a, b in pairs],
+           'rate_ratio_lockstep_over_pingpong': float(np.median(
+               [b['steps_per_s'] / a['steps_per_s'] for a, b in pairs])),
+           **({} if args.ceiling else {
+               'steps_per_s': med('plain', 'steps_per_s'),
+               'round_trip_median_ms': med('plain', 'round_trip_median_ms'),
+               'round_trip_p99_ms': med('plain', 'round_trip_p99_ms'),
+               'listener_steps_per_s': med('listener', 'steps_per_s'),
            'recording_steps_per_s': med('recording', 'steps_per_s'),
            'recording_round_trip_median_ms': med('recording', 'round_trip_median_ms'),
            'recording_round_trip_p99_ms': med('recording', 'round_trip_p99_ms'),
@@ -275,7 +448,9 @@ def main() -> None:
            'rate_ratio_recording_over_plain': (med('recording', 'steps_per_s')
                                                / med('plain', 'steps_per_s')),
            'rate_ratio_recording_over_listener': (med('recording', 'steps_per_s')
-                                                  / med('listener', 'steps_per_s'))}
+                                                  / med('listener', 'steps_per_s'))})}
+    if args.realtime:
+        out['realtime'] = [x['timing'] for x in runs if x['mode'] == 'realtime']
     print(json.dumps({k: v for k, v in out.items() if k != 'runs'}, indent=2))
     if args.out:
         Path(args.out).write_text(json.dumps(out, indent=2) + '\n')

@@ -90,3 +90,48 @@ def test_ros2_control_interface_needs_trained_weights(tmp_path):
         out, _ = p.communicate(timeout=60)
         assert p.returncode == 2, out
         assert field in out and 'ros2_control' in out
+
+
+def test_realtime_plant_keeps_its_clock_when_the_readout_stalls(trained, tmp_path):
+    """Simulator mode realtime (1 kHz on the wall clock) with the trained readout: the plant
+    does not wait for a readout that is SIGSTOPped for 0.5 s. Its timing file shows every
+    step taken at 1 kHz, a run of at least 300 consecutive deadline misses (the stall) and
+    latencies of the same size, while the steps before the stall met their deadlines."""
+    import json
+    import time
+    design, weights, s = trained
+    timing = tmp_path / 'timing.json'
+    env = ros_env(next_domain())
+    common = ('-p', f'design_file:={design}')
+    from origami_rc_ros.bringup import write_parameters
+    from origami_rc_ros.reservoir.readout import Readout
+    lay = Readout.load(weights).layout
+    joints = [f'crease_{k:03d}' for k in list(lay['input_ids']) + list(lay['feedback_ids'])]
+    pfile = write_parameters(tmp_path / 'sim.yaml', {'simulator': {'ros__parameters': {
+        'command_joints': joints}}})
+    sim = node('simulator', pfile, env, *common, '-p', 'mode:=realtime', '-p',
+               'max_steps:=6000', '-p', f'timing_file:={timing}', '-p', 'marker_period:=0.0')
+    readout = node('readout', None, env, *common, '-p', f'weights_file:={weights}', '-p',
+                   'use_teacher:=false', '-p', 'realtime:=true', '-p', f'layout_seed:={s.seed}',
+                   '-p', f'feedback_fraction:={s.feedback_fraction}', '-p', f'w_fb:={s.w_fb}',
+                   '-p', f'feedback_scale:={s.feedback_scale}')
+    try:
+        deadline = time.monotonic() + 90
+        while 'free' not in (line := sim.stdout.readline()) and 'realtime' not in line:
+            assert line and time.monotonic() < deadline, 'simulator did not start'
+        time.sleep(3.0)                    # discovery and the first command; then the stall
+        readout.send_signal(signal.SIGSTOP)
+        time.sleep(0.5)
+        readout.send_signal(signal.SIGCONT)
+        out, _ = sim.communicate(timeout=60)
+    finally:
+        readout.send_signal(signal.SIGCONT)
+        readout.send_signal(signal.SIGINT)
+        codes = stop({'readout': readout, 'simulator': sim})
+    assert sim.returncode == 0, out
+    assert codes['readout'] in (0, -2)
+    t = json.loads(timing.read_text())['commands']
+    assert t['steps'] == 6000 and t['period_ms'] == 1.0
+    assert 900 < t['achieved_rate_hz'] < 1100
+    assert t['longest_miss_run'] >= 300 and t['latency_max_ms'] >= 300
+    assert t['deadline_misses'] < 0.5 * t['steps']       # outside the stall it keeps up

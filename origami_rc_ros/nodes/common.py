@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from pathlib import Path
 from typing import Any, Callable
-
-import numpy as np
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -97,7 +96,7 @@ QOS_MARKERS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 
 def stamp_parts(t: float) -> tuple[int, int]:
     """Sim time t [s] as a stamp's (sec, nanosec)."""
-    sec = int(np.floor(t))
+    sec = math.floor(t)
     return sec, int(round((t - sec) * 1e9)) % 1_000_000_000
 
 

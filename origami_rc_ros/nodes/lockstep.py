@@ -17,6 +17,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 __all__ = ['CommandSequence', 'LockstepCounts', 'lockstep_problems', 'check_command',
            'FOLD_MARGIN', 'MAX_COMMAND_DEVIATION']
@@ -31,11 +32,32 @@ FOLD_MARGIN = 0.1
 MAX_COMMAND_DEVIATION = 0.6
 
 
+@njit(cache=True)
+def _usable(arr, phi0, lo, hi, max_deviation):
+    """Every value finite, in [lo, hi] and within max_deviation of phi0 (empty phi0: not
+    checked): the lockstep loop checks every command, so the usual case is one compiled pass."""
+    for i in range(arr.shape[0]):
+        v = arr[i]
+        if not (lo <= v <= hi):            # False for NaN too
+            return False
+        if phi0.shape[0] and not abs(v - phi0[i]) <= max_deviation:
+            return False
+    return True
+
+
+_NO_PHI0 = np.zeros(0)
+
+
 def check_command(data, n_expected: int, phi0: np.ndarray | None = None,
                   max_deviation: float = np.pi) -> str | None:
     """Why a command is refused, or None if it is usable (pure: tested without ROS): the
     length of command_joints, finite rest angles, within [FOLD_MARGIN, 2 pi - FOLD_MARGIN]
     and within ``max_deviation`` of the creases' design rest angles ``phi0``."""
+    if isinstance(data, np.ndarray) and data.dtype == np.float64 and data.ndim == 1 \
+            and len(data) == n_expected and (phi0 is None or phi0.shape == data.shape) \
+            and _usable(data, _NO_PHI0 if phi0 is None else np.ascontiguousarray(phi0, float),
+                        FOLD_MARGIN, 2 * np.pi - FOLD_MARGIN, max_deviation):
+        return None
     if len(data) != n_expected:
         return f'command has {len(data)} values, expected {n_expected} (command_joints)'
     arr = np.asarray(data, dtype=float)

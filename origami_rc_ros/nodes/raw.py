@@ -22,7 +22,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from ..bag.types import project_typestore
 from ..errors import MessageRefused, OrigamiError
 
-__all__ = ['JointStateReader', 'RawLayout', 'RawMessage', 'stamp_step']
+__all__ = ['JointStateReader', 'RawLayout', 'RawMessage', 'RawReadoutOutput', 'clock_bytes',
+           'stamp_step']
 
 _CDR_LE = b'\x00\x01'         # the encapsulation header of little-endian plain CDR
 
@@ -134,6 +135,58 @@ class RawMessage:
                                'round-trip')
         self.serialize(stamp and (0, 0), **{f: np.zeros(n)
                                             for f, n in self.layout.lengths.items()})
+
+
+def clock_bytes(sec: int, nanosec: int) -> bytes:
+    """rosgraph_msgs/Clock as CDR: the encapsulation header and builtin_interfaces/Time (a
+    typed Clock cost the simulator about 20 us a step)."""
+    return struct.pack('<4siI', _CDR_LE + b'\x00\x00', sec, nanosec)
+
+
+class RawReadoutOutput:
+    """origami_rc_ros/ReadoutOutput of ``n_outputs`` outputs as a CDR template: the stamp,
+    step, outputs, phase, closed_loop and refused_messages are written into it (the typed
+    message cost the readout about 30 us a step).  Checked at construction against the typed
+    message's serialization, as RawMessage."""
+
+    def __init__(self, n_outputs: int) -> None:
+        from origami_rc_ros.msg import ReadoutOutput
+        self.msg_type = ReadoutOutput
+        probe = ReadoutOutput(output=[0.0] * n_outputs, step=0x1D2C3B4A59687766,
+                              phase=-1.234567890123e-77, refused_messages=0x0A1B2C3D4E5F6172,
+                              closed_loop=True)
+        self.template = RawMessage(probe, ['output'])
+        data = bytes(self.template.buf)
+        self.step_at = _find(data, struct.pack('<Q', probe.step), 'step')
+        self.phase_at = _find(data, struct.pack('<d', probe.phase), 'phase')
+        self.refused_at = _find(data, struct.pack('<Q', probe.refused_messages),
+                                'refused_messages')
+        probe.closed_loop = False
+        other = _serialized(probe)
+        diff = [i for i in range(len(data)) if data[i] != other[i]]
+        if len(other) != len(data) or len(diff) != 1:
+            raise OrigamiError('ReadoutOutput: closed_loop not found once in the CDR template')
+        self.closed_at = diff[0]
+        rng = np.random.default_rng(2)      # the template against the typed message
+        for closed in (True, False):
+            want = ReadoutOutput(step=12345, output=rng.standard_normal(n_outputs).tolist(),
+                                 phase=0.25, closed_loop=closed, refused_messages=3)
+            want.header.stamp.sec, want.header.stamp.nanosec = 17, 4242
+            got = deserialize_message(self.serialize((17, 4242), 12345, np.array(want.output),
+                                                     0.25, closed, 3), ReadoutOutput)
+            if got != want:
+                raise OrigamiError('ReadoutOutput: the CDR template does not round-trip')
+
+    def serialize(self, stamp: tuple[int, int], step: int, output: np.ndarray, phase: float,
+                  closed_loop: bool, refused_messages: int) -> bytes:
+        buf = self.template.buf
+        struct.pack_into('<iI', buf, self.template.layout.stamp_offset, *stamp)
+        self.template.views['output'][:] = output
+        struct.pack_into('<Q', buf, self.step_at, step)
+        struct.pack_into('<d', buf, self.phase_at, phase)
+        struct.pack_into('<Q', buf, self.refused_at, refused_messages)
+        buf[self.closed_at] = 1 if closed_loop else 0
+        return bytes(buf)
 
 
 def stamp_step(data: bytes, dt: float) -> int:

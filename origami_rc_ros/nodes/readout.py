@@ -40,9 +40,9 @@ from ..reservoir.loop import Reservoir
 from ..reservoir.readout import Readout, fit_readout, mse
 from .common import (ACK_EVERY, AckGate, QOS_LOCKSTEP, QOS_REALTIME, QOS_ROS2_CONTROL,
                      QOS_STATUS, TOPICS,
-                     crease_name, declare, declare_dt, run_node, stamp, start_when_matched,
-                     reject_unknown_parameters)
-from .raw import JointStateReader, RawMessage
+                     crease_name, declare, declare_dt, run_node, stamp_parts,
+                     start_when_matched, reject_unknown_parameters)
+from .raw import JointStateReader, RawMessage, RawReadoutOutput
 
 __all__ = ['ReadoutNode', 'check_solve_request', 'check_teacher', 'main']
 
@@ -193,6 +193,7 @@ class ReadoutNode(Node):
             layout=MultiArrayLayout(dim=[MultiArrayDimension(label='creases', size=n_cmd,
                                                              stride=n_cmd)]),
             data=[0.0] * n_cmd), ['data'], stamp=False)
+        self.raw_output = RawReadoutOutput(n_out)
         self.weights: np.ndarray | None = None
         if self.weights_file:
             ro = Readout.load(self.weights_file, design=self.design,
@@ -413,14 +414,9 @@ class ReadoutNode(Node):
             self.next_command = k + 1
 
     def publish_output(self, k: int, z: np.ndarray, closed: bool) -> None:
-        msg = ReadoutOutput()
-        msg.header.stamp = stamp((k + 0.5) * self.res.dt)    # the sample's sim time
-        msg.step = int(k)
-        msg.output = z.tolist()
-        msg.phase = math.nan
-        msg.closed_loop = closed
-        msg.refused_messages = self.refused
-        self.gate.publish(self.pub_out, msg)
+        # stamped with the sample's sim time; from the CDR template (nodes/raw.py)
+        self.gate.publish(self.pub_out, self.raw_output.serialize(
+            stamp_parts((k + 0.5) * self.res.dt), int(k), z, math.nan, closed, self.refused))
 
 
 def check_solve_request(washout_s: float, fit_s: float, ridge: float,

@@ -64,7 +64,7 @@ from .common import (ACK_EVERY, AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, Q
                      run_node, stamp, stamp_parts, wait_for_subscribers, write_json,
                      reject_unknown_parameters)
 from .lockstep import MAX_COMMAND_DEVIATION, CommandSequence, check_command
-from .raw import RawLayout, RawMessage
+from .raw import RawLayout, RawMessage, clock_bytes
 from .realtime import DeadlineMeter
 
 __all__ = ['SimulatorNode', 'main', 'check_command', 'check_anchor_command', 'fault_window']
@@ -82,6 +82,10 @@ def check_anchor_command(msg: AnchorState, names: tuple[str, ...]) -> str | None
     if g.size and not (np.all(np.isfinite(g)) and np.all((g >= 0) & (g <= 2))):
         return 'anchor grip strength outside [0, 2]'
     return None
+
+
+STATE_NAMES = {SimulatorStatus.WAITING: 'waiting', SimulatorStatus.RUNNING: 'running',
+               SimulatorStatus.DIVERGED: 'diverged', SimulatorStatus.DONE: 'done'}
 
 
 def fault_window(start_s: float, duration_s: float, dt: float) -> tuple[int, int]:
@@ -112,6 +116,9 @@ class SimulatorNode(Node):
                             read_only=True, choices=('lockstep', 'free', 'realtime'))
         self.rtf = declare(self, 'real_time_factor', 1.0, 'free, realtime: sim seconds per wall '
                            'second', read_only=True, float_range=(1e-3, 1000.0))
+        self.progress_file = declare(self, 'progress_file', '', 'write the step, sim time and '
+                                     'state here (.json) once a second (a supervisor\'s '
+                                     'progress line)', read_only=True)
         self.timing_file = declare(self, 'timing_file', '', 'realtime: write the deadline and '
                                    'latency summary here (.json) at the end', read_only=True)
         self.timeout = declare(self, 'command_timeout', 1.0,
@@ -193,6 +200,7 @@ class SimulatorNode(Node):
         self.missed = 0
         self.rejected = 0
         self.status_wall = 0.0         # wall time of the last status
+        self.progress_wall = -1.0      # and of the last progress file
         self.spin_wall = 0.0           # and of the last turn of the executor (lockstep)
         # realtime: which command (its step index) drives the plant, and the deadlines
         self.realtime = self.mode == 'realtime'
@@ -384,7 +392,7 @@ class SimulatorNode(Node):
             self.anchor_meter.sample_published(k, now)
         if self.pub_pose is not None:
             self.gate.publish(self.pub_pose, self.body_pose(t_sample))
-        self.pub_clock.publish(Clock(clock=stamp(self.state.t)))
+        self.pub_clock.publish(clock_bytes(*stamp_parts(self.state.t)))
         if self.marker_period > 0 and k % max(1, int(round(self.marker_period / self.dt))) == 0:
             self.pub_markers.publish(self.markers())
 
@@ -564,6 +572,12 @@ class SimulatorNode(Node):
         msg.fault_active = bool(self.fault_active)
         msg.message = self.status_message
         self.pub_status.publish(msg)
+        if self.progress_file and self.status_wall - self.progress_wall >= 0.5:
+            self.progress_wall = self.status_wall
+            write_json(self.progress_file, {'step': msg.step, 'sim_time': msg.sim_time,
+                                            'max_steps': self.max_steps,
+                                            'state': STATE_NAMES.get(msg.state, str(msg.state)),
+                                            'mode': self.mode})
 
     def body_pose(self, t_sample: float) -> PoseStamped:
         msg = PoseStamped()

@@ -1,0 +1,89 @@
+"""Real-time bookkeeping and the per-step message templates, without DDS."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from origami_rc_ros.nodes.lockstep import FOLD_MARGIN, check_command
+from origami_rc_ros.nodes.realtime import DeadlineMeter
+
+
+def _run(arrivals: dict[int, float], n: int, period: float = 1e-3, latency: float = 0.0,
+         lateness: dict[int, float] | None = None) -> DeadlineMeter:
+    """n steps on a perfect clock: sample k leaves at (k + 1) period (after step k), command
+    k arrives at arrivals[k]; step k runs at k period with the newest command in by then."""
+    m = DeadlineMeter(period, capacity=4)           # grows past its capacity
+    newest = -1
+    for k in range(n):
+        t = k * period + (lateness or {}).get(k, 0.0)
+        newest = max([j for j, a in arrivals.items() if a <= t] + [newest])
+        for j, a in arrivals.items():
+            if a <= t:
+                m.command_arrived(j, a)
+        m.step_started(k, newest, (lateness or {}).get(k, 0.0), t)
+        m.sample_published(k, t + 1e-4)
+    return m
+
+
+def test_every_command_in_time():
+    # command k computed from sample k - 1 (published at (k - 1) + 0.1 ms) arrives 0.3 ms later
+    arrivals = {0: -1e-3, **{k: (k - 1) * 1e-3 + 4e-4 for k in range(1, 100)}}
+    s = _run(arrivals, 100).summary()
+    assert s.steps == 100 and s.deadline_misses == 0 and s.longest_miss_run == 0
+    assert s.latency_p50_ms == pytest.approx(0.3) and s.latency_max_ms == pytest.approx(0.3)
+    assert s.overruns == 0 and s.never_applied == 0
+    assert s.achieved_rate_hz == pytest.approx(1000.0, rel=0.01)
+
+
+def test_late_commands_are_misses_and_a_stall_is_one_run():
+    arrivals = {0: -1e-3, **{k: (k - 1) * 1e-3 + 4e-4 for k in range(1, 100)}}
+    for k in range(40, 50):          # a 10-step stall: commands 40..49 come together at 49.5
+        arrivals[k] = 49.5e-3
+    arrivals[70] = 70.2e-3           # one command 0.2 ms after its step
+    s = _run(arrivals, 100).summary()
+    # steps 40..49 ran on command 39, step 70 on 69
+    assert s.deadline_misses == 11 and s.longest_miss_run == 10
+    # step 50 took command 50 (in time), so 40..49 never drove a step; step 71 took 71, so
+    # neither did 70
+    assert s.never_applied == 11
+    assert s.latency_max_ms == pytest.approx(49.5 - 39.1)
+
+
+def test_overruns_count_steps_that_began_a_period_late():
+    arrivals = {k: (k - 1) * 1e-3 + 4e-4 for k in range(0, 50)}
+    s = _run(arrivals, 50, lateness={10: 0.5e-3, 20: 2.5e-3}).summary()
+    assert s.overruns == 1 and s.max_lateness_ms == pytest.approx(2.5)
+
+
+def test_check_command_fast_path_agrees_with_the_rules():
+    """The compiled pass and the rules it stands for give the same verdict on random
+    commands around every limit."""
+    rng = np.random.default_rng(3)
+    phi0 = rng.uniform(1.0, 5.0, 34)
+    for _ in range(2000):
+        cmd = phi0 + rng.choice([0.0, 0.3, 0.59, 0.61, 2.0]) * rng.standard_normal(34)
+        if rng.random() < 0.05:
+            cmd[rng.integers(34)] = rng.choice([np.nan, np.inf, FOLD_MARGIN / 2, 6.25])
+        ok = bool(np.all(np.isfinite(cmd)) and np.all((cmd >= FOLD_MARGIN)
+                                                       & (cmd <= 2 * np.pi - FOLD_MARGIN))
+                  and np.all(np.abs(cmd - phi0) <= 0.6))
+        assert (check_command(cmd, 34, phi0, 0.6) is None) == ok
+        assert (check_command(list(cmd), 34, phi0, 0.6) is None) == ok    # the slow path
+
+
+def test_raw_readout_output_and_clock_are_the_typed_messages():
+    from rclpy.serialization import deserialize_message, serialize_message
+    from rosgraph_msgs.msg import Clock
+    from builtin_interfaces.msg import Time
+    from origami_rc_ros.msg import ReadoutOutput
+    from origami_rc_ros.nodes.raw import RawReadoutOutput, clock_bytes
+    assert clock_bytes(3, 7) == serialize_message(Clock(clock=Time(sec=3, nanosec=7)))
+    raw = RawReadoutOutput(3)
+    for closed in (True, False):
+        data = raw.serialize((5, 6), 2**40 + 3, np.array([1.5, -2.0, 1e-300]), float('nan'),
+                             closed, 17)
+        msg = deserialize_message(data, ReadoutOutput)
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.step) == (5, 6, 2**40 + 3)
+        assert list(msg.output) == [1.5, -2.0, 1e-300] and np.isnan(msg.phase)
+        assert msg.closed_loop is closed and msg.refused_messages == 17
