@@ -301,10 +301,12 @@ class ReadoutNode(Node):
                 self.first_sample = phi
         if self.weights is None:
             self.samples[k] = phi
-        else:
-            self.z_last = self.res.output(self.weights, self.state(k, phi))
-            self.publish_output(k, self.z_last * self.scale, len(self.layout.feedback_ids) > 0)
+            self.try_command()
+            return
+        self.z_last = self.res.output(self.weights, self.state(k, phi))
+        # the command first: the plant waits for it, the output's readers do not
         self.try_command()
+        self.publish_output(k, self.z_last * self.scale, len(self.layout.feedback_ids) > 0)
 
     def on_solve(self, request: SolveReadout.Request, response: SolveReadout.Response):
         why = check_solve_request(request.washout_s, request.fit_s, request.ridge, request.noise)
