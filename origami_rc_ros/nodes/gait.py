@@ -38,9 +38,9 @@ from ..crawler.state import (ActuatorWorkMeter, BodyTracker, CrawlerStateSample,
 from ..errors import MessageRefused
 from ..physics.errors import OrigamiError, ParameterError
 from .common import (ACK_EVERY, AckGate, QOS_LOCKSTEP, QOS_REALTIME, QOS_STATUS, TOPICS,
-                     crease_id, crease_name, declare, declare_dt, run_node, stamp,
+                     crease_id, crease_name, declare, declare_dt, run_node, stamp_parts,
                      start_when_matched, write_json, reject_unknown_parameters)
-from .raw import JointStateReader
+from .raw import JointStateReader, RawMessage
 from .readout import msg_step
 
 __all__ = ['GaitNode', 'main']
@@ -105,6 +105,11 @@ class GaitNode(Node):
                                                 m.sheet.rest_angles[ids], steady_sample(
                                                     self.dt, GAIT_PERIOD))
         self.anchored = np.zeros(len(self.names), dtype=np.bool_)
+        n = len(self.names)
+        self.raw_anchor = RawMessage(AnchorState(segment=self.names, anchored=[False] * n,
+                                                 crease_angle=[0.0] * n,
+                                                 grip_strength=[1.0] * n),
+                                     ['crease_angle', 'grip_strength'], bools=['anchored'])
         self.ref: np.ndarray | None = None
         self.row_angles = np.full(len(self.names), math.nan)
         c = self.crawler.anchor_creases           # -1 padded: masked out of the row means
@@ -290,13 +295,11 @@ class GaitNode(Node):
     def try_command(self) -> None:
         """Anchor command k + 1 once sample k is in (command 0 at the start)."""
         while self.started and (self.next_command == 0 or self.last_k >= self.next_command - 1):
-            msg = AnchorState()
-            msg.header.stamp = stamp(self.next_command * self.dt)   # the step it drives
-            msg.segment = self.names
-            msg.anchored = self.anchored.tolist()
-            msg.grip_strength = turn_grip(self.crawler.anchor_side, self.turn_input).tolist()
-            msg.crease_angle = self.row_angles.tolist()
-            self.gate.publish(self.pub_anchor, msg)
+            # stamped with the step it drives; from the CDR template (nodes/raw.py)
+            self.gate.publish(self.pub_anchor, self.raw_anchor.serialize(
+                stamp_parts(self.next_command * self.dt), anchored=self.anchored,
+                crease_angle=self.row_angles,
+                grip_strength=turn_grip(self.crawler.anchor_side, self.turn_input)))
             self.next_command += 1
 
 

@@ -22,8 +22,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from ..bag.types import project_typestore
 from ..errors import MessageRefused, OrigamiError
 
-__all__ = ['JointStateReader', 'RawLayout', 'RawMessage', 'RawReadoutOutput', 'clock_bytes',
-           'stamp_step']
+__all__ = ['JointStateReader', 'RawLayout', 'RawMessage', 'RawPoseStamped', 'RawReadoutOutput',
+           'clock_bytes', 'stamp_step']
 
 _CDR_LE = b'\x00\x01'         # the encapsulation header of little-endian plain CDR
 
@@ -43,7 +43,7 @@ class RawLayout:
     CDR padding bytes are whatever the writer left there), default its serialization here."""
 
     def __init__(self, msg: Any, fields: Sequence[str], stamp: bool = True,
-                 sample: bytes | None = None) -> None:
+                 sample: bytes | None = None, bools: Sequence[str] = ()) -> None:
         self.msg_type = type(msg)
         self.lengths = {f: len(getattr(msg, f)) for f in fields if len(getattr(msg, f))}
         self.fields = tuple(self.lengths)
@@ -61,10 +61,25 @@ class RawLayout:
                                  f) for k, f in enumerate(self.fields)}
         self.stamp_offset = _find(data, struct.pack('<iI', 0x5A5A1234, 0x3C3C5678),
                                   'header.stamp') if stamp else None
+        # bool sequences (one byte each): where all-true and all-false serializations differ
+        self.bool_lengths = {f: len(getattr(msg, f)) for f in bools if len(getattr(msg, f))}
+        self.bool_offsets = {}
+        for f, n in self.bool_lengths.items():
+            setattr(probe, f, [True] * n)
+            ones = _serialized(probe)
+            setattr(probe, f, [False] * n)
+            diff = np.flatnonzero(np.frombuffer(ones, np.uint8) != np.frombuffer(
+                _serialized(probe), np.uint8))
+            if len(diff) != n or diff[-1] - diff[0] != n - 1:
+                raise OrigamiError(f'{self.msg_type.__name__}.{f}: not found once in the '
+                                   'CDR template')
+            self.bool_offsets[f] = int(diff[0])
         # everything but the stamp and the sequences' values: what must match on reading
         mask = np.ones(self.size, dtype=bool)
         for f, off in self.offsets.items():
             mask[off:off + 8 * self.lengths[f]] = False
+        for f, off in self.bool_offsets.items():
+            mask[off:off + self.bool_lengths[f]] = False
         if stamp:
             mask[self.stamp_offset:self.stamp_offset + 8] = False
         reference = _serialized(msg) if sample is None else sample
@@ -89,6 +104,15 @@ class RawLayout:
         return np.frombuffer(data, dtype='<f8', count=self.lengths[field],
                              offset=self.offsets[field]).astype(float)
 
+    def read_bools(self, data: bytes, field: str) -> np.ndarray:
+        """The bool sequence ``field`` of ``data``; MessageRefused for a byte other than 0
+        or 1."""
+        raw = np.frombuffer(data, dtype=np.uint8, count=self.bool_lengths[field],
+                            offset=self.bool_offsets[field])
+        if raw.max(initial=0) > 1:
+            raise MessageRefused(f'{self.msg_type.__name__}.{field}: not a bool')
+        return raw.astype(np.bool_)
+
     def read_stamp(self, data: bytes) -> float:
         sec, nanosec = struct.unpack_from('<iI', data, self.stamp_offset)
         return sec + nanosec * 1e-9
@@ -98,13 +122,17 @@ class RawMessage:
     """One message type's template for publishing: ``serialize(stamp=(sec, nanosec),
     position=array, ...)`` writes the given parts into the template and returns the bytes."""
 
-    def __init__(self, msg: Any, fields: Sequence[str], stamp: bool = True) -> None:
-        self.layout = RawLayout(msg, fields, stamp)
+    def __init__(self, msg: Any, fields: Sequence[str], stamp: bool = True,
+                 bools: Sequence[str] = ()) -> None:
+        self.layout = RawLayout(msg, fields, stamp, bools=bools)
         template = _serialized(msg)             # the instance's own values everywhere else
         self.buf = bytearray(template)
         self.views = {f: np.frombuffer(self.buf, dtype='<f8', count=n,
                                        offset=self.layout.offsets[f])
                       for f, n in self.layout.lengths.items()}
+        self.views.update({f: np.frombuffer(self.buf, dtype=np.uint8, count=n,
+                                            offset=self.layout.bool_offsets[f])
+                           for f, n in self.layout.bool_lengths.items()})
         self._check(msg)
 
     def serialize(self, stamp: tuple[int, int] | None = None, **values: np.ndarray) -> bytes:
@@ -122,6 +150,7 @@ class RawMessage:
         """Random values through the template equal the typed message's round trip."""
         rng = np.random.default_rng(1)
         values = {f: rng.standard_normal(n) for f, n in self.layout.lengths.items()}
+        values.update({f: rng.random(n) < 0.5 for f, n in self.layout.bool_lengths.items()})
         stamp = (123456, 987654321) if self.layout.stamp_offset is not None else None
         data = self.serialize(stamp, **values)
         back = deserialize_message(data, self.layout.msg_type)
@@ -134,7 +163,9 @@ class RawMessage:
             raise OrigamiError(f'{self.layout.msg_type.__name__}: the CDR template does not '
                                'round-trip')
         self.serialize(stamp and (0, 0), **{f: np.zeros(n)
-                                            for f, n in self.layout.lengths.items()})
+                                            for f, n in self.layout.lengths.items()},
+                       **{f: np.zeros(n, dtype=bool)
+                          for f, n in self.layout.bool_lengths.items()})
 
 
 def clock_bytes(sec: int, nanosec: int) -> bytes:
@@ -187,6 +218,45 @@ class RawReadoutOutput:
         struct.pack_into('<Q', buf, self.refused_at, refused_messages)
         buf[self.closed_at] = 1 if closed_loop else 0
         return bytes(buf)
+
+
+class RawPoseStamped:
+    """geometry_msgs/PoseStamped of one frame as a CDR template: the stamp, position and
+    orientation are written into it (the crawler's body pose goes out every step)."""
+
+    _PARTS = ('position.x', 'position.y', 'position.z', 'orientation.x', 'orientation.y',
+              'orientation.z', 'orientation.w')
+
+    def __init__(self, frame_id: str) -> None:
+        from geometry_msgs.msg import PoseStamped
+        probe = PoseStamped()
+        probe.header.frame_id = frame_id
+        probe.header.stamp.sec, probe.header.stamp.nanosec = 0x5A5A1234, 0x3C3C5678
+        marks = _sentinels(len(self._PARTS), 9)
+        for part, v in zip(self._PARTS, marks):
+            head, attr = part.split('.')
+            setattr(getattr(probe.pose, head), attr, float(v))
+        data = _serialized(probe)
+        self.stamp_at = _find(data, struct.pack('<iI', 0x5A5A1234, 0x3C3C5678), 'header.stamp')
+        self.at = [_find(data, struct.pack('<d', v), part) for part, v in zip(self._PARTS, marks)]
+        self.buf = bytearray(data)
+        got = deserialize_message(self.serialize((7, 8), (1.0, -2.0, 3.5),
+                                                 (0.0, 0.0, 0.6, 0.8)), PoseStamped)
+        want = PoseStamped()
+        want.header.frame_id = frame_id
+        want.header.stamp.sec, want.header.stamp.nanosec = 7, 8
+        want.pose.position.x, want.pose.position.y, want.pose.position.z = 1.0, -2.0, 3.5
+        want.pose.orientation.z, want.pose.orientation.w = 0.6, 0.8
+        want.pose.orientation.x = want.pose.orientation.y = 0.0
+        if got != want:
+            raise OrigamiError('PoseStamped: the CDR template does not round-trip')
+
+    def serialize(self, stamp: tuple[int, int], position: Sequence[float],
+                  orientation: Sequence[float]) -> bytes:
+        struct.pack_into('<iI', self.buf, self.stamp_at, *stamp)
+        for at, v in zip(self.at, (*position, *orientation)):
+            struct.pack_into('<d', self.buf, at, v)
+        return bytes(self.buf)
 
 
 def stamp_step(data: bytes, dt: float) -> int:

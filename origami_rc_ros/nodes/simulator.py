@@ -56,6 +56,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from origami_rc_ros.msg import AnchorState, SimulatorStatus
 
 from ..config import load_config
+from ..errors import MessageRefused
 from ..physics.errors import ParameterError, SimulationDiverged
 from ..plants import PLANTS, make_plant
 from .common import (ACK_EVERY, AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_REALTIME,
@@ -64,7 +65,7 @@ from .common import (ACK_EVERY, AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, Q
                      run_node, stamp, stamp_parts, wait_for_subscribers, write_json,
                      reject_unknown_parameters)
 from .lockstep import MAX_COMMAND_DEVIATION, CommandSequence, check_command
-from .raw import RawLayout, RawMessage, clock_bytes
+from .raw import RawLayout, RawMessage, RawPoseStamped, clock_bytes
 from .realtime import DeadlineMeter
 
 __all__ = ['SimulatorNode', 'main', 'check_command', 'check_anchor_command', 'fault_window']
@@ -79,6 +80,10 @@ def check_anchor_command(msg: AnchorState, names: tuple[str, ...]) -> str | None
     g = np.asarray(msg.grip_strength, dtype=float)
     if g.size not in (0, len(names)):
         return f'anchor command has {g.size} grip strengths, expected 0 or {len(names)}'
+    return check_grip(g)
+
+
+def check_grip(g: np.ndarray) -> str | None:
     if g.size and not (np.all(np.isfinite(g)) and np.all((g >= 0) & (g <= 2))):
         return 'anchor grip strength outside [0, 2]'
     return None
@@ -192,6 +197,8 @@ class SimulatorNode(Node):
                                                 else []), ['position', 'velocity'])
         self.zeros = np.zeros(n_s)
         self.command_layout: RawLayout | None = None   # the command writer's, once seen
+        self.anchor_layout: RawLayout | None = None    # the gait node's, once seen
+        self.raw_pose = RawPoseStamped('odom')
         self.phi0 = self.plant.sheet.rest_angles[self.command_ids].copy()
         self.pending: deque = deque()
         self.pending_anchors: deque = deque()
@@ -231,7 +238,7 @@ class SimulatorNode(Node):
         if self.anchor_names:
             self.pub_pose = self.create_publisher(PoseStamped, TOPICS['body_pose'], qos_samples)
             self.anchor_reader = SequencedReader(self, AnchorState, TOPICS['anchor_commands'],
-                                                 QOS_LOCKSTEP, raw=False)
+                                                 QOS_LOCKSTEP)
             readers.append(self.anchor_reader)
         self.command_wait = ReaderWaitSet(self, readers)
         self.publish_status()
@@ -246,8 +253,8 @@ class SimulatorNode(Node):
         for data, seq in self.command_reader.take():
             self.on_command(data, seq)
         if self.anchor_reader is not None:
-            for msg, _ in self.anchor_reader.take():
-                self.on_anchor_command(msg)
+            for data, _ in self.anchor_reader.take():
+                self.on_anchor_bytes(data)
 
     def on_command(self, data: bytes, seq: int) -> None:
         values = self.read_command(data)
@@ -298,11 +305,39 @@ class SimulatorNode(Node):
             self.command_layout = RawLayout(msg, ['data'], stamp=False, sample=data)
         return values
 
-    def on_anchor_command(self, msg: AnchorState) -> None:
+    def on_anchor_bytes(self, data: bytes) -> None:
+        """An anchor command: through the gait node's CDR layout once one valid command has
+        shown it (nodes/raw.py), else through the typed message."""
+        layout = self.anchor_layout
+        if layout is not None and layout.matches(data):
+            try:
+                anchored = layout.read_bools(data, 'anchored')
+            except MessageRefused as exc:
+                self.refuse(str(exc))
+                return
+            grip = layout.read(data, 'grip_strength')
+            self.on_anchor_command(layout.read_stamp(data), anchored, grip, check_grip(grip))
+            return
+        try:
+            msg = deserialize_message(data, AnchorState)
+        except Exception as exc:      # noqa: BLE001 - whatever the bytes were, they are refused
+            self.refuse(f'anchor command undecodable ({exc.__class__.__name__})')
+            return
         why = check_anchor_command(msg, self.anchor_names)
+        n = len(self.anchor_names)
+        if why is None and layout is None and len(msg.grip_strength) == n \
+                and len(msg.crease_angle) == n:
+            self.anchor_layout = RawLayout(msg, ['crease_angle', 'grip_strength'],
+                                           sample=data, bools=['anchored'])
+        g = np.asarray(msg.grip_strength, dtype=float)
+        self.on_anchor_command(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
+                               np.array(msg.anchored, dtype=np.bool_), g, why)
+
+    def on_anchor_command(self, t: float, anchored: np.ndarray, g: np.ndarray,
+                          why: str | None) -> None:
         if why is None and self.mode == 'lockstep':
             # the gait node stamps an anchor command with the time of the step it drives
-            k = int(round((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9) / self.dt))
+            k = int(round(t / self.dt))
             why = self.anchor_sequence.offer(k, self.state.step + len(self.pending_anchors))
             if why is not None:
                 why = 'anchor ' + self.sequence_refusal(why, k - self.anchor_sequence.seq0,
@@ -311,16 +346,14 @@ class SimulatorNode(Node):
             self.refuse(why)
             return
         if self.realtime:
-            k = int(round((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9) / self.dt))
+            k = int(round(t / self.dt))
             if k <= self.newest_anchor:
                 self.refuse(f'anchor command for step {k} after the one for step '
                             f'{self.newest_anchor}')
                 return
             self.newest_anchor = k
             self.anchor_meter.command_arrived(k, time.monotonic())
-        g = np.asarray(msg.grip_strength, dtype=float)
-        self.pending_anchors.append((np.array(msg.anchored, dtype=np.bool_),
-                                     g if g.size else np.ones(len(self.anchor_names))))
+        self.pending_anchors.append((anchored, g if g.size else np.ones(len(self.anchor_names))))
 
     def ready(self) -> bool:
         """Everything step k waits for has arrived (lockstep)."""
@@ -579,15 +612,12 @@ class SimulatorNode(Node):
                                             'state': STATE_NAMES.get(msg.state, str(msg.state)),
                                             'mode': self.mode})
 
-    def body_pose(self, t_sample: float) -> PoseStamped:
-        msg = PoseStamped()
-        msg.header.stamp = stamp(t_sample)
-        msg.header.frame_id = 'odom'
+    def body_pose(self, t_sample: float) -> bytes:
+        """The body centroid and heading as PoseStamped (frame odom), from its CDR template."""
         c, h = self.plant.body_pose()
-        msg.pose.position = Point(x=float(c[0]), y=float(c[1]), z=float(c[2]))
-        msg.pose.orientation.z = float(np.sin(h / 2))
-        msg.pose.orientation.w = float(np.cos(h / 2))
-        return msg
+        return self.raw_pose.serialize(stamp_parts(t_sample), (c[0], c[1], c[2]),
+                                       (0.0, 0.0, float(np.sin(h / 2)),
+                                        float(np.cos(h / 2))))
 
     def markers(self) -> MarkerArray:
         sheet, x = self.model.sheet, self.state.x
