@@ -87,3 +87,36 @@ def test_raw_readout_output_and_clock_are_the_typed_messages():
         assert (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.step) == (5, 6, 2**40 + 3)
         assert list(msg.output) == [1.5, -2.0, 1e-300] and np.isnan(msg.phase)
         assert msg.closed_loop is closed and msg.refused_messages == 17
+
+
+def test_anchor_state_template_round_trips_and_reads_its_bools():
+    from rclpy.serialization import deserialize_message
+    from origami_rc_ros.errors import MessageRefused
+    from origami_rc_ros.msg import AnchorState
+    from origami_rc_ros.nodes.raw import RawMessage, RawPoseStamped
+    names = [f'anchor_{i}' for i in range(10)]
+    raw = RawMessage(AnchorState(segment=names, anchored=[False] * 10, crease_angle=[0.0] * 10,
+                                 grip_strength=[1.0] * 10),
+                     ['crease_angle', 'grip_strength'], bools=['anchored'])
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        on = rng.random(10) < 0.5
+        data = raw.serialize((2, 3000000), anchored=on, crease_angle=rng.random(10),
+                             grip_strength=rng.random(10) * 2)
+        msg = deserialize_message(data, AnchorState)
+        assert list(msg.anchored) == on.tolist() and list(msg.segment) == names
+        assert raw.layout.matches(data)
+        np.testing.assert_array_equal(raw.layout.read_bools(data, 'anchored'), on)
+    bad = bytearray(data)
+    bad[raw.layout.bool_offsets['anchored']] = 2
+    with pytest.raises(MessageRefused):
+        raw.layout.read_bools(bytes(bad), 'anchored')
+    other = RawMessage(AnchorState(segment=names[::-1], anchored=[False] * 10,
+                                   crease_angle=[0.0] * 10, grip_strength=[1.0] * 10),
+                       ['crease_angle', 'grip_strength'], bools=['anchored'])
+    assert not raw.layout.matches(other.serialize((0, 0)))      # other segment names
+    from geometry_msgs.msg import PoseStamped
+    pose = deserialize_message(RawPoseStamped('odom').serialize(
+        (4, 5), (0.1, 0.2, 0.3), (0.0, 0.0, 0.28, 0.96)), PoseStamped)
+    assert pose.header.frame_id == 'odom' and pose.pose.position.y == 0.2
+    assert pose.pose.orientation.z == 0.28 and pose.header.stamp.nanosec == 5

@@ -69,7 +69,6 @@ def animate_crawl_bag(path: str | Path, out: str | Path, frame_period: float = 0
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    from matplotlib.animation import FuncAnimation, PillowWriter
     from matplotlib.collections import PolyCollection
 
     crawler, frames, anchors, track = crawl_frames(path, frame_period)
@@ -107,9 +106,24 @@ def animate_crawl_bag(path: str | Path, out: str | Path, frame_period: float = 0
         title.set_text(f't = {t:5.1f} s')
         return facets, path_line, engaged, title
 
-    anim = FuncAnimation(fig, draw, frames=len(frames), blit=False)
+    # the axes, colour bar and legend are drawn once; each frame redraws only its artists
+    # onto that background (blitting: a full redraw per frame took most of `make demo`'s
+    # minute of animation)
+    from PIL import Image
+    for artist in (facets, path_line, engaged, title):
+        artist.set_animated(True)
+    draw(0)
+    fig.canvas.draw()
+    background = fig.canvas.copy_from_bbox(fig.bbox)
+    images = []
+    for i in range(len(frames)):
+        fig.canvas.restore_region(background)
+        for artist in draw(i):
+            fig.draw_artist(artist)
+        images.append(Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy()))
+    plt.close(fig)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    anim.save(out, writer=PillowWriter(fps=fps))
-    plt.close(fig)
+    images[0].save(out, save_all=True, append_images=images[1:], loop=0,
+                   duration=int(round(1000 / fps)))
     return out
