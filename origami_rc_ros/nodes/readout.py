@@ -20,9 +20,12 @@ which makes the task's score invalid.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
+import rclpy
 from rclpy.duration import Duration
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
@@ -39,7 +42,7 @@ from ..reservoir.layout import draw_layout
 from ..reservoir.loop import Reservoir
 from ..reservoir.readout import Readout, fit_readout, mse
 from .common import (ACK_EVERY, AckGate, QOS_LOCKSTEP, QOS_REALTIME, QOS_ROS2_CONTROL,
-                     QOS_STATUS, TOPICS,
+                     QOS_STATUS, TOPICS, ReaderWaitSet, SequencedReader,
                      crease_name, declare, declare_dt, run_node, stamp_parts,
                      start_when_matched, reject_unknown_parameters)
 from .raw import JointStateReader, RawMessage, RawReadoutOutput
@@ -237,10 +240,15 @@ class ReadoutNode(Node):
         self.pub_out = self.create_publisher(ReadoutOutput, TOPICS['readout'], QOS_LOCKSTEP)
         # real time: the plant does not wait, so neither may the readout (common.AckGate)
         self.gate = AckGate(self, every=0 if self.realtime else ACK_EVERY)
-        self.create_subscription(JointState, TOPICS['joint_states'], self.on_state,
-                                 QOS_ROS2_CONTROL if hardware else
-                                 QOS_REALTIME if self.realtime else QOS_LOCKSTEP, raw=True)
-        self.create_subscription(TeacherSignal, TOPICS['teacher'], self.on_teacher, QOS_LOCKSTEP)
+        # the two inputs of every command are read by the node's own loop (run): waiting on
+        # the readers, not on the executor, took a fifth off each lockstep step
+        # (docs/BENCHMARKS.md, "Lockstep at the DDS ceiling"); the executor runs the rest
+        self.sample_reader = SequencedReader(
+            self, JointState, TOPICS['joint_states'], QOS_ROS2_CONTROL if hardware else
+            QOS_REALTIME if self.realtime else QOS_LOCKSTEP)
+        self.teacher_reader = SequencedReader(self, TeacherSignal, TOPICS['teacher'],
+                                              QOS_LOCKSTEP, raw=False)
+        self.input_wait = ReaderWaitSet(self, [self.sample_reader, self.teacher_reader])
         self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
         self.create_service(SolveReadout, TOPICS['solve'], self.on_solve)
         self.create_subscription(TaskScore, TOPICS['score'], self.on_score, QOS_STATUS)
@@ -248,6 +256,39 @@ class ReadoutNode(Node):
             f'{len(self.layout.feedback_ids)} feedback, {len(self.layout.input_ids)} input, '
             f'{len(self.layout.sensor_ids)} sensor creases; '
             + ('closed loop (weights loaded)' if self.weights is not None else 'training'))
+
+    # -- the loop
+    def run(self) -> None:
+        """Takes teacher signals and samples as they arrive (each handled as a callback
+        would be) and turns the executor, for status, the solve service, the score and
+        parameters, every 20 ms and whenever a command waits for a teacher signal."""
+        self.loop_executor = EventsExecutor(context=self.context)    # run_node ends it
+        self.loop_executor.add_node(self)
+        spun = 0.0
+        while rclpy.ok(context=self.context) and not self.finished:
+            now = time.monotonic()
+            if now - spun >= 0.02:
+                spun = now
+                self.loop_executor.spin_once(timeout_sec=0.0)
+            if self.take_inputs() == 0:
+                self.input_wait.wait(0.02)
+
+    def take_inputs(self) -> int:
+        got = 0
+        for msg, _ in self.teacher_reader.take():
+            self.on_teacher(msg)
+            got += 1
+        for data, _ in self.sample_reader.take():
+            self.on_state(data)
+            got += 1
+        return got
+
+    def destroy_node(self) -> None:
+        for r in (getattr(self, 'input_wait', None), getattr(self, 'sample_reader', None),
+                  getattr(self, 'teacher_reader', None)):
+            if r is not None:
+                r.destroy()
+        super().destroy_node()
 
     # -- callbacks (thin)
     def on_status(self, msg: SimulatorStatus) -> None:
@@ -455,7 +496,7 @@ def msg_step(msg: JointState, dt: float) -> int:
 
 
 def main(args=None) -> int:
-    return run_node(ReadoutNode, None, args)
+    return run_node(ReadoutNode, lambda node: node.run(), args)
 
 
 if __name__ == '__main__':
