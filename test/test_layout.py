@@ -84,6 +84,7 @@ _IMPORT_KEYS = {
     'builtin_interfaces': 'builtin_interfaces', 'rcl_interfaces': 'rcl_interfaces',
     'visualization_msgs': 'visualization_msgs', 'ament_index_python': 'ament_index_python',
     'launch': 'launch', 'launch_ros': 'launch_ros', 'distributed': 'python3-distributed-pip',
+    'tqdm': 'python3-tqdm',
 }
 
 
