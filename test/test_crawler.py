@@ -292,9 +292,12 @@ def test_the_symmetric_readout_changes_nothing_while_the_robot_moves_symmetrical
 @pytest.mark.slow
 def test_crawl_command_writes_figures_and_refuses_short_runs(cli, tmp_path):
     code, out, err = cli(['crawl', '--duration', '12', '--out-dir', tmp_path,
-                          '--json', tmp_path / 'r.json'])
+                          '--json', tmp_path / 'r.json', '--progress-every', '0.001'])
     assert code == 0, err
     assert 'closed-loop MSE after training' in out and 'mm forward' in out
+    for phase in ('crawl training: teacher forcing: ', 'crawl training: closed loop: ',
+                  'crawl (turn 0): gait from rest: '):         # progress lines, on stderr
+        assert phase in err and phase not in out
     for f in ('crawl.png', 'crawl.npz', 'crawl.json'):
         assert (tmp_path / f).stat().st_size > 0
     code, _, err = cli(['crawl', '--duration', '2', '--out-dir', tmp_path])

@@ -1,16 +1,23 @@
-"""The progress reporter (origami_rc_ros.progress): its throttle on a fake clock, the line,
-the heartbeat, the terminal bar and runs in pieces."""
+"""Progress lines of long in-process runs (origami_rc_ros.progress): the reporter's throttle on
+a fake clock, the line, and runs split into pieces that equal the run in one bit for bit
+(sheet teacher forcing and closed loop, the crawler's phases), and the CLI's lines on stderr."""
 
 from __future__ import annotations
 
 import io
+import json
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from origami_rc_ros import progress as P
+from origami_rc_ros.config import DesignConfig
+from origami_rc_ros.crawler.gait import CrawlerReservoir, GaitSettings, run_gait, train_gait
 from origami_rc_ros.errors import OrigamiError, ParameterError
+from origami_rc_ros.reservoir import tasks as T
+from origami_rc_ros.reservoir.registry import default_settings
 
 LINE = re.compile(r'^(?P<phase>.+): (?P<done>\d+\.\d)/(?P<total>\d+\.\d) s sim \(\d+ %\), '
                   r'\d+ steps/s, .+ wall, ETA .+$')
@@ -171,3 +178,155 @@ def test_run_chunked_covers_the_run_in_pieces_and_reports_after_each():
     got = P.run_chunked(run, 100_000, 1e-3, progress=lambda *a: None, clock=clock)
     assert got[0] == (0, 500) and 9_999 <= got[1][1] - got[1][0] <= 10_000
     assert got[-1][1] == 100_000
+
+
+# ----------------------------------------------------------------------------- bit for bit
+
+SMALL = DesignConfig().with_overrides(geometry={'n': 5, 'm': 5})
+
+
+def _same_state(a, b) -> None:
+    for k in ('x', 'v', 'acc'):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
+    assert a.step == b.step and a.t == b.t
+
+
+@pytest.mark.parametrize('chunk', [1, 137, 1000])
+def test_sheet_teacher_forcing_and_closed_loop_in_pieces_equal_the_run_in_one(chunk):
+    """Teacher forcing with input creases (u) and a teacher, then the closed loop with an
+    input and a sensor/actuator outage, split into pieces of ``chunk`` steps: the same bits
+    as the runs in one (the sensor angles, the outputs and the state after)."""
+    s = default_settings('modulation', quick=True)
+    res = T.make_reservoir(SMALL, s, n_outputs=2)
+    n, m = 1500, 1200
+    rng = np.random.default_rng(3)
+    z = 0.5 * np.sin(np.arange(n)[:, None] * [0.01, 0.013]) + 0.01 * rng.standard_normal((n, 2))
+    u = rng.uniform(-1, 1, n + m)
+    one, split = res.settled_state(), res.settled_state()
+    phi1 = res.teacher_forced(one, z, n, u=u[:n])
+    phi2 = T.teacher_forced(res, split, z, n, u=u[:n], chunk_steps=chunk)
+    assert np.array_equal(phi1, phi2)
+    _same_state(one, split)
+    w = np.vstack([np.zeros((1, 2)), 0.01 * rng.standard_normal((len(res.sensor_ids), 2))])
+    w[0] = -phi1[-1] @ w[1:]                    # outputs near 0: a bounded loop
+    fail = np.zeros(m, dtype=bool)
+    fail[400:700] = True
+    z1, p1 = res.closed_loop(one, w, m, z_prev=z[-1], u=u[n:], fail=fail)
+    z2, p2 = T.closed_loop(res, split, w, m, z_prev=z[-1], u=u[n:], fail=fail,
+                           chunk_steps=chunk)
+    assert np.array_equal(z1, z2) and np.array_equal(p1, p2) and np.abs(z1).max() > 0
+    _same_state(one, split)
+
+
+@pytest.mark.parametrize('chunk', [1, 999])
+def test_sheet_input_only_teacher_forcing_in_pieces_equals_the_run_in_one(chunk):
+    """The emulation run: input creases only, no feedback, no teacher."""
+    s = default_settings('emulation', quick=True)
+    res = T.make_reservoir(SMALL, s, n_outputs=3)
+    u = np.random.default_rng(4).uniform(-1, 1, 2500)
+    one, split = res.settled_state(), res.settled_state()
+    assert np.array_equal(res.teacher_forced(one, None, len(u), u=u),
+                          T.teacher_forced(res, split, None, len(u), u=u, chunk_steps=chunk))
+    _same_state(one, split)
+
+
+def test_a_task_with_progress_equals_the_task_without(monkeypatch):
+    """pattern_generation heard by a progress callback, in pieces of MIN_CHUNK_STEPS: the same
+    weights, metrics and outputs as the quiet run in one."""
+    s = replace(default_settings('van_der_pol'), train=6.0, washout=1.0, fit=4.0,
+                closed_loop=2.0)
+    quiet = T.pattern_generation('van_der_pol', SMALL, s)
+    monkeypatch.setattr(P, 'CHUNK_WALL_S', 1e-9)
+    calls = []
+    heard = T.pattern_generation('van_der_pol', SMALL, s, progress=lambda *a: calls.append(a))
+    assert np.array_equal(quiet.readout.weights, heard.readout.weights)
+    assert json.dumps(quiet.metrics) == json.dumps(heard.metrics)
+    for k in quiet.arrays:
+        assert np.array_equal(quiet.arrays[k], heard.arrays[k]), k
+    phases = [c[0] for c in calls]
+    assert phases[0] == 'teacher forcing' and phases[-1] == 'closed loop'
+    assert len(calls) > 6000 // P.MIN_CHUNK_STEPS                 # many pieces
+    assert calls[-1][1] == pytest.approx(2.0) and calls[-1][3] == 2000
+
+
+QUICK = GaitSettings(train=3.0, washout=1.0, closed_loop=1.0, settle=0.5)
+
+
+def _same_crawler(a: CrawlerReservoir, b: CrawlerReservoir) -> None:
+    for k in ('x', 'v', 'acc', 'history', 'anchored', 'grip', 'anchor_ref', 'stick',
+              'centroid'):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
+    assert np.array_equal(a.anchors.points, b.anchors.points)
+    assert a.t == b.t and a.hold_first == b.hold_first and a.capture_ref == b.capture_ref
+
+
+def _same_record(r1: dict, r2: dict) -> None:
+    assert r1.keys() == r2.keys()
+    for k in r1:
+        assert np.array_equal(r1[k], r2[k], equal_nan=True), k
+
+
+@pytest.mark.parametrize('chunk, x_every', [(137, 0), (1000, 1), (250, 3)])
+def test_crawler_runs_in_pieces_equal_the_run_in_one(chunk, x_every):
+    """Settling, teacher forcing with the turning input and the closed loop (the delayed
+    readout's 200 samples across pieces shorter and longer than them) in pieces of ``chunk``
+    steps: the same records and the same state after, bit for bit."""
+    one, split = CrawlerReservoir(QUICK), CrawlerReservoir(QUICK)
+    one.settle()
+    split.run(500, anchors=False, chunk_steps=chunk)
+    split.capture_ref = split.hold_first = True          # what settle() does after its run
+    _same_crawler(one, split)
+    n = 1500
+    t = (np.arange(n) + 0.5) * QUICK.dt
+    z = np.vstack([np.zeros((1, 2)), np.column_stack([np.sin(t), np.cos(t)])[:-1]])
+    u = np.repeat(np.random.default_rng(1).uniform(-1, 1, 3), 500)
+    r1 = one.run(n, z_drive=z, u=u, x_every=x_every)
+    r2 = split.run(n, z_drive=z, u=u, x_every=x_every, chunk_steps=chunk)
+    _same_record(r1, r2)
+    _same_crawler(one, split)
+    rng = np.random.default_rng(2)
+    w = np.vstack([np.zeros((1, 2)), 1e-3 * rng.standard_normal((one.n_states, 2))])
+    r1 = one.run(700, weights=w, z_prev=z[-1], u=0.3, x_every=x_every)
+    r2 = split.run(700, weights=w, z_prev=z[-1], u=0.3, x_every=x_every, chunk_steps=chunk)
+    _same_record(r1, r2)
+    assert np.abs(r1['z']).max() > 0
+    _same_crawler(one, split)
+
+
+def test_crawler_training_and_gait_with_progress_equal_them_without(monkeypatch):
+    w1, m1, c1 = train_gait(CrawlerReservoir(QUICK))
+    g1 = run_gait(CrawlerReservoir(QUICK), w1, 2.0, turn=0.5, x_every=1)
+    monkeypatch.setattr(P, 'CHUNK_WALL_S', 1e-9)            # pieces of MIN_CHUNK_STEPS
+    calls = []
+    w2, m2, c2 = train_gait(CrawlerReservoir(QUICK), progress=lambda *a: calls.append(a))
+    g2 = run_gait(CrawlerReservoir(QUICK), w2, 2.0, turn=0.5, x_every=1,
+                  progress=lambda *a: calls.append(a))
+    assert np.array_equal(w1, w2) and json.dumps(m1) == json.dumps(m2)
+    _same_record(c1, c2)
+    assert json.dumps(g1['metrics']) == json.dumps(g2['metrics'])
+    _same_record(g1['record'], g2['record'])
+    phases = list(dict.fromkeys(c[0] for c in calls))
+    assert phases == ['settling', 'teacher forcing', 'closed loop', 'gait from rest']
+    assert len(calls) >= 45                   # 7000 steps: a piece of 500, then of 100
+
+
+# ----------------------------------------------------------------------------- the CLI
+
+def test_task_command_prints_progress_lines_on_stderr_only(cli, tmp_path):
+    code, out, err = cli(['task', 'quadratic', '--quick', '--progress-every', '0.001',
+                          '--out-dir', tmp_path, '--json', tmp_path / 'p.json'])
+    assert code == 0, err
+    lines = [x for x in err.splitlines()
+             if not x.startswith('origami-rc task quadratic: nothing simulated yet, ')]
+    assert lines and all(LINE.match(x) for x in lines), err
+    phases = {LINE.match(x)['phase'] for x in lines}
+    assert phases == {'quadratic: teacher forcing', 'quadratic: closed loop'}
+    assert not any(LINE.match(x) for x in out.splitlines())
+    # quiet, the same result
+    code, out, err = cli(['task', 'quadratic', '--quick', '--no-progress',
+                          '--out-dir', tmp_path, '--json', tmp_path / 'q.json'])
+    assert code == 0 and err == ''
+    p, q = (json.loads((tmp_path / f).read_text()) for f in ('p.json', 'q.json'))
+    assert p['metrics'] == q['metrics']
+    code, _, err = cli(['task', 'quadratic', '--progress-every', '0'])
+    assert code == 2 and '--progress-every' in err

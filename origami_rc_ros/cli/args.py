@@ -14,7 +14,7 @@ from typing import Callable
 from ..errors import ParameterError
 
 __all__ = ['Parser', 'real', 'integer', 'SEED', 'DURATION', 'check_writable', 'check_run_memory',
-           'memory_bytes']
+           'memory_bytes', 'progress_options', 'progress_reporter']
 
 
 def _interval(lo, hi, open_lo: bool, open_hi: bool, unit: str) -> str:
@@ -117,3 +117,25 @@ def check_run_memory(field: str, seconds: float, dt: float, values_per_step: int
         raise ParameterError(field, seconds, f'<= {limit / per_second:.4g} s for this design: '
                              f'{values_per_step} values per {dt:g} s step, at most '
                              f'{fraction:.0%} of the {memory_bytes() / 2**30:.1f} GiB of memory')
+
+
+def progress_options(p: argparse.ArgumentParser) -> None:
+    """--progress-every and --no-progress: the progress lines of an in-process run (stderr)."""
+    g = p.add_argument_group('progress (on stderr: a tqdm bar on a terminal, else plain lines)')
+    g.add_argument('--progress-every', type=real(0.0, 3600.0, open_lo=True, unit='s'),
+                   default=5.0, metavar='S',
+                   help='a progress line at least every S s of wall time (default 5)')
+    g.add_argument('--no-progress', dest='progress', action='store_false',
+                   help='no progress lines')
+
+
+def progress_reporter(args: argparse.Namespace):
+    """The command's progress.ProgressReporter on stderr, with its heartbeat (None with
+    --no-progress); the command closes it."""
+    if not getattr(args, 'progress', True):
+        return None
+    from ..progress import ProgressReporter
+    label = ' '.join(['origami-rc'] + [str(v) for v in (getattr(args, 'command', None),
+                                                         getattr(args, 'name', None)) if v])
+    return ProgressReporter(every=getattr(args, 'progress_every', 5.0), heartbeat=True,
+                            label=label)

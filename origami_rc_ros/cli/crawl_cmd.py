@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from .args import DURATION, SEED, check_run_memory, real
+from .args import DURATION, SEED, check_run_memory, progress_options, progress_reporter, real
 
 __all__ = ['add_crawl_parser', 'cmd_crawl']
 
@@ -37,6 +37,7 @@ def add_crawl_parser(sub, json_option) -> None:
                    help='the readout also reads the fold angles this many s ago (default '
                         '0.2; 0: the current ones only, docs/CRAWLER.md)')
     p.add_argument('--out-dir', default='out/crawl')
+    progress_options(p)
     json_option(p)
     p.set_defaults(func=cmd_crawl)
 
@@ -46,6 +47,7 @@ def cmd_crawl(args: argparse.Namespace) -> dict[str, Any]:
                                 train_gait, turn_grip)
     from ..crawler.plots import aligned_targets, plot_crawl
     from ..physics.errors import ParameterError
+    from ..progress import prefixed
     from ..reservoir.registry import TASKS
     if not (np.isfinite(args.duration) and args.duration >= 3 * GAIT_PERIOD):
         raise ParameterError('--duration', args.duration, f'>= {3 * GAIT_PERIOD} s (three cycles)')
@@ -59,21 +61,27 @@ def cmd_crawl(args: argparse.Namespace) -> dict[str, Any]:
     res = CrawlerReservoir(s, design)
     # the gait keeps every node position per step (x_every=1), plus angles and outputs
     check_run_memory('--duration', args.duration, s.dt, 3 * res.crawler.model.sheet.n_nodes + 64)
-    weights, train, _ = train_gait(res)
-    res = CrawlerReservoir(s, design)
-    g = run_gait(res, weights, args.duration, turn=args.turn, x_every=1)
-    m, rec = g['metrics'], g['record']
-    out = Path(args.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    t = (np.arange(len(rec['z'])) + 0.5) * s.dt
-    target = aligned_targets(t, rec['z'])
-    np.savez_compressed(out / 'crawl.npz', t=t, z=rec['z'], centroid=rec['centroid'],
-                        anchored=rec['anchored'], grip=rec['grip'], phi=rec['phi'],
-                        anchor_ref=res.anchor_ref, weights=weights)
-    plot = plot_crawl(out / 'crawl.png', t, rec['z'], target, rec['centroid'], rec['anchored'],
-                      rec['phi'], res.anchor_ref, res.crawler.crease_y(), GAIT_PERIOD,
-                      title=f"crawl from rest: {1e3 * m['distance_m']:.1f} mm in "
-                            f"{args.duration:g} s, turn {args.turn:g}")
+    reporter = progress_reporter(args)
+    try:
+        weights, train, _ = train_gait(res, progress=prefixed(reporter, 'crawl training'))
+        res = CrawlerReservoir(s, design)
+        g = run_gait(res, weights, args.duration, turn=args.turn, x_every=1,
+                     progress=prefixed(reporter, f'crawl (turn {args.turn:g})'))
+        m, rec = g['metrics'], g['record']
+        out = Path(args.out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        t = (np.arange(len(rec['z'])) + 0.5) * s.dt
+        target = aligned_targets(t, rec['z'])
+        np.savez_compressed(out / 'crawl.npz', t=t, z=rec['z'], centroid=rec['centroid'],
+                            anchored=rec['anchored'], grip=rec['grip'], phi=rec['phi'],
+                            anchor_ref=res.anchor_ref, weights=weights)
+        plot = plot_crawl(out / 'crawl.png', t, rec['z'], target, rec['centroid'],
+                          rec['anchored'], rec['phi'], res.anchor_ref, res.crawler.crease_y(),
+                          GAIT_PERIOD, title=f"crawl from rest: {1e3 * m['distance_m']:.1f} mm "
+                                             f"in {args.duration:g} s, turn {args.turn:g}")
+    finally:
+        if reporter is not None:
+            reporter.close()        # the bar (on a terminal) gone before the results
     result = {'training': train, 'gait': m, 'wall_s': time.perf_counter() - t0,
               'files': {'plot': str(plot), 'arrays': str(out / 'crawl.npz')}}
     (out / 'crawl.json').write_text(json.dumps(result, indent=2) + '\n')

@@ -13,7 +13,8 @@ import numpy as np
 
 from ..physics.errors import ParameterError
 from ..reservoir.registry import CYCLES, TASKS, task_names
-from .args import DURATION, SEED, check_run_memory, integer, real
+from .args import (DURATION, SEED, check_run_memory, integer, progress_options,
+                   progress_reporter, real)
 
 __all__ = ['add_task_parsers']
 
@@ -31,7 +32,9 @@ def _settings(args: argparse.Namespace, task: str):
     return replace(base, **over)
 
 
-def run_named_task(task: str, args: argparse.Namespace, design):
+def run_named_task(task: str, args: argparse.Namespace, design, progress=None):
+    """The task as the options ask; ``progress`` (progress.ProgressCallback, None: quiet)
+    hears where each of its phases is."""
     from ..reservoir import tasks as T
     kind = TASKS[task].kind
     if kind == 'stability' and not args.pattern:
@@ -43,17 +46,17 @@ def run_named_task(task: str, args: argparse.Namespace, design):
     check_run_memory('--train + --closed-loop + --duration', span, s.dt,
                      2 * design.geometry.n_creases + 8)
     if kind == 'pattern':
-        return T.pattern_generation(task, design, s)
+        return T.pattern_generation(task, design, s, progress=progress)
     seeds = getattr(args, 'seeds', None)
     if seeds is not None and not (isinstance(seeds, int) and seeds >= 1):
         raise ParameterError('--seeds', seeds, 'an integer >= 1')
     quick = getattr(args, 'quick', False)
     if kind == 'emulation':
-        return T.emulation(design, s, seeds=seeds or 1)
+        return T.emulation(design, s, seeds=seeds or 1, progress=progress)
     if kind == 'modulation':
         span = args.duration if getattr(args, 'duration', None) is not None \
             else TASKS[task].span('span', quick)
-        return T.modulation(design, s, span=span)
+        return T.modulation(design, s, span=span, progress=progress)
     if kind == 'stability':
         duration = args.duration if args.duration is not None \
             else TASKS[task].span('duration', quick)
@@ -63,9 +66,10 @@ def run_named_task(task: str, args: argparse.Namespace, design):
             readout = Readout.load(args.weights, design=design.to_dict())
             if readout.task != f'pattern:{args.pattern}':
                 raise ParameterError('weights.task', readout.task, f"'pattern:{args.pattern}'")
-        return T.stability(args.pattern, design, s, duration=duration, readout=readout)
+        return T.stability(args.pattern, design, s, duration=duration, readout=readout,
+                           progress=progress)
     return T.failure_recovery(design, s, sensors=s.sensors,     # _settings chose them
-                              pattern=getattr(args, 'pattern', None))
+                              pattern=getattr(args, 'pattern', None), progress=progress)
 
 
 def _task_options(p: argparse.ArgumentParser) -> None:
@@ -89,6 +93,18 @@ def _task_options(p: argparse.ArgumentParser) -> None:
                    help='emulation: also run N crease layouts and N noise seeds and report mean, '
                         'std, min and max of MSE and NMSE per target (Fig. 3(c) error bars)')
     g.add_argument('--out-dir', default=None)
+    progress_options(p)
+
+
+def _reported(task: str, args: argparse.Namespace, design, reporter, label: str):
+    """run_named_task with its progress lines under ``label`` (``reporter`` None: none); a
+    terminal's bar is cleared afterwards, before the results are printed."""
+    from ..progress import prefixed
+    try:
+        return run_named_task(task, args, design, prefixed(reporter, label))
+    finally:
+        if reporter is not None:
+            reporter.clear()
 
 
 def cmd_task(args: argparse.Namespace, design) -> dict[str, Any]:
@@ -98,12 +114,19 @@ def cmd_task(args: argparse.Namespace, design) -> dict[str, Any]:
         raise ParameterError('--seeds', args.seeds, 'only with the emulation tasks')
     if args.duration is not None and args.name not in ('stability', 'modulation'):
         raise ParameterError('--duration', args.duration, 'only with stability and modulation')
-    result = run_named_task(args.name, args, design)
-    out.mkdir(parents=True, exist_ok=True)
-    png = plot_task(result, out / f'{args.name}.png')
-    files = {'plot': str(png)}
-    if result.readout is not None:
-        files['weights'] = str(result.readout.save(out / f'{args.name}_readout.npz'))
+    label = args.name + (f':{args.pattern}' if args.pattern else '') + \
+        (f':{args.sensor_set}' if args.name == 'failure_recovery' else '')
+    reporter = progress_reporter(args)
+    try:
+        result = _reported(args.name, args, design, reporter, label)
+        out.mkdir(parents=True, exist_ok=True)
+        png = plot_task(result, out / f'{args.name}.png')
+        files = {'plot': str(png)}
+        if result.readout is not None:
+            files['weights'] = str(result.readout.save(out / f'{args.name}_readout.npz'))
+    finally:
+        if reporter is not None:
+            reporter.close()
     summary = result.summary()
     summary['files'] = files
     _print_result(result)
@@ -184,29 +207,36 @@ def cmd_reproduce(args: argparse.Namespace, design) -> dict[str, Any]:
             ('failure_recovery', {'sensor_set': 'feedback'})]
     rows = []
     t0 = time.perf_counter()
-    for task, extra in plan:
-        ns = argparse.Namespace(**{**vars(args), 'pattern': None, 'duration': None,
-                                   'sensor_set': 'all', **extra})
-        result = run_named_task(task, ns, design)
-        label = task + (f":{extra['pattern']}" if 'pattern' in extra else '') + \
-            (f":{extra['sensor_set']}" if 'sensor_set' in extra else '')
-        plot_task(result, out / f"{label.replace(':', '_')}.png")
-        _print_result(result)
-        rows.append({'task': label, 'metrics': result.metrics, 'settings': result.settings,
-                     'wall_s': result.wall_s, 'paper': TASKS[task].paper_mse})
-    # The closed-loop MSE depends on the noise realisation: spread over noise seeds 1..5.
-    spread = {}
-    for pattern in task_names(kind='pattern', robot='sheet'):
-        values = []
-        for noise_seed in range(1, 6):
+    reporter = progress_reporter(args)
+    try:
+        for i, (task, extra) in enumerate(plan):
             ns = argparse.Namespace(**{**vars(args), 'pattern': None, 'duration': None,
-                                       'sensor_set': 'all', 'noise_seed': noise_seed})
-            values.append(run_named_task(pattern, ns, design).metrics['mse_combined'])
-        spread[pattern] = {'noise_seeds': list(range(1, 6)), 'mse': values,
-                           'median': float(np.median(values)), 'min': float(np.min(values)),
-                           'max': float(np.max(values))}
-        print(f"{pattern}: MSE over noise seeds 1-5: median {spread[pattern]['median']:.2e}, "
-              f"min {spread[pattern]['min']:.2e}, max {spread[pattern]['max']:.2e}")
+                                       'sensor_set': 'all', **extra})
+            label = task + (f":{extra['pattern']}" if 'pattern' in extra else '') + \
+                (f":{extra['sensor_set']}" if 'sensor_set' in extra else '')
+            result = _reported(task, ns, design, reporter, f'[{i + 1}/{len(plan)}] {label}')
+            plot_task(result, out / f"{label.replace(':', '_')}.png")
+            _print_result(result)
+            rows.append({'task': label, 'metrics': result.metrics, 'settings': result.settings,
+                         'wall_s': result.wall_s, 'paper': TASKS[task].paper_mse})
+        # The closed-loop MSE depends on the noise realisation: spread over noise seeds 1..5.
+        spread = {}
+        for pattern in task_names(kind='pattern', robot='sheet'):
+            values = []
+            for noise_seed in range(1, 6):
+                ns = argparse.Namespace(**{**vars(args), 'pattern': None, 'duration': None,
+                                           'sensor_set': 'all', 'noise_seed': noise_seed})
+                values.append(_reported(pattern, ns, design, reporter,
+                                        f'[spread] {pattern} noise seed {noise_seed}'
+                                        ).metrics['mse_combined'])
+            spread[pattern] = {'noise_seeds': list(range(1, 6)), 'mse': values,
+                               'median': float(np.median(values)), 'min': float(np.min(values)),
+                               'max': float(np.max(values))}
+            print(f"{pattern}: MSE over noise seeds 1-5: median {spread[pattern]['median']:.2e}, "
+                  f"min {spread[pattern]['min']:.2e}, max {spread[pattern]['max']:.2e}")
+    finally:
+        if reporter is not None:
+            reporter.close()
     payload = {'quick': bool(args.quick), 'rows': rows, 'noise_seed_spread': spread,
                'wall_s': time.perf_counter() - t0,
                'command': 'origami-rc reproduce' + (' --quick' if args.quick else '')}

@@ -20,6 +20,7 @@ from ..physics import kernels
 from ..physics.errors import ParameterError, SimulationDiverged
 from ..physics.integrate import State, divergence_cause
 from ..physics.model import Materials
+from ..progress import ProgressCallback, run_chunked
 from ..reservoir.loop import LayoutArrays, Reservoir, weighted_tanh
 from ..reservoir.readout import combined_mse, fit_readout, mse
 from ..reservoir.registry import TASKS
@@ -335,10 +336,15 @@ class CrawlerReservoir:
             weights: np.ndarray | None = None,
             z_prev: np.ndarray | None = None,
             anchors: bool = True, x_every: int = 0,
-            u: np.ndarray | float = 0.0) -> dict[str, np.ndarray]:
+            u: np.ndarray | float = 0.0, progress: ProgressCallback | None = None,
+            phase: str = 'crawler', chunk_steps: int | None = None) -> dict[str, np.ndarray]:
         """n_steps from the current state: teacher forcing with z_drive (n_steps, 2), or the
-        closed loop with weights (from z_prev); anchors: apply the anchoring rule."""
-        m, s = self.crawler.model, self.settings
+        closed loop with weights (from z_prev); anchors: apply the anchoring rule.
+        ``progress`` (progress.ProgressCallback, default None: quiet) hears where the run is,
+        after each piece of it (progress.run_chunked; ``chunk_steps`` fixes their length):
+        every piece continues the state, the outputs, the delayed sensors and the anchors of
+        the one before, so the pieces give the run in one bit for bit."""
+        s = self.settings
         closed = weights is not None
         u = np.array(np.broadcast_to(u, (n_steps,)), dtype=float)
         z_drive = (np.zeros((n_steps, 2)) if z_drive is None
@@ -346,6 +352,31 @@ class CrawlerReservoir:
         w = (np.zeros((1 + self.n_states, 2)) if weights is None
              else np.ascontiguousarray(weights, dtype=float))
         zp = np.zeros(2) if z_prev is None else np.array(z_prev, dtype=float)
+        if closed and w.shape != (1 + self.n_states, 2):
+            raise ParameterError('weights', w.shape, f'({1 + self.n_states}, 2) for '
+                                 f'{len(self.sensor_ids)} sensors and delay {s.delay} s')
+        t_start = self.t
+
+        def piece(a: int, b: int) -> dict[str, np.ndarray]:
+            return self._run_piece(a, b, z_drive[a:b], closed, w, zp, anchors, x_every, u[a:b],
+                                   t_start)
+        pieces = run_chunked(piece, n_steps, s.dt, progress, phase, chunk_steps,
+                             multiple=max(1, x_every))
+        rec = pieces[0] if len(pieces) == 1 else {
+            k: (pieces[0][k] if k == 'x_first' else np.concatenate([p[k] for p in pieces]))
+            for k in pieces[0]}
+        rec['u'] = u
+        self.t = t_start + n_steps * s.dt
+        rec['z_prev'] = zp
+        return rec
+
+    def _run_piece(self, a: int, b: int, z_drive: np.ndarray, closed: bool, w: np.ndarray,
+                   zp: np.ndarray, anchors: bool, x_every: int, u: np.ndarray,
+                   t_start: float) -> dict[str, np.ndarray]:
+        """Steps a..b of a run (crawl_loop; zp, the anchors, the ground and the history
+        continue in place); its record without 'u' and 'z_prev'."""
+        m, s = self.crawler.model, self.settings
+        n_steps = b - a
         n_anchors = self.crawler.n_anchors
         record = CrawlRecord(
             phi=np.empty((n_steps, len(self.sensor_ids))), z=np.zeros((n_steps, 2)),
@@ -353,9 +384,6 @@ class CrawlerReservoir:
             grip=np.empty((n_steps, n_anchors)), centroid=np.empty((n_steps, 3)),
             x=np.empty((n_steps // x_every if x_every else 0, m.n_nodes, 3)), x_every=x_every,
             x_first=np.full((m.n_nodes, 3), np.nan))
-        if closed and w.shape != (1 + self.n_states, 2):
-            raise ParameterError('weights', w.shape, f'({1 + self.n_states}, 2) for '
-                                 f'{len(self.sensor_ids)} sensors and delay {s.delay} s')
         status, done = crawl_loop(
             self.x, self.v, self.acc, n_steps, s.dt, self.args, self.layout_arrays, self.anchors,
             self.ground, z_drive, self.input_offsets(u), closed,
@@ -364,28 +392,25 @@ class CrawlerReservoir:
         rec = record._asdict()
         del rec['x_every']
         if status != kernels.STATUS_OK:
-            raise self.diverged(status, done, self.t + done * s.dt)
+            raise self.diverged(status, a + done, t_start + (a + done) * s.dt)
         if anchors:
             self.capture_ref = False
         # the samples before this run as the readout saw them (the first one, from rest)
         past = (np.tile(record.phi[:1], (s.delay_steps, 1)) if self.hold_first
                 else self.history)
         rec['states'] = delayed_states(record.phi, past)
-        rec['u'] = u
         if s.delay_steps and n_steps:
             self.history = np.vstack([past, record.phi])[-s.delay_steps:]
             self.hold_first = False
-        self.t += n_steps * s.dt
-        rec['z_prev'] = zp
         return rec
 
-    def settle(self) -> None:
+    def settle(self, progress: ProgressCallback | None = None) -> None:
         """Rest on the ground under gravity, unactuated, anchors released.  The fold angles of
         the first step of the next run with anchors (still unactuated: its command is z = 0)
         become the anchors' reference, as the gait node takes its first sample over DDS."""
         n = int(round(self.settings.settle / self.settings.dt))
         if n:
-            self.run(n, anchors=False)
+            self.run(n, anchors=False, progress=progress, phase='settling')
         self.capture_ref = True
         self.hold_first = True          # the settling is not seen by the readout
 
@@ -411,13 +436,15 @@ def mse_from_rest(z: np.ndarray, dt: float) -> float:
     return combined_mse(mse(aligned_targets(t, z), z))
 
 
-def train_gait(res: CrawlerReservoir, anchors: bool = True
+def train_gait(res: CrawlerReservoir, anchors: bool = True,
+               progress: ProgressCallback | None = None
                ) -> tuple[np.ndarray, dict[str, Any], dict[str, np.ndarray]]:
     """Settles, teacher-forces for ``train`` s, fits the readout on the span after the washout,
     then runs ``closed_loop`` s on: returns the weights, the MSE figures and the closed-loop
-    outputs against their targets."""
+    outputs against their targets.  ``progress`` (progress.ProgressCallback, default None:
+    quiet) hears where each phase is."""
     s = res.settings
-    res.settle()
+    res.settle(progress)
     n = int(round(s.train / s.dt))
     m = int(round(s.closed_loop / s.dt))
     t = (np.arange(n + m) + 0.5) * s.dt
@@ -428,7 +455,8 @@ def train_gait(res: CrawlerReservoir, anchors: bool = True
                             else 0)
     z_drive = np.vstack([np.zeros((1, 2)), teacher[:-1]])          # one step delay
     u = training_input(n, s) if len(res.input_ids) else 0.0
-    rec = res.run(n, z_drive=z_drive, anchors=anchors, u=u)
+    rec = res.run(n, z_drive=z_drive, anchors=anchors, u=u, progress=progress,
+                  phase='teacher forcing')
     w0 = int(round(s.washout / s.dt))
     # the fit ends one step before the training does: the last sample's target would come with
     # the first closed-loop step's teacher signal, which the node pipeline does not send
@@ -438,7 +466,8 @@ def train_gait(res: CrawlerReservoir, anchors: bool = True
     if res.crawler.design.mirrored:
         weights = mirror_symmetric(weights, res.crawler.strip_creases)
     z_last = Reservoir.output(weights, states[-1])
-    cl = res.run(m, weights=weights, z_prev=z_last, anchors=anchors)
+    cl = res.run(m, weights=weights, z_prev=z_last, anchors=anchors, progress=progress,
+                 phase='closed loop')
     fitted = weights[0] + states[w0:w1] @ weights[1:]
     metrics = {**task.score(target[n:], cl['z'], s.dt),
                'train_mse': mse(target[w0:w1], fitted).tolist(), 'steps_scored': m}
@@ -506,20 +535,22 @@ def cost_of_transport(res: CrawlerReservoir, rec: dict[str, np.ndarray],
 
 
 def run_gait(res: CrawlerReservoir, weights: np.ndarray, duration: float, turn: float = 0.0,
-             x_every: int = 0) -> dict[str, Any]:
+             x_every: int = 0, progress: ProgressCallback | None = None) -> dict[str, Any]:
     """Closed-loop gait from total rest (settled on the ground, z = 0) for ``duration`` s,
     with the anchors' grip set by turn_grip(turn).  Metrics: crawler.state.locomotion (the
     figures the gait node reports over DDS), the phase-aligned recovery of the target cycle
-    (as the stability task) and, with x_every = 1, the slip of engaged anchors."""
+    (as the stability task) and, with x_every = 1, the slip of engaged anchors.
+    ``progress`` (progress.ProgressCallback, default None: quiet) hears where each phase
+    is."""
     s = res.settings
     # with input creases the turn goes into the reservoir; without, into the grips
     by_input = len(res.input_ids) > 0
     grip = turn_grip(res.crawler.anchor_side, turn)            # checks the range
     res.grip_scale[:] = turn_grip(res.crawler.anchor_side, 0.0) if by_input else grip
-    res.settle()
+    res.settle(progress)
     n = int(round(duration / s.dt))
     rec = res.run(n, weights=weights, z_prev=np.zeros(2), x_every=x_every,
-                  u=turn if by_input else 0.0)
+                  u=turn if by_input else 0.0, progress=progress, phase='gait from rest')
     metrics = run_locomotion(rec, heading(rec['x_first'], res.crawler),
                              heading(res.x, res.crawler), s.dt)
     metrics.update(cost_of_transport(res, rec, metrics, s.dt))

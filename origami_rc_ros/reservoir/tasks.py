@@ -16,6 +16,7 @@ from ..config import DesignConfig
 from ..physics.errors import ParameterError
 from ..physics.geometry import build_sheet
 from ..physics.model import build_model
+from ..progress import ProgressCallback, run_chunked
 from .layout import draw_layout
 from .loop import Reservoir
 from .readout import Readout, combined_mse, fit_readout, mse
@@ -23,7 +24,7 @@ from .registry import TASKS, TaskSettings, default_settings
 from .scoring import component_periods, measured_period, PERIOD_TOLERANCE
 from .targets import ModulationInput, limit_cycle_period
 
-__all__ = ['TaskResult', 'make_reservoir',
+__all__ = ['TaskResult', 'make_reservoir', 'teacher_forced', 'closed_loop',
            'pattern_generation', 'emulation', 'stability', 'failure_recovery', 'modulation',
            'modulated_cycle_fit', 'EMULATION_OUTPUTS', 'time_lag_blocks']
 
@@ -76,7 +77,52 @@ def _jsonable(obj):
     return obj
 
 
-def _train(res: Reservoir, z_target: np.ndarray, settings: TaskSettings, u=None):
+def teacher_forced(res: Reservoir, state, z_teacher: np.ndarray | None, n_steps: int,
+                   u: np.ndarray | None = None, z_before: np.ndarray | None = None,
+                   progress: ProgressCallback | None = None, phase: str = 'teacher forcing',
+                   chunk_steps: int | None = None) -> np.ndarray:
+    """``res.teacher_forced`` in pieces (progress.run_chunked), each continuing from the one
+    before (its last teacher as ``z_before``): bit for bit the run in one.  With neither
+    ``progress`` nor ``chunk_steps`` it is the run in one."""
+    def piece(a: int, b: int) -> np.ndarray:
+        zb = z_before if a == 0 or z_teacher is None else z_teacher[a - 1]
+        return res.teacher_forced(state, None if z_teacher is None else z_teacher[a:b], b - a,
+                                  u=None if u is None else u[a:b], z_before=zb)
+    if any(a is not None and np.shape(a)[:1] != (n_steps,) for a in (z_teacher, u)):
+        # not a run to split: the run in one refuses it with the shapes as given
+        return res.teacher_forced(state, z_teacher, n_steps, u=u, z_before=z_before)
+    pieces = run_chunked(piece, n_steps, res.dt, progress, phase, chunk_steps)
+    return pieces[0] if len(pieces) == 1 else np.vstack(pieces)
+
+
+def closed_loop(res: Reservoir, state, weights: np.ndarray, n_steps: int,
+                z_prev: np.ndarray | None = None, u: np.ndarray | None = None,
+                fail: np.ndarray | None = None, progress: ProgressCallback | None = None,
+                phase: str = 'closed loop', chunk_steps: int | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """``res.closed_loop`` in pieces (progress.run_chunked), each driven by the last output of
+    the one before (``z_prev``): bit for bit the run in one.  With neither ``progress`` nor
+    ``chunk_steps`` it is the run in one."""
+    zp = [z_prev]
+
+    def piece(a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+        z, phi = res.closed_loop(state, weights, b - a, z_prev=zp[0],
+                                 u=None if u is None else u[a:b],
+                                 fail=None if fail is None else fail[a:b])
+        if len(z):
+            zp[0] = z[-1]
+        return z, phi
+    if any(a is not None and np.shape(a)[:1] != (n_steps,) for a in (u, fail)):
+        # not a run to split: the run in one refuses it with the shapes as given
+        return res.closed_loop(state, weights, n_steps, z_prev=z_prev, u=u, fail=fail)
+    pieces = run_chunked(piece, n_steps, res.dt, progress, phase, chunk_steps)
+    if len(pieces) == 1:
+        return pieces[0]
+    return np.vstack([p[0] for p in pieces]), np.vstack([p[1] for p in pieces])
+
+
+def _train(res: Reservoir, z_target: np.ndarray, settings: TaskSettings, u=None,
+           progress: ProgressCallback | None = None):
     """Teacher forcing from the settled state; returns (W, state at the end, phi, targets)."""
     s = settings
     n = _steps(s.train, s.dt)
@@ -85,7 +131,8 @@ def _train(res: Reservoir, z_target: np.ndarray, settings: TaskSettings, u=None)
     z_feed = z_target[:n] / s.feedback_scale
     if s.teacher_noise > 0:
         z_feed = z_feed + s.teacher_noise * rng.standard_normal(z_feed.shape)
-    phi = res.teacher_forced(state, z_feed, n, u=None if u is None else u[:n])
+    phi = teacher_forced(res, state, z_feed, n, u=None if u is None else u[:n],
+                         progress=progress)
     w0, w1 = _steps(s.washout, s.dt), _steps(s.washout + s.fit, s.dt)
     weights = fit_readout(phi[w0:w1], z_target[w0:w1] / s.feedback_scale, noise=s.state_noise,
                           ridge=s.ridge, rng=rng)
@@ -95,8 +142,10 @@ def _train(res: Reservoir, z_target: np.ndarray, settings: TaskSettings, u=None)
 # ----------------------------------------------------------------------------- tasks
 
 def pattern_generation(pattern: str, design: DesignConfig | None = None,
-                       settings: TaskSettings | None = None) -> TaskResult:
-    """Train (teacher forcing) and run the closed loop; MSE over the first closed-loop span."""
+                       settings: TaskSettings | None = None,
+                       progress: ProgressCallback | None = None) -> TaskResult:
+    """Train (teacher forcing) and run the closed loop; MSE over the first closed-loop span.
+    ``progress`` (progress.ProgressCallback, default None: quiet) hears where each phase is."""
     task = TASKS[pattern] if pattern in TASKS and TASKS[pattern].kind == 'pattern' else None
     if task is None or task.robot != 'sheet':
         raise ParameterError('pattern', pattern, "one of 'quadratic', 'van_der_pol', "
@@ -109,10 +158,11 @@ def pattern_generation(pattern: str, design: DesignConfig | None = None,
     n, m = _steps(s.train, s.dt), _steps(s.closed_loop, s.dt)
     t = (np.arange(n + m) + 0.5) * s.dt
     target = task.signals(n, m, s.dt, pattern).target
-    weights, state, phi = _train(res, target, s)
+    weights, state, phi = _train(res, target, s, progress=progress)
     fit_end = _steps(s.washout + s.fit, s.dt)
     test_out = (weights[0] + phi[fit_end:] @ weights[1:]) * s.feedback_scale
-    z_cl, _ = res.closed_loop(state, weights, m, z_prev=res.output(weights, phi[-1]))
+    z_cl, _ = closed_loop(res, state, weights, m, z_prev=res.output(weights, phi[-1]),
+                          progress=progress)
     z_cl = z_cl * s.feedback_scale
     metrics = {
         **task.score(target[n:], z_cl, s.dt),
@@ -144,9 +194,11 @@ def _emulation_fit(phi: np.ndarray, z: np.ndarray, s: TaskSettings, noise_seed: 
     return weights, out, np.array(score['mse']), np.array(score['nmse'])
 
 
-def _emulation_states(design: DesignConfig, s: TaskSettings, u: np.ndarray):
+def _emulation_states(design: DesignConfig, s: TaskSettings, u: np.ndarray,
+                      progress: ProgressCallback | None = None, phase: str = 'teacher forcing'):
     res = make_reservoir(design, s, n_outputs=3)
-    return res, res.teacher_forced(res.settled_state(), None, len(u), u=u)
+    return res, teacher_forced(res, res.settled_state(), None, len(u), u=u, progress=progress,
+                               phase=phase)
 
 
 def _spread(values: list) -> dict[str, Any]:
@@ -158,7 +210,8 @@ def _spread(values: list) -> dict[str, Any]:
 
 
 def emulation(design: DesignConfig | None = None, settings: TaskSettings | None = None,
-              sensors: Any = None, seeds: int = 1) -> TaskResult:
+              sensors: Any = None, seeds: int = 1,
+              progress: ProgressCallback | None = None) -> TaskResult:
     """Table 2: one input u(t), three readouts trained in parallel (2nd order, 10th order,
     Volterra).  100 s from rest, 50 s washout, 45 s fit, MSE over the last 5 s.
 
@@ -166,7 +219,8 @@ def emulation(design: DesignConfig | None = None, settings: TaskSettings | None 
     ``seed .. seed + seeds - 1`` (input creases and weights; noise seed fixed) and the noise
     seeds ``noise_seed .. noise_seed + seeds - 1`` (state noise of the fit; layout fixed, so
     the sheet is simulated once), and reports per target the mean, std (population), min
-    and max of MSE and NMSE over each set in ``metrics['seed_spread']``."""
+    and max of MSE and NMSE over each set in ``metrics['seed_spread']``.  ``progress``
+    (progress.ProgressCallback, default None: quiet) hears where each run is."""
     design = design or DesignConfig()
     s = settings or default_settings('emulation')
     if sensors is not None:
@@ -177,7 +231,7 @@ def emulation(design: DesignConfig | None = None, settings: TaskSettings | None 
     t0 = time.perf_counter()
     n = _steps(s.train, s.dt)
     z, u = TASKS['emulation'].signals(n, 0, s.dt)
-    res, phi = _emulation_states(design, s, u)
+    res, phi = _emulation_states(design, s, u, progress)
     weights, out, per, nmse = _emulation_fit(phi, z, s, s.noise_seed)
     w1 = _steps(s.washout + s.fit, s.dt)
     t = (np.arange(n) + 0.5) * s.dt
@@ -192,8 +246,9 @@ def emulation(design: DesignConfig | None = None, settings: TaskSettings | None 
         by_layout = [(per, nmse)]
         for k in range(1, seeds):
             sk = replace(s, seed=s.seed + k)
-            by_layout.append(_emulation_fit(_emulation_states(design, sk, u)[1], z, sk,
-                                            s.noise_seed)[2:])
+            states = _emulation_states(design, sk, u, progress,
+                                       f'teacher forcing, layout seed {sk.seed}')[1]
+            by_layout.append(_emulation_fit(states, z, sk, s.noise_seed)[2:])
         metrics['seed_spread'] = {
             'layout_seeds': [s.seed + k for k in range(seeds)], 'noise_seed': s.noise_seed,
             'noise_seeds': [s.noise_seed + k for k in range(seeds)], 'layout_seed': s.seed,
@@ -211,14 +266,16 @@ def emulation(design: DesignConfig | None = None, settings: TaskSettings | None 
 def stability(pattern: str, design: DesignConfig | None = None,
               settings: TaskSettings | None = None, duration: float | None = None,
               every: float | None = None, threshold: float = 0.05,
-              readout: Readout | None = None) -> TaskResult:
+              readout: Readout | None = None,
+              progress: ProgressCallback | None = None) -> TaskResult:
     """Closed loop from total rest (settled sheet, z = 0) for ``duration`` s (default: the
     registry's, the paper's 1000 s) with the trained readout.  Every ``every`` s (default 10 s)
     a two-period window is compared with the target cycle after the best phase shift.  Pass
     (recovers the pattern and stays on it): from some window starting within the first 100 s
     on, every window has a phase-aligned NMSE below ``threshold``.  With ``readout`` (e.g.
     loaded from a file) its weights and training settings are used
-instead of training anew."""
+instead of training anew.
+    ``progress`` (progress.ProgressCallback, default None: quiet) hears where each phase is."""
     task = TASKS['stability']
     pattern = task.cycle(pattern)
     duration = task.span('duration') if duration is None else duration
@@ -226,7 +283,7 @@ instead of training anew."""
     design = design or DesignConfig()
     t0 = time.perf_counter()
     if readout is None:
-        base = pattern_generation(pattern, design, settings)
+        base = pattern_generation(pattern, design, settings, progress=progress)
         readout, settings_used, training_mse = (base.readout, base.settings,
                                                 base.metrics['mse_combined'])
     else:
@@ -241,7 +298,8 @@ instead of training anew."""
                              'weights trained with this design and layout seed')
     state = res.settled_state()
     m = _steps(duration, s.dt)
-    z, _ = res.closed_loop(state, readout.weights, m, z_prev=np.zeros(2))
+    z, _ = closed_loop(res, state, readout.weights, m, z_prev=np.zeros(2), progress=progress,
+                       phase='closed loop from rest')
     z = z * s.feedback_scale
     # scored as the task node scores it: the MSE against the target from t = 0 (a phase of
     # its own, so only the windows' verdict says whether it is on the cycle)
@@ -267,11 +325,13 @@ instead of training anew."""
 def failure_recovery(design: DesignConfig | None = None, settings: TaskSettings | None = None,
                      sensors: Any = 'all', before: float | None = None,
                      outage: float | None = None, after: float | None = None,
-                     threshold: float = 0.05, pattern: str | None = None) -> TaskResult:
+                     threshold: float = 0.05, pattern: str | None = None,
+                     progress: ProgressCallback | None = None) -> TaskResult:
     """Pattern generation (default Van der Pol); all feedback and sensor signals are zero for
     ``outage`` s, then restored.  Time to recover: from the end of the outage to the start of
     the first one-period window (tried every 0.5 s) whose phase-aligned NMSE is below
-    ``threshold``.  Spans default to the registry's (20 s, 10 s, 40 s)."""
+    ``threshold``.  Spans default to the registry's (20 s, 10 s, 40 s).  ``progress``
+    (progress.ProgressCallback, default None: quiet) hears where each phase is."""
     task = TASKS['failure_recovery']
     pattern = task.cycle(pattern)
     before, outage, after = (task.span(k) if v is None else v for k, v in
@@ -287,10 +347,11 @@ def failure_recovery(design: DesignConfig | None = None, settings: TaskSettings 
     # the target over the whole run, as the task node computes it (the limit-cycle
     # integration's steps depend on the span, so a shorter span differs in the last bits)
     target = task.signals(n, m, s.dt, pattern).target
-    weights, state, phi = _train(res, target[:n], s)
+    weights, state, phi = _train(res, target[:n], s, progress=progress)
     fail = np.zeros(m, dtype=bool)
     fail[_steps(before, s.dt):_steps(before + outage, s.dt)] = True
-    z, _ = res.closed_loop(state, weights, m, z_prev=res.output(weights, phi[-1]), fail=fail)
+    z, _ = closed_loop(res, state, weights, m, z_prev=res.output(weights, phi[-1]), fail=fail,
+                       progress=progress, phase='closed loop with the outage')
     z = z * s.feedback_scale
     t = (np.arange(m) + 0.5) * s.dt
     metrics = {**task.score(target[n:], z, s.dt, pattern=pattern, threshold=threshold,
@@ -378,7 +439,8 @@ def time_lag_blocks(z: np.ndarray, target: np.ndarray, dt: float, t0: float = 0.
 
 
 def modulation(design: DesignConfig | None = None, settings: TaskSettings | None = None,
-               span: float | None = None, rest_lead: float | None = None) -> TaskResult:
+               span: float | None = None, rest_lead: float | None = None,
+               progress: ProgressCallback | None = None) -> TaskResult:
     """Quadratic limit cycle whose shape follows epsilon(t), fed to 15 % input creases (as
     W_in tanh(epsilon - 1)); 500 s of training.  Two closed loops, each scored over the
     ``span`` s after the training (default: the registry's, 125 s or 100 s quick; several
@@ -390,7 +452,9 @@ def modulation(design: DesignConfig | None = None, settings: TaskSettings | None
     * from total rest (settled sheet, z = 0) started ``rest_lead`` s before the window (the
       paper's Fig. 5(c)).  Its phase is its own, so it is scored against the solution of the
       modulated target ODE with the best-fitting phase (``modulated_cycle_fit``); the same
-      phase-aligned MSE of the continued loop is reported beside it."""
+      phase-aligned MSE of the continued loop is reported beside it.
+
+    ``progress`` (progress.ProgressCallback, default None: quiet) hears where each phase is."""
     task = TASKS['modulation']
     design = design or DesignConfig()
     s = settings or default_settings('modulation')
@@ -413,14 +477,16 @@ def modulation(design: DesignConfig | None = None, settings: TaskSettings | None
     target, u = task.signals(n, m, s.dt, extend=mc - m)
     eps_fn = ModulationInput(float(t[-1]))           # epsilon(t) of the signals, for the fits
     eps = eps_fn(t)
-    weights, state, phi = _train(res, target, s, u=u)
-    z_cl, _ = res.closed_loop(state, weights, mc, z_prev=res.output(weights, phi[-1]), u=u[n:])
+    weights, state, phi = _train(res, target, s, u=u, progress=progress)
+    z_cl, _ = closed_loop(res, state, weights, mc, z_prev=res.output(weights, phi[-1]), u=u[n:],
+                          progress=progress)
     z_cl = z_cl * s.feedback_scale
     first = task.score(target[n:n + m], z_cl[:m], s.dt)
     per = mse(target[n:n + ms], z_cl[:ms])
     # from total rest, lead s before the window, the same epsilon(t)
-    z_rest, _ = res.closed_loop(res.settled_state(), weights, lead + ms, z_prev=np.zeros(2),
-                                u=u[n - lead:n + ms])
+    z_rest, _ = closed_loop(res, res.settled_state(), weights, lead + ms, z_prev=np.zeros(2),
+                            u=u[n - lead:n + ms], progress=progress,
+                            phase='closed loop from rest')
     z_rest = z_rest * s.feedback_scale
     t_rest = t[n - lead:n + ms]
     fit_rest, theta_rest = modulated_cycle_fit(z_rest, eps_fn, float(t_rest[0]), s.dt, start=lead)
