@@ -124,6 +124,12 @@ def node_parameters(task: str, design_file: str = '', quick: bool = False,
     else:
         s = task_settings(task, quick, overrides, pattern=pattern)
     s.validate()
+    # the nodes feed back every step from the newest output: a latency or hold is modelled
+    # in process only, and must not be dropped without a word
+    for name, default in (('latency_steps', 0), ('control_period', 1)):
+        if getattr(s, name) != default:
+            raise ParameterError(f'settings.{name}', getattr(s, name),
+                                 f'{default} over DDS (in process only: reservoir.tasks)')
     open_loop = not spec.closed_loop       # emulation: scored in the test span
     res = make_reservoir(design, s, n_outputs=spec.n_outputs)
     joints = [f'crease_{k:03d}' for k in res.layout.actuated_ids]

@@ -26,7 +26,7 @@ def _settings(args: argparse.Namespace, task: str):
     over = {k: getattr(args, k) for k in ('train', 'washout', 'fit', 'closed_loop', 'state_noise',
                                           'teacher_noise', 'ridge', 'feedback_scale', 'w_fb',
                                           'w_in', 'seed', 'noise_seed', 'feedback_fraction',
-                                          'input_fraction')
+                                          'input_fraction', 'latency_steps', 'control_period')
             if getattr(args, k, None) is not None}
     return replace(base, **over)
 
@@ -63,6 +63,14 @@ def run_named_task(task: str, args: argparse.Namespace, design):
             readout = Readout.load(args.weights, design=design.to_dict())
             if readout.task != f'pattern:{args.pattern}':
                 raise ParameterError('weights.task', readout.task, f"'pattern:{args.pattern}'")
+            # the readout runs with the timing it was trained with: another one given here
+            # would be ignored, so it is refused
+            saved = readout.meta.get('settings') or {}
+            for name, default in (('latency_steps', 0), ('control_period', 1)):
+                given = getattr(args, name, None)
+                if given is not None and given != saved.get(name, default):
+                    raise ParameterError('--' + name.replace('_', '-'), given,
+                                         f"the readout's own, {saved.get(name, default)}")
         return T.stability(args.pattern, design, s, duration=duration, readout=readout)
     return T.failure_recovery(design, s, sensors=s.sensors,     # _settings chose them
                               pattern=getattr(args, 'pattern', None))
@@ -304,6 +312,14 @@ def add_task_parsers(sub, design_options, json_option) -> None:
     p.add_argument('--weights', metavar='NPZ',
                    help='stability: use this trained readout (from `task PATTERN`) instead of '
                         'training')
+    g = p.add_argument_group('control timing, in training and closed loop alike (docs/'
+                             'RESERVOIR.md, "Control latency and rate tolerance")')
+    g.add_argument('--latency-steps', type=integer(0, 10**6), metavar='L',
+                   help='the feedback of step k comes from the output of step k - 1 - L '
+                        '(default 0)')
+    g.add_argument('--control-period', type=integer(1, 10**6), metavar='P',
+                   help='the feedback command is updated every P steps and held in between '
+                        '(default 1)')
     design_options(p)
     _task_options(p)
     json_option(p)

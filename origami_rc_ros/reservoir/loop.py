@@ -6,6 +6,14 @@ creases; the sensors are sampled in the middle of step k, giving phi_k, and the 
 ``z*_k = W^T [1 phi_k]`` at t_k = (k + 1/2) dt.  In the closed loop z_{k-1} is z*_{k-1}; under
 teacher forcing it is the target at t_{k-1}.  So both phases see the same one-step delay and
 the readout is fitted to exactly what it must produce in the closed loop.
+
+Control latency and rate (docs/RESERVOIR.md, "Control latency and rate tolerance"): with a
+latency of L steps and a control period of P steps the feedback creases of step k get
+``phi0 + W_fb tanh(z_j)`` with ``j = P floor(k / P) - 1 - L``: the command is updated only at
+the steps k = 0, P, 2P, ... of the run's clock (``State.step``, counted from rest) and held in
+between, from the output (closed loop) or teacher (teacher forcing) that is L steps older than
+the newest one at the update.  L = 0, P = 1 is the timing above, j = k - 1.  Both phases use
+the same j, so the readout is fitted on the dynamics it runs with.
 """
 
 from __future__ import annotations
@@ -23,7 +31,8 @@ from ..physics.integrate import FixedStepIntegrator, State, divergence_cause
 from ..physics.model import Model
 from .layout import ReservoirLayout
 
-__all__ = ['Reservoir', 'LayoutArrays', 'readout_output', 'feedback_rest_angles', 'weighted_tanh']
+__all__ = ['Reservoir', 'LayoutArrays', 'readout_output', 'feedback_rest_angles', 'weighted_tanh',
+           'feedback_source']
 
 
 @njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
@@ -67,6 +76,21 @@ def weighted_tanh(w, columns, z, out):
             out[s, k] = w[k] * math.tanh(z[s, columns[k]])
 
 
+@njit(cache=True, error_model='numpy')
+def feedback_source(step, latency, period):
+    """The step whose output (or teacher) drives the feedback creases during ``step`` of the
+    run's clock: the newest one at the last command update (every ``period`` steps), delayed
+    by ``latency`` steps; ``step - 1`` for latency 0 and period 1.  Negative: before rest."""
+    return (step // period) * period - 1 - latency
+
+
+def _check_timing(latency_steps, control_period, prefix: str = '') -> None:
+    for name, value, low in (('latency_steps', latency_steps, 0),
+                             ('control_period', control_period, 1)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+            raise ParameterError(prefix + name, value, f'an integer >= {low} [steps of dt]')
+
+
 class LayoutArrays(NamedTuple):
     """The crease layout as the compiled loops read it (built once with the reservoir): the
     input creases, the feedback creases (rest angle phi0 + W_fb tanh(z_group)) and the
@@ -82,12 +106,16 @@ class LayoutArrays(NamedTuple):
 
 
 @njit(cache=True, fastmath=kernels._FASTMATH, error_model='numpy')
-def _closed_loop(x, v, acc, n_steps, dt, substeps, args, layout, in_offsets, weights, z_prev,
-                 fail, rec_phi, rec_z, strain_limit, wrap_margin):
+def _closed_loop(x, v, acc, n_steps, dt, substeps, args, layout, in_offsets, weights, z_before,
+                 clock, latency, period, fail, rec_phi, rec_z, strain_limit, wrap_margin):
     """n_steps of the closed loop on the model ``args`` (kernels.ModelArrays) with the crease
     ``layout`` (:class:`LayoutArrays`): inputs get phi0 + in_offsets[s], feedback creases
-    phi0 + W_fb tanh(z_prev) (0 where ``fail``), the readout ``weights`` give the next z_prev
-    (updated in place).  Records sensor angles and outputs; returns (status, steps done)."""
+    phi0 + W_fb tanh(z_j) (0 where ``fail``) with j = feedback_source(clock + s, latency,
+    period) - clock: an earlier output of this run (rec_z, which is the ring buffer) or, before
+    its first step, a row of ``z_before`` (h, n_out; its last row is the output of the step
+    before the first, older steps than its first row take that row).  The readout ``weights``
+    give each step's output.  Records sensor angles and outputs; returns (status, steps
+    done)."""
     rest_angles = args.rest_angles
     in_ids = layout.input_ids
     fb_ids = layout.feedback_ids
@@ -99,14 +127,23 @@ def _closed_loop(x, v, acc, n_steps, dt, substeps, args, layout, in_offsets, wei
     rate = np.empty(0)
     n_out = weights.shape[1]
     n_s = sensor_ids.shape[0]
+    n_before = z_before.shape[0]
     zero = np.zeros(n_out)
+    z = np.empty(n_out)
     fb_rest = np.empty(fb_ids.shape[0])
     kernels.hold_coordinates(v, args.inv_mass_free)
     for s in range(n_steps):
         for k in range(in_ids.shape[0]):
             rest_angles[in_ids[k]] = layout.input_base[k] + in_offsets[s, k]
+        j = feedback_source(clock + s, latency, period) - clock
+        if fail[s]:
+            source = zero
+        elif j >= 0:
+            source = rec_z[j]
+        else:
+            source = z_before[max(n_before + j, 0)]
         feedback_rest_angles(layout.feedback_base, layout.feedback_w, layout.feedback_group,
-                             zero if fail[s] else z_prev, fb_rest)
+                             source, fb_rest)
         for k in range(fb_ids.shape[0]):
             rest_angles[fb_ids[k]] = fb_rest[k]
         status = kernels.sample_step(x, v, acc, dt, substeps, args, work, phi, rate, False,
@@ -115,9 +152,9 @@ def _closed_loop(x, v, acc, n_steps, dt, substeps, args, layout, in_offsets, wei
             return status, s
         for i in range(n_s):
             rec_phi[s, i] = 0.0 if fail[s] else phi[sensor_ids[i]]   # failed sensors read 0
-        readout_output(weights, rec_phi[s], z_prev)
-        for j in range(n_out):
-            rec_z[s, j] = z_prev[j]
+        readout_output(weights, rec_phi[s], z)
+        for c in range(n_out):
+            rec_z[s, c] = z[c]
     return kernels.STATUS_OK, n_steps
 
 
@@ -126,8 +163,13 @@ class Reservoir:
 
     def __init__(self, model: Model, layout: ReservoirLayout, dt: float = 1e-3,
                  strain_limit: float | None = None, wrap_margin: float | None = None,
-                 substeps: int = 1) -> None:
+                 substeps: int = 1, latency_steps: int = 0, control_period: int = 1) -> None:
+        """``latency_steps`` L and ``control_period`` P: the feedback timing of both phases
+        (module docstring; 0 and 1: every step, from the output of the step before)."""
         layout.validate(model.sheet.rest_angles[:model.n_creases])
+        _check_timing(latency_steps, control_period)
+        self.latency_steps = int(latency_steps)
+        self.control_period = int(control_period)
         if set(map(int, model.actuated)) != set(map(int, layout.actuated_ids)):
             raise ParameterError('model.actuated', sorted(map(int, model.actuated)),
                                  'the layout\'s input and feedback creases (build the model with '
@@ -200,14 +242,43 @@ class Reservoir:
         """At rest in the static equilibrium under gravity with unactuated creases."""
         return settled_state(self.model)
 
+    @property
+    def lookback(self) -> int:
+        """How many steps before a run's first step its feedback can reach back to: the
+        number of rows of ``z_before``/``z_prev`` that make a run continue another exactly."""
+        return self.latency_steps + self.control_period
+
+    def _before(self, z: np.ndarray | None, name: str) -> np.ndarray:
+        """The outputs/teacher of the steps before a run, oldest first, as (h, n_out)."""
+        n_out = self.layout.n_outputs
+        if z is None:
+            return np.zeros((1, n_out))        # from rest
+        z = np.array(z, dtype=float)
+        if z.ndim == 1 and z.size == n_out:
+            return z.reshape(1, n_out)
+        if z.ndim != 2 or z.shape[1] != n_out or len(z) == 0:
+            raise ParameterError(name, z.shape, f'({n_out},) or (h >= 1, {n_out}), oldest first')
+        return np.ascontiguousarray(z)
+
+    def feedback_sources(self, first_step: int, n_steps: int) -> np.ndarray:
+        """For the steps first_step .. first_step + n_steps - 1 of the run's clock, the index
+        of the step whose output (or teacher) drives the feedback, relative to first_step
+        (negative: before the run)."""
+        steps = first_step + np.arange(n_steps)
+        # the closed loop's own rule, applied to the whole array at once
+        return (feedback_source.py_func(steps, self.latency_steps, self.control_period)
+                - first_step)
+
     # -- phases
     def teacher_forced(self, state: State, z_teacher: np.ndarray | None, n_steps: int,
                        u: np.ndarray | None = None,
                        z_before: np.ndarray | None = None) -> np.ndarray:
-        """Open loop for n_steps: feedback creases get the teacher (delayed one step), input
-        creases get u.  ``z_before``: the teacher of the step before the first (default 0:
-        from rest), so a run split in two pieces equals the run in one.  Returns the sensor
-        fold angles (n_steps, N_s)."""
+        """Open loop for n_steps: feedback creases get the teacher (delayed one step, and by
+        the latency and hold of the reservoir, timed by ``state.step``), input creases get u.
+        ``z_before``: the teacher of the step before the first (default 0: from rest), or of
+        the h steps before it (h, n_out), oldest first; steps before those take its first row.
+        With the last ``lookback`` teacher rows a run split in two pieces equals the run in
+        one.  Returns the sensor fold angles (n_steps, N_s)."""
         # absolute rest angles: inputs phi0 + W_in tanh(u) (added like the closed loop does),
         # feedback by the closed loop's own function
         parts = [self.input_commands(u, n_steps)]
@@ -215,9 +286,9 @@ class Reservoir:
             if z_teacher is None or np.shape(z_teacher) != (n_steps, self.layout.n_outputs):
                 raise ParameterError('teacher', np.shape(z_teacher),
                                      f'({n_steps}, {self.layout.n_outputs})')
-            first = np.zeros((1, self.layout.n_outputs)) if z_before is None else \
-                np.asarray(z_before, dtype=float).reshape(1, self.layout.n_outputs)
-            z_prev = np.vstack([first, z_teacher[:-1]])
+            before = self._before(z_before, 'z_before')
+            rows = np.maximum(self.feedback_sources(int(state.step), n_steps) + len(before), 0)
+            z_prev = np.vstack([before, z_teacher])[rows]
             parts.append(self.feedback_commands(z_prev))
         commands = np.hstack(parts)
         traj = self.integrator.run(state, n_steps, self.layout.actuated_ids, commands,
@@ -227,9 +298,12 @@ class Reservoir:
     def closed_loop(self, state: State, weights: np.ndarray, n_steps: int,
                     z_prev: np.ndarray | None = None, u: np.ndarray | None = None,
                     fail: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Feeds z* = W^T [1 phi] back every step.  ``z_prev``: the output that drives the first
-        step (default 0: from total rest).  ``fail`` (n_steps,) bool: steps whose feedback and
-        sensor signals are zero.  Returns (z* (n_steps, n_out), sensor angles (n_steps, N_s))."""
+        """Feeds z* = W^T [1 phi] back (every step, or with the reservoir's latency and hold,
+        timed by ``state.step``).  ``z_prev``: the output that drives the first step (default
+        0: from total rest), or the outputs of the h steps before the first (h, n_out), oldest
+        first; steps before those take its first row (``lookback`` rows continue a run
+        exactly).  ``fail`` (n_steps,) bool: steps whose feedback and sensor signals are zero.
+        Returns (z* (n_steps, n_out), sensor angles (n_steps, N_s))."""
         m = self.model
         weights = np.ascontiguousarray(weights, dtype=float)
         n_out = self.layout.n_outputs
@@ -240,7 +314,7 @@ class Reservoir:
                 else np.asarray(fail, dtype=np.bool_))
         if fail.shape != (n_steps,):
             raise ParameterError('fail', fail.shape, f'({n_steps},)')
-        zp = np.zeros(n_out) if z_prev is None else np.array(z_prev, dtype=float).reshape(n_out)
+        before = self._before(z_prev, 'z_prev')
         in_off = np.ascontiguousarray(self.input_offsets(u, n_steps))
         rec_phi = np.zeros((n_steps, len(self.sensor_ids)))
         rec_z = np.zeros((n_steps, n_out))
@@ -249,8 +323,8 @@ class Reservoir:
         integ = self.integrator
         status, done = _closed_loop(
             state.x, state.v, state.acc, n_steps, self.dt, integ.substeps, integ.args,
-            self.layout_arrays, in_off, weights, zp, fail, rec_phi, rec_z, integ.strain_limit,
-            integ.wrap_margin)
+            self.layout_arrays, in_off, weights, before, int(state.step), self.latency_steps,
+            self.control_period, fail, rec_phi, rec_z, integ.strain_limit, integ.wrap_margin)
         start = state.step
         state.step = start + done + (1 if status != kernels.STATUS_OK else 0)
         state.t = state.step * self.dt

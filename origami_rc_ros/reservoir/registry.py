@@ -44,6 +44,11 @@ class TaskSettings:
     seed: int = 0                   # crease layout and weights
     noise_seed: int = 1             # state and teacher noise
     dt: float = 1e-3
+    # the feedback timing of training and closed loop alike (docs/RESERVOIR.md, "Control
+    # latency and rate tolerance"): the command of step k comes from the output (teacher) of
+    # step P floor(k / P) - 1 - L, i.e. L steps late and held for P steps
+    latency_steps: int = 0          # L >= 0 [steps of dt]
+    control_period: int = 1         # P >= 1 [steps of dt]
 
     def validate(self) -> None:
         for name in ('train', 'closed_loop', 'dt', 'feedback_scale'):
@@ -54,6 +59,10 @@ class TaskSettings:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
                 raise ParameterError(f'settings.{name}', value, '>= 0')
+        for name, low in (('latency_steps', 0), ('control_period', 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+                raise ParameterError(f'settings.{name}', value, f'an integer >= {low} [steps]')
         if self.washout >= self.train:
             raise ParameterError('settings.washout', self.washout,
                                  f'< the training run ({self.train} s)')

@@ -51,7 +51,9 @@ def make_reservoir(design: DesignConfig, settings: TaskSettings, n_outputs: int)
     model = build_model(sheet, design.materials, design.boundary, actuated=layout.actuated_ids)
     return Reservoir(model, layout, settings.dt, strain_limit=design.simulation.strain_limit,
                      wrap_margin=design.simulation.wrap_margin,
-                     substeps=replace(design.simulation, dt=settings.dt).substeps_for(model))
+                     substeps=replace(design.simulation, dt=settings.dt).substeps_for(model),
+                     latency_steps=settings.latency_steps,
+                     control_period=settings.control_period)
 
 
 def _steps(seconds: float, dt: float) -> int:
@@ -74,6 +76,15 @@ def _jsonable(obj):
     if isinstance(obj, np.generic):
         return obj.item()
     return obj
+
+
+def _continued(res: Reservoir, weights: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """What a closed loop that continues the teacher-forced run feeds back before its own
+    first output: the readout of the last training states (the one before the first step;
+    with latency or hold the last ``lookback``, as the closed loop would have had them)."""
+    if res.lookback == 1:
+        return res.output(weights, phi[-1])
+    return res.outputs(weights, phi[-res.lookback:])
 
 
 def _train(res: Reservoir, z_target: np.ndarray, settings: TaskSettings, u=None):
@@ -112,7 +123,7 @@ def pattern_generation(pattern: str, design: DesignConfig | None = None,
     weights, state, phi = _train(res, target, s)
     fit_end = _steps(s.washout + s.fit, s.dt)
     test_out = (weights[0] + phi[fit_end:] @ weights[1:]) * s.feedback_scale
-    z_cl, _ = res.closed_loop(state, weights, m, z_prev=res.output(weights, phi[-1]))
+    z_cl, _ = res.closed_loop(state, weights, m, z_prev=_continued(res, weights, phi))
     z_cl = z_cl * s.feedback_scale
     metrics = {
         **task.score(target[n:], z_cl, s.dt),
@@ -290,7 +301,7 @@ def failure_recovery(design: DesignConfig | None = None, settings: TaskSettings 
     weights, state, phi = _train(res, target[:n], s)
     fail = np.zeros(m, dtype=bool)
     fail[_steps(before, s.dt):_steps(before + outage, s.dt)] = True
-    z, _ = res.closed_loop(state, weights, m, z_prev=res.output(weights, phi[-1]), fail=fail)
+    z, _ = res.closed_loop(state, weights, m, z_prev=_continued(res, weights, phi), fail=fail)
     z = z * s.feedback_scale
     t = (np.arange(m) + 0.5) * s.dt
     metrics = {**task.score(target[n:], z, s.dt, pattern=pattern, threshold=threshold,
@@ -414,7 +425,7 @@ def modulation(design: DesignConfig | None = None, settings: TaskSettings | None
     eps_fn = ModulationInput(float(t[-1]))           # epsilon(t) of the signals, for the fits
     eps = eps_fn(t)
     weights, state, phi = _train(res, target, s, u=u)
-    z_cl, _ = res.closed_loop(state, weights, mc, z_prev=res.output(weights, phi[-1]), u=u[n:])
+    z_cl, _ = res.closed_loop(state, weights, mc, z_prev=_continued(res, weights, phi), u=u[n:])
     z_cl = z_cl * s.feedback_scale
     first = task.score(target[n:n + m], z_cl[:m], s.dt)
     per = mse(target[n:n + ms], z_cl[:ms])
