@@ -115,6 +115,9 @@ def summarize(rows: list[dict], pattern: str, timings: list[tuple[int, int]]) ->
         sel = [r for r in rows if r['pattern'] == pattern and r['latency_steps'] == lat
                and r['control_period'] == per]
         mse = [r['mse'] if r.get('mse') is not None else math.inf for r in sel]
+        # the teacher-forced fit itself (Euclidean norm over the outputs, as the paper MSE)
+        fit = [float(np.linalg.norm(r['teacher_forced_test_mse'])) for r in sel
+               if r.get('teacher_forced_test_mse')]
         rel = [r['from_rest_period_rel_error'] for r in sel
                if r.get('from_rest_pass') and r.get('from_rest_period_rel_error') is not None]
         out.append({'latency_steps': lat, 'control_period': per,
@@ -127,6 +130,7 @@ def summarize(rows: list[dict], pattern: str, timings: list[tuple[int, int]]) ->
                     'from_rest_pass': sum(bool(r.get('from_rest_pass')) for r in sel),
                     'diverged': sum(r.get('error') is not None for r in sel),
                     'period_rel_error_max': max(rel) if rel else None,
+                    'teacher_forced_test_mse_median': float(np.median(fit)) if fit else None,
                     'seeds': [r['seed'] for r in sel]})
     return out
 
@@ -143,15 +147,17 @@ def markdown(summary: dict) -> str:
         lines += [f"{pattern} (layouts {', '.join(map(str, entry['layout_seeds']))}; paper MSE "
                   f"{entry['paper_mse']:.2e}):", '',
                   '| latency | control rate | MSE median | min | max | on the cycle after 10 s '
-                  '| from rest: pass | period error (passing, max) |',
-                  '|---|---|---|---|---|---|---|---|']
+                  '| from rest: pass | period error (passing, max) | teacher-forced test MSE '
+                  '(median) |',
+                  '|---|---|---|---|---|---|---|---|---|']
         for e in entry['table']:
             pe = e['period_rel_error_max']
             lines.append(f"| {e['latency_ms']:g} ms | {e['control_rate_hz']:g} Hz | "
                          f"{_fmt(e['median'])} | {_fmt(e['min'])} | {_fmt(e['max'])} | "
                          f"{e['on_cycle']} of {e['layouts']} | "
                          f"{e['from_rest_pass']} of {e['layouts']} | "
-                         f"{'-' if pe is None else f'{100 * pe:.3f} %'} |")
+                         f"{'-' if pe is None else f'{100 * pe:.3f} %'} | "
+                         f"{_fmt(e['teacher_forced_test_mse_median'])} |")
         lines.append('')
     return '\n'.join(lines)
 
