@@ -330,3 +330,27 @@ def test_task_command_prints_progress_lines_on_stderr_only(cli, tmp_path):
     assert p['metrics'] == q['metrics']
     code, _, err = cli(['task', 'quadratic', '--progress-every', '0'])
     assert code == 2 and '--progress-every' in err
+
+
+@pytest.mark.parametrize('chunk', [1, 4, 137])
+def test_pieces_with_latency_and_hold_equal_the_run_in_one(chunk):
+    """With feedback latency (3 steps) and a control period (2 steps) a piece needs the last
+    lookback teachers / outputs before it, also when it is shorter than that: the pieces give
+    the run in one bit for bit."""
+    from dataclasses import replace
+    s = replace(default_settings('van_der_pol', quick=True), latency_steps=3, control_period=2)
+    res = T.make_reservoir(SMALL, s, n_outputs=2)
+    assert res.lookback == 5
+    n, m = 900, 700
+    rng = np.random.default_rng(4)
+    z = 0.5 * np.sin(np.arange(n)[:, None] * [0.01, 0.013]) + 0.01 * rng.standard_normal((n, 2))
+    one, split = res.settled_state(), res.settled_state()
+    phi1 = res.teacher_forced(one, z, n)
+    phi2 = T.teacher_forced(res, split, z, n, chunk_steps=chunk)
+    assert np.array_equal(phi1, phi2)
+    w = np.vstack([np.zeros((1, 2)), 0.01 * rng.standard_normal((len(res.sensor_ids), 2))])
+    w[0] = -phi1[-1] @ w[1:]
+    z1, p1 = res.closed_loop(one, w, m, z_prev=z[-5:])
+    z2, p2 = T.closed_loop(res, split, w, m, z_prev=z[-5:], chunk_steps=chunk)
+    assert np.array_equal(z1, z2) and np.array_equal(p1, p2) and np.abs(z1).max() > 0
+    _same_state(one, split)

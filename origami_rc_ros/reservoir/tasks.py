@@ -52,7 +52,9 @@ def make_reservoir(design: DesignConfig, settings: TaskSettings, n_outputs: int)
     model = build_model(sheet, design.materials, design.boundary, actuated=layout.actuated_ids)
     return Reservoir(model, layout, settings.dt, strain_limit=design.simulation.strain_limit,
                      wrap_margin=design.simulation.wrap_margin,
-                     substeps=replace(design.simulation, dt=settings.dt).substeps_for(model))
+                     substeps=replace(design.simulation, dt=settings.dt).substeps_for(model),
+                     latency_steps=settings.latency_steps,
+                     control_period=settings.control_period)
 
 
 def _steps(seconds: float, dt: float) -> int:
@@ -77,6 +79,15 @@ def _jsonable(obj):
     return obj
 
 
+def _continued(res: Reservoir, weights: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """What a closed loop that continues the teacher-forced run feeds back before its own
+    first output: the readout of the last training states (the one before the first step;
+    with latency or hold the last ``lookback``, as the closed loop would have had them)."""
+    if res.lookback == 1:
+        return res.output(weights, phi[-1])
+    return res.outputs(weights, phi[-res.lookback:])
+
+
 def teacher_forced(res: Reservoir, state, z_teacher: np.ndarray | None, n_steps: int,
                    u: np.ndarray | None = None, z_before: np.ndarray | None = None,
                    progress: ProgressCallback | None = None, phase: str = 'teacher forcing',
@@ -84,8 +95,18 @@ def teacher_forced(res: Reservoir, state, z_teacher: np.ndarray | None, n_steps:
     """``res.teacher_forced`` in pieces (progress.run_chunked), each continuing from the one
     before (its last teacher as ``z_before``): bit for bit the run in one.  With neither
     ``progress`` nor ``chunk_steps`` it is the run in one."""
+    lb = res.lookback
+
     def piece(a: int, b: int) -> np.ndarray:
-        zb = z_before if a == 0 or z_teacher is None else z_teacher[a - 1]
+        # the last lookback teachers before the piece (with latency or hold more than one)
+        if a == 0 or z_teacher is None:
+            zb = z_before
+        elif lb == 1:
+            zb = z_teacher[a - 1]
+        else:
+            first = (np.zeros((1, z_teacher.shape[1])) if z_before is None
+                     else np.asarray(z_before, dtype=float).reshape(-1, z_teacher.shape[1]))
+            zb = np.vstack([first, z_teacher[:a]])[-lb:] if a < lb else z_teacher[a - lb:a]
         return res.teacher_forced(state, None if z_teacher is None else z_teacher[a:b], b - a,
                                   u=None if u is None else u[a:b], z_before=zb)
     if any(a is not None and np.shape(a)[:1] != (n_steps,) for a in (z_teacher, u)):
@@ -104,13 +125,21 @@ def closed_loop(res: Reservoir, state, weights: np.ndarray, n_steps: int,
     the one before (``z_prev``): bit for bit the run in one.  With neither ``progress`` nor
     ``chunk_steps`` it is the run in one."""
     zp = [z_prev]
+    lb = res.lookback
 
     def piece(a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
         z, phi = res.closed_loop(state, weights, b - a, z_prev=zp[0],
                                  u=None if u is None else u[a:b],
                                  fail=None if fail is None else fail[a:b])
         if len(z):
-            zp[0] = z[-1]
+            # the next piece's history: the last lookback outputs (more than one with latency
+            # or hold), the earlier history standing in for a piece shorter than that
+            if lb == 1:
+                zp[0] = z[-1]
+            else:
+                before = (np.zeros((1, z.shape[1])) if zp[0] is None
+                          else np.asarray(zp[0], dtype=float).reshape(-1, z.shape[1]))
+                zp[0] = np.vstack([before, z])[-lb:]
         return z, phi
     if any(a is not None and np.shape(a)[:1] != (n_steps,) for a in (u, fail)):
         # not a run to split: the run in one refuses it with the shapes as given
@@ -161,7 +190,7 @@ def pattern_generation(pattern: str, design: DesignConfig | None = None,
     weights, state, phi = _train(res, target, s, progress=progress)
     fit_end = _steps(s.washout + s.fit, s.dt)
     test_out = (weights[0] + phi[fit_end:] @ weights[1:]) * s.feedback_scale
-    z_cl, _ = closed_loop(res, state, weights, m, z_prev=res.output(weights, phi[-1]),
+    z_cl, _ = closed_loop(res, state, weights, m, z_prev=_continued(res, weights, phi),
                           progress=progress)
     z_cl = z_cl * s.feedback_scale
     metrics = {
@@ -350,7 +379,7 @@ def failure_recovery(design: DesignConfig | None = None, settings: TaskSettings 
     weights, state, phi = _train(res, target[:n], s, progress=progress)
     fail = np.zeros(m, dtype=bool)
     fail[_steps(before, s.dt):_steps(before + outage, s.dt)] = True
-    z, _ = closed_loop(res, state, weights, m, z_prev=res.output(weights, phi[-1]), fail=fail,
+    z, _ = closed_loop(res, state, weights, m, z_prev=_continued(res, weights, phi), fail=fail,
                        progress=progress, phase='closed loop with the outage')
     z = z * s.feedback_scale
     t = (np.arange(m) + 0.5) * s.dt
@@ -478,7 +507,7 @@ def modulation(design: DesignConfig | None = None, settings: TaskSettings | None
     eps_fn = ModulationInput(float(t[-1]))           # epsilon(t) of the signals, for the fits
     eps = eps_fn(t)
     weights, state, phi = _train(res, target, s, u=u, progress=progress)
-    z_cl, _ = closed_loop(res, state, weights, mc, z_prev=res.output(weights, phi[-1]), u=u[n:],
+    z_cl, _ = closed_loop(res, state, weights, mc, z_prev=_continued(res, weights, phi), u=u[n:],
                           progress=progress)
     z_cl = z_cl * s.feedback_scale
     first = task.score(target[n:n + m], z_cl[:m], s.dt)
