@@ -120,3 +120,41 @@ def test_anchor_state_template_round_trips_and_reads_its_bools():
         (4, 5), (0.1, 0.2, 0.3), (0.0, 0.0, 0.28, 0.96)), PoseStamped)
     assert pose.header.frame_id == 'odom' and pose.pose.position.y == 0.2
     assert pose.pose.orientation.z == 0.28 and pose.header.stamp.nanosec == 5
+
+
+def test_bringup_phase_tracker_reports_the_phase_from_the_progress_file(tmp_path):
+    """The simulator's progress file (step, state) becomes the phase, its sim time done and
+    in all, and the steps done in it; nothing is reported as progress before the first step
+    or while the step does not move (a solve), only the reporter's heartbeat line."""
+    import json
+    from origami_rc_ros.bringup.run import PhaseTracker, run_phases
+    from origami_rc_ros.nodes.common import write_json
+    params = {'simulator': {'ros__parameters': {'max_steps': 60000, 'dt': 1e-3}},
+              'task': {'ros__parameters': {'train_s': 50.0, 'dt': 1e-3}}}
+    phases = run_phases(params, trained=True)
+    assert phases == [('teacher forcing', 0, 50000), ('closed loop', 50000, 60000)]
+    assert run_phases(params, trained=False) == [('closed loop from rest', 0, 60000)]
+    calls, ticks = [], []
+
+    class Reporter:
+        def __call__(self, *a):
+            calls.append(a)
+
+        def tick(self):
+            ticks.append(1)
+    path = tmp_path / 'p.json'
+    tr = PhaseTracker('vdp', phases, 1e-3, path, Reporter())
+    tr.update()                                       # no file yet
+    for step, state in ((0, 'waiting'), (100, 'running'), (2100, 'running'),
+                        (2100, 'running'), (51000, 'running')):
+        write_json(path, {'step': step, 'state': state, 'sim_time': step * 1e-3})
+        tr.update()
+    # no file, waiting, first sight of teacher forcing, stalled, first sight of the closed loop
+    assert len(ticks) == 5
+    (name, done, total, steps, wall), = calls
+    assert (name, steps, total) == ('vdp: teacher forcing', 2100, 50.0)
+    assert abs(done - 2.1) < 1e-9 and wall >= 0
+    write_json(path, {'step': 53000, 'state': 'running', 'sim_time': 53.0})
+    tr.update()
+    assert calls[-1][0] == 'vdp: closed loop' and calls[-1][3] == 3000
+    assert json.loads(path.read_text())['step'] == 53000

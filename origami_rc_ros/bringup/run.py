@@ -19,19 +19,73 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InvalidRun, OrigamiError, ParameterError
+from ..progress import ProgressReporter
 from ..reservoir.registry import get_task
 from .parameters import crawl_settings, node_parameters, write_parameters
 from .plots import plot_closed_loop
 from .supervisor import log_tails, node_command, ros_env, stop
 
-__all__ = ['bringup']
+__all__ = ['PhaseTracker', 'bringup', 'run_phases']
+
+
+def run_phases(params: dict[str, Any], trained: bool) -> list[tuple[str, int, int]]:
+    """The run's phases as (name, first step, end step), from the nodes' parameters: teacher
+    forcing then the closed loop for a trained task, the closed loop from rest otherwise."""
+    sim = params['simulator']['ros__parameters']
+    total = int(sim.get('max_steps', 0))
+    if not trained:
+        return [('closed loop from rest', 0, total)]
+    task = params['task']['ros__parameters']
+    n = min(int(round(float(task['train_s']) / float(task['dt']))), total)
+    return [('teacher forcing', 0, n)] + ([('closed loop', n, total)] if total > n else [])
+
+
+class PhaseTracker:
+    """Reads the simulator's progress file (step, sim time, state: written once a second)
+    and hands the reporter (progress.ProgressReporter) the phase the run is in: its sim time
+    done and in all, the steps done in it and the wall time since it began."""
+
+    def __init__(self, task: str, phases: list[tuple[str, int, int]], dt: float, path: Path,
+                 reporter: ProgressReporter | None) -> None:
+        self.task, self.phases, self.dt, self.path = task, phases, dt, path
+        self.reporter = reporter
+        self.began: dict[str, tuple[float, int]] = {}     # phase: (wall, step) when seen
+        self.last_step = -1
+
+    def update(self) -> None:
+        if self.reporter is None:
+            return
+        try:
+            st = json.loads(self.path.read_text())
+            step, dt = int(st['step']), self.dt
+        except (OSError, ValueError, KeyError, TypeError):   # not yet written: the start
+            self.reporter.tick()
+            return
+        if (st.get('state') == 'waiting' and step == 0) or step == self.last_step:
+            self.reporter.tick()         # not started, or not stepping (a solve, the end)
+            return
+        self.last_step = step
+        for name, first, end in self.phases:
+            if first <= step < end or (name, first, end) == self.phases[-1]:
+                break
+        now = time.monotonic()
+        wall0, step0 = self.began.setdefault(name, (now, step))
+        done = min(step, end) - first
+        # the wall time of the phase so far, from the steps seen since it was first seen
+        seen = step - step0
+        if seen <= 0:
+            self.reporter.tick()
+            return
+        self.reporter(f'{self.task}: {name}', done * dt, (end - first) * dt, done,
+                      (now - wall0) * done / seen)
 
 def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False,
             timeout: float = 1800.0, domain_id: int | None = None,
             overrides: dict[str, Any] | None = None, *, pattern: str = 'van_der_pol',
             weights_file: str = '', spans: dict[str, float] | None = None,
             record: str | Path | None = None, replay: str | Path | None = None,
-            turn: float = 0.0, realtime: bool = False) -> dict[str, Any]:
+            turn: float = 0.0, realtime: bool = False,
+            progress: ProgressReporter | None = None) -> dict[str, Any]:
     """Runs the task end to end over DDS; returns the score and the children's exit codes.
     ``record``: a recorder node writes every project topic into this bag (MCAP).
     ``replay``: a player node replays the simulator's topics of this bag in lockstep in the
@@ -41,7 +95,10 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
     then the closed loop from total rest with a fresh simulator and readout.
     ``realtime``: the simulator stands in for a robot on the wall clock (``mode: realtime`` at
     1 kHz): it does not wait for the controller past its first command; the deadline misses
-    and latencies it measured are the result's ``realtime`` (docs/NODES.md, "Real time")."""
+    and latencies it measured are the result's ``realtime`` (docs/NODES.md, "Real time").
+    ``progress``: hears where the simulator is (the phase, its sim time, steps/s) from the
+    simulator's ``progress_file`` while the nodes run."""
+    reporter = progress
     t0 = time.monotonic()
     first = None
     spec = get_task(task, bringup=True)
@@ -68,7 +125,8 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
         # five times larger)
         first = bringup(first_task, out_dir / first_task, design_file, quick, timeout, domain_id,
                         overrides, record=Path(str(record) + '.training')
-                        if record and not crawler else None, realtime=realtime)
+                        if record and not crawler else None, realtime=realtime,
+                        progress=progress)
         weights_file = first['files']['readout']
     params_dict = node_parameters(task, design_file, quick, overrides, pattern=pattern,
                                   weights_file=weights_file, spans=spans, turn=turn)
@@ -118,7 +176,14 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
             params_dict['task']['ros__parameters']['min_subscribers'] = 2   # readout, rec.
         if crawler:
             params_dict['gait']['ros__parameters']['min_subscribers'] = 2   # simulator, rec.
+    progress_file = (out_dir / f'{task}_progress.json').resolve()
+    progress_file.unlink(missing_ok=True)
+    if first_node == 'simulator':
+        params_dict['simulator']['ros__parameters']['progress_file'] = str(progress_file)
     params = write_parameters(out_dir / f'{task}.yaml', params_dict)
+    tracker = PhaseTracker(task, run_phases(params_dict, spec.trained),
+                           float(params_dict['simulator']['ros__parameters']['dt']),
+                           progress_file, reporter)
     env = ros_env(domain_id)
     names = (['recorder'] if record is not None else []) + [first_node, 'readout', 'task'] \
         + (['gait'] if crawler else [])
@@ -145,6 +210,7 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
             if time.monotonic() > deadline:
                 raise OrigamiError(f'bringup {task}: no final score within {timeout:g} s '
                                    f'(logs in {out_dir})')
+            tracker.update()
             time.sleep(0.2)
     finally:
         # the simulator (player) ends by itself after its last step, the readout on the final

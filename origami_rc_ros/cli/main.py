@@ -24,7 +24,8 @@ from ..physics.errors import OrigamiError, ParameterError
 from ..physics.geometry import CREASE_LENGTH, MAX_SIDE
 from ..physics.model import BOUNDARY_PRESETS, DAMPING_MODELS, MATERIAL_LIMITS
 from ..reservoir.registry import CYCLES, TASKS, task_names
-from .args import DURATION, SEED, Parser, check_run_memory, check_writable, integer, real
+from .args import (DURATION, SEED, Parser, check_run_memory, check_writable, integer,
+                   progress_options, progress_reporter, real)
 
 __all__ = ['main', 'build_parser']
 
@@ -471,6 +472,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--write-config', metavar='YAML',
                    help='only write the three nodes\' parameter file and exit')
     p.add_argument('--json', metavar='PATH')
+    progress_options(p)
     p.set_defaults(func=cmd_bringup)
     return parser
 
@@ -494,14 +496,18 @@ def cmd_bringup(args: argparse.Namespace) -> dict[str, Any]:
         check_run_memory('--duration', args.duration, 1e-3, 16)
     out = Path(args.out_dir or f'out/bringup/{args.name}')
     invalid = None
+    reporter = progress_reporter(args)     # where the simulator is, from its progress file
     try:
         result = bringup(args.name, out, args.config, args.quick, args.timeout, None, overrides,
                          record=args.record, replay=args.replay, turn=args.turn,
-                         realtime=args.realtime, **extra)
+                         realtime=args.realtime, progress=reporter, **extra)
     except InvalidRun as exc:        # scored, but not the run asked for: shown, then exit 4
         if not isinstance(exc.result, dict) or exc.result.get('task') != args.name:
             raise
         result, invalid = exc.result, exc
+    finally:
+        if reporter is not None:
+            reporter.close()
     sc = result['score']
     if 'training_run' in result:
         tr = result['training_run']
