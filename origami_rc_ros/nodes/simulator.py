@@ -524,6 +524,7 @@ class SimulatorNode(Node):
                 self.take_commands()
             if not rclpy.ok():
                 break
+            self.take_commands()        # also when behind the clock: no wait came before
             now = time.monotonic()
             self.free_step(k, now - slot, now)
         self.finish()
