@@ -135,3 +135,36 @@ def test_realtime_plant_keeps_its_clock_when_the_readout_stalls(trained, tmp_pat
     assert 900 < t['achieved_rate_hz'] < 1100
     assert t['longest_miss_run'] >= 300 and t['latency_max_ms'] >= 300
     assert t['deadline_misses'] < 0.5 * t['steps']       # outside the stall it keeps up
+
+
+def test_realtime_plant_behind_its_clock_still_takes_every_command(trained, tmp_path):
+    """A stand-in that cannot keep its clock (real_time_factor 1000: every step is overdue)
+    steps back to back, and still reads and applies the commands that arrive meanwhile
+    (at filing it skipped its wait, and with it its reader, whenever it was behind)."""
+    import json
+    from origami_rc_ros.bringup import write_parameters
+    from origami_rc_ros.reservoir.readout import Readout
+    design, weights, s = trained
+    timing = tmp_path / 'timing.json'
+    env = ros_env(next_domain())
+    lay = Readout.load(weights).layout
+    joints = [f'crease_{k:03d}' for k in list(lay['input_ids']) + list(lay['feedback_ids'])]
+    pfile = write_parameters(tmp_path / 'sim.yaml', {'simulator': {'ros__parameters': {
+        'command_joints': joints}}})
+    sim = node('simulator', pfile, env, '-p', f'design_file:={design}', '-p', 'mode:=realtime',
+               '-p', 'real_time_factor:=1000.0', '-p', 'max_steps:=20000', '-p',
+               f'timing_file:={timing}', '-p', 'marker_period:=0.0')
+    readout = node('readout', None, env, '-p', f'design_file:={design}', '-p',
+                   f'weights_file:={weights}', '-p', 'use_teacher:=false', '-p',
+                   'realtime:=true', '-p', f'layout_seed:={s.seed}', '-p',
+                   f'feedback_fraction:={s.feedback_fraction}', '-p', f'w_fb:={s.w_fb}', '-p',
+                   f'feedback_scale:={s.feedback_scale}')
+    try:
+        out, _ = sim.communicate(timeout=120)
+    finally:
+        readout.send_signal(signal.SIGINT)
+        stop({'readout': readout, 'simulator': sim})
+    assert sim.returncode == 0, out
+    t = json.loads(timing.read_text())['commands']
+    assert t['steps'] == 20000 and t['overruns'] > 10000      # behind its clock throughout
+    assert t['commands'] > 1000, t                 # yet the readout's commands were taken
