@@ -158,3 +158,24 @@ def test_bringup_phase_tracker_reports_the_phase_from_the_progress_file(tmp_path
     tr.update()
     assert calls[-1][0] == 'vdp: closed loop' and calls[-1][3] == 3000
     assert json.loads(path.read_text())['step'] == 53000
+
+
+def test_readout_output_and_pose_templates_read_back_what_they_wrote():
+    """The gait and task nodes read outputs and poses from their bytes: a message of the
+    template's layout gives its values back, any other layout None (read typed instead)."""
+    from rclpy.serialization import serialize_message
+    from geometry_msgs.msg import PoseStamped
+    from origami_rc_ros.msg import ReadoutOutput
+    from origami_rc_ros.nodes.raw import RawPoseStamped, RawReadoutOutput
+    raw = RawReadoutOutput(2)
+    step, z, refused = raw.read(raw.serialize((1, 2), 77, np.array([0.5, -1.5]), 0.0, True, 4))
+    assert (step, refused) == (77, 4) and z.tolist() == [0.5, -1.5]
+    assert raw.read(RawReadoutOutput(3).serialize((1, 2), 7, np.zeros(3), 0.0, True, 0)) is None
+    assert raw.read(serialize_message(ReadoutOutput(output=[1.0, 2.0], reference=[0.0, 0.0]))) \
+        is None
+    pose = RawPoseStamped('odom')
+    (sec, ns), p = pose.read(pose.serialize((3, 4), (1.0, 2.0, 3.0), (0.0, 0.0, 0.6, 0.8)))
+    assert (sec, ns) == (3, 4) and p == (1.0, 2.0, 3.0, 0.0, 0.0, 0.6, 0.8)
+    other = PoseStamped()
+    other.header.frame_id = 'map'
+    assert pose.read(serialize_message(other)) is None

@@ -23,6 +23,7 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -40,8 +41,7 @@ from ..physics.errors import OrigamiError, ParameterError
 from .common import (ACK_EVERY, AckGate, QOS_LOCKSTEP, QOS_REALTIME, QOS_STATUS, TOPICS,
                      crease_id, crease_name, declare, declare_dt, run_node, stamp_parts,
                      start_when_matched, write_json, reject_unknown_parameters)
-from .raw import JointStateReader, RawMessage
-from .readout import msg_step
+from .raw import JointStateReader, RawLayout, RawMessage, RawPoseStamped, RawReadoutOutput
 
 __all__ = ['GaitNode', 'main']
 
@@ -105,6 +105,9 @@ class GaitNode(Node):
                                                 m.sheet.rest_angles[ids], steady_sample(
                                                     self.dt, GAIT_PERIOD))
         self.anchored = np.zeros(len(self.names), dtype=np.bool_)
+        self.raw_output = RawReadoutOutput(2)
+        self.raw_pose = RawPoseStamped('odom')
+        self.command_layout: RawLayout | None = None     # the readout's, once seen
         n = len(self.names)
         self.raw_anchor = RawMessage(AnchorState(segment=self.names, anchored=[False] * n,
                                                  crease_angle=[0.0] * n,
@@ -145,13 +148,16 @@ class GaitNode(Node):
         samples = QOS_REALTIME if self.realtime else QOS_LOCKSTEP
         self.create_subscription(JointState, TOPICS['joint_states'], self.on_state, samples,
                                  raw=True)
-        self.create_subscription(ReadoutOutput, TOPICS['readout'], self.on_output, QOS_LOCKSTEP)
-        self.create_subscription(PoseStamped, TOPICS['body_pose'], self.on_pose, samples)
+        # outputs, poses and commands come every step: read from their bytes (nodes/raw.py)
+        self.create_subscription(ReadoutOutput, TOPICS['readout'], self.on_output, QOS_LOCKSTEP,
+                                 raw=True)
+        self.create_subscription(PoseStamped, TOPICS['body_pose'], self.on_pose, samples,
+                                 raw=True)
         self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
         self.create_subscription(TaskScore, TOPICS['score'], self.on_score, QOS_STATUS)
         if self.work_meter is not None:
             self.create_subscription(Float64MultiArray, TOPICS['commands'], self.on_command,
-                                     QOS_LOCKSTEP)
+                                     QOS_LOCKSTEP, raw=True)
         self.get_logger().info(f'{len(self.names)} anchors, band {self.band} rad, turn '
                                f'{self.turn_input:+g}')
 
@@ -235,23 +241,41 @@ class GaitNode(Node):
             self.work_meter.sample(k, phi[self.command_ids])
         self.try_command()
 
-    def on_command(self, msg: Float64MultiArray) -> None:
+    def on_command(self, data: bytes) -> None:
+        layout = self.command_layout
+        if layout is not None and layout.matches(data):
+            values = layout.read(data, 'data')
+        else:
+            msg = deserialize_message(data, Float64MultiArray)
+            values = np.asarray(msg.data, dtype=float)
+            if layout is None and len(values):
+                self.command_layout = RawLayout(msg, ['data'], stamp=False, sample=data)
         try:
-            self.work_meter.command(np.asarray(msg.data))
+            self.work_meter.command(values)
         except ParameterError as exc:
             self.refuse(f'command {self.work_meter.n_commands}: {exc}')
             return
         self.maybe_finish()
 
-    def on_output(self, msg: ReadoutOutput) -> None:
-        if len(msg.output) >= 2:
-            self.z = (float(msg.output[0]), float(msg.output[1]))
+    def on_output(self, data: bytes) -> None:
+        got = self.raw_output.read(data)
+        z = got[1] if got is not None else deserialize_message(data, ReadoutOutput).output
+        if len(z) >= 2:
+            self.z = (float(z[0]), float(z[1]))
 
-    def on_pose(self, msg: PoseStamped) -> None:
-        k = msg_step(msg, self.dt)
-        q = msg.pose.orientation
-        sample = self.tracker.update((k + 0.5) * self.dt, msg.pose.position.x,
-                                     msg.pose.position.y, 2 * math.atan2(q.z, q.w), *self.z)
+    def on_pose(self, data: bytes) -> None:
+        got = self.raw_pose.read(data)
+        if got is None:
+            msg = deserialize_message(data, PoseStamped)
+            p, q = msg.pose.position, msg.pose.orientation
+            sec_ns = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+            pose = (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
+        else:
+            sec_ns, pose = got
+        # the sample's step from its stamp (k + 1/2) dt
+        k = int(round((sec_ns[0] + sec_ns[1] * 1e-9) / self.dt - 0.5))
+        sample = self.tracker.update((k + 0.5) * self.dt, pose[0], pose[1],
+                                     2 * math.atan2(pose[5], pose[6]), *self.z)
         self.first = self.first or sample
         if k == self.k_steady:
             self.steady = sample
@@ -259,8 +283,8 @@ class GaitNode(Node):
         self.last_pose_k = k
         if k % self.state_steps == 0:
             out = CrawlerState()
-            out.header.stamp = msg.header.stamp
-            out.header.frame_id = msg.header.frame_id
+            out.header.stamp.sec, out.header.stamp.nanosec = sec_ns
+            out.header.frame_id = 'odom'
             out.step = int(k)
             out.x, out.y, out.heading = sample.x, sample.y, sample.heading
             out.forward_velocity = sample.forward_velocity

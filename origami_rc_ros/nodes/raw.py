@@ -168,6 +168,15 @@ class RawMessage:
                           for f, n in self.layout.bool_lengths.items()})
 
 
+def _fixed_runs(reference: bytes, variable: list[tuple[int, int]]) -> list[tuple[int, int, bytes]]:
+    """The bytes of ``reference`` outside the (offset, length) parts, as contiguous runs."""
+    mask = np.ones(len(reference), dtype=bool)
+    for at, n in variable:
+        mask[at:at + n] = False
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return [(int(a), int(b), bytes(reference[a:b])) for a, b in zip(edges[::2], edges[1::2])]
+
+
 def clock_bytes(sec: int, nanosec: int) -> bytes:
     """rosgraph_msgs/Clock as CDR: the encapsulation header and builtin_interfaces/Time (a
     typed Clock cost the simulator about 20 us a step)."""
@@ -208,6 +217,24 @@ class RawReadoutOutput:
             if got != want:
                 raise OrigamiError('ReadoutOutput: the CDR template does not round-trip')
 
+        lay = self.template.layout
+        self.n_outputs = n_outputs
+        self.size = len(data)
+        self.fixed = _fixed_runs(data, [(lay.stamp_offset, 8), (lay.offsets['output'],
+                                                               8 * n_outputs),
+                                        (self.step_at, 8), (self.phase_at, 8),
+                                        (self.refused_at, 8), (self.closed_at, 1)])
+
+    def read(self, data: bytes) -> tuple[int, np.ndarray, int] | None:
+        """(step, outputs, refused_messages) of a message in this template's layout (a readout
+        of ours with as many outputs), None for any other: read it typed."""
+        if len(data) != self.size or not all(data[a:b] == ref for a, b, ref in self.fixed):
+            return None
+        lay = self.template.layout
+        return (struct.unpack_from('<Q', data, self.step_at)[0],
+                np.frombuffer(data, '<f8', self.n_outputs, lay.offsets['output']).astype(float),
+                struct.unpack_from('<Q', data, self.refused_at)[0])
+
     def serialize(self, stamp: tuple[int, int], step: int, output: np.ndarray, phase: float,
                   closed_loop: bool, refused_messages: int) -> bytes:
         buf = self.template.buf
@@ -240,6 +267,8 @@ class RawPoseStamped:
         self.stamp_at = _find(data, struct.pack('<iI', 0x5A5A1234, 0x3C3C5678), 'header.stamp')
         self.at = [_find(data, struct.pack('<d', v), part) for part, v in zip(self._PARTS, marks)]
         self.buf = bytearray(data)
+        self.size = len(data)
+        self.fixed = _fixed_runs(data, [(self.stamp_at, 8)] + [(at, 8) for at in self.at])
         got = deserialize_message(self.serialize((7, 8), (1.0, -2.0, 3.5),
                                                  (0.0, 0.0, 0.6, 0.8)), PoseStamped)
         want = PoseStamped()
@@ -250,6 +279,14 @@ class RawPoseStamped:
         want.pose.orientation.x = want.pose.orientation.y = 0.0
         if got != want:
             raise OrigamiError('PoseStamped: the CDR template does not round-trip')
+
+    def read(self, data: bytes) -> tuple[tuple[int, int], tuple[float, ...]] | None:
+        """((sec, nanosec), (x, y, z, qx, qy, qz, qw)) of a pose in this template's layout
+        (the same frame), None for any other: read it typed."""
+        if len(data) != self.size or not all(data[a:b] == ref for a, b, ref in self.fixed):
+            return None
+        return (struct.unpack_from('<iI', data, self.stamp_at),
+                tuple(struct.unpack_from('<d', data, at)[0] for at in self.at))
 
     def serialize(self, stamp: tuple[int, int], position: Sequence[float],
                   orientation: Sequence[float]) -> bytes:

@@ -19,6 +19,7 @@ import struct
 import numpy as np
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from origami_rc_ros.msg import ReadoutOutput, SimulatorStatus, TaskScore, TeacherSignal
@@ -32,7 +33,7 @@ from .common import (ACK_EVERY, AckGate, QOS_LOCKSTEP, QOS_REALTIME, QOS_STATUS,
                      declare_dt, run_node,
                      stamp, start_when_matched, write_json, reject_unknown_parameters)
 from .lockstep import LockstepCounts, lockstep_problems
-from .raw import stamp_step
+from .raw import RawReadoutOutput, stamp_step
 
 __all__ = ['TaskNode', 'main', 'solve_steps']
 
@@ -148,7 +149,10 @@ class TaskNode(Node):
         # only the sample's step is needed: read from the raw bytes' stamp (nodes/raw.py)
         self.create_subscription(JointState, TOPICS['joint_states'], self.on_state,
                                  QOS_REALTIME if self.realtime else QOS_LOCKSTEP, raw=True)
-        self.create_subscription(ReadoutOutput, TOPICS['readout'], self.on_output, QOS_LOCKSTEP)
+        # one output every step: read from its bytes (nodes/raw.py), typed for another layout
+        self.raw_output = RawReadoutOutput(self.spec.n_outputs)
+        self.create_subscription(ReadoutOutput, TOPICS['readout'], self.on_output, QOS_LOCKSTEP,
+                                 raw=True)
         self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
         self.solver = self.create_client(SolveReadout, TOPICS['solve'])
 
@@ -200,19 +204,23 @@ class TaskNode(Node):
             self.publish_teacher(self.next_signal)
             self.next_signal += 1
 
-    def on_output(self, msg: ReadoutOutput) -> None:
-        k = int(msg.step)
-        self.refused_messages = max(self.refused_messages, int(msg.refused_messages))
-        if k in self.outputs or len(msg.output) != self.spec.n_outputs:
+    def on_output(self, data: bytes) -> None:
+        got = self.raw_output.read(data)
+        if got is None:
+            msg = deserialize_message(data, ReadoutOutput)
+            got = (msg.step, np.array(msg.output, dtype=float), msg.refused_messages)
+        k, output, refused = int(got[0]), got[1], int(got[2])
+        self.refused_messages = max(self.refused_messages, refused)
+        if k in self.outputs or len(output) != self.spec.n_outputs:
             self.refused_outputs += 1
             self.get_logger().warn(f'refused readout output for step {k} '
                                    f'({self.refused_outputs} so far): '
                                    + ('a second one' if k in self.outputs else
-                                      f'{len(msg.output)} values, expected '
+                                      f'{len(output)} values, expected '
                                       f'{self.spec.n_outputs}'), throttle_duration_sec=1.0)
             return
         if self.score_start <= k < self.score_start + self.m:
-            self.outputs[k] = np.array(msg.output, dtype=float)
+            self.outputs[k] = output
             self.try_finish()
 
     def on_outputs_missing(self) -> None:
