@@ -224,6 +224,7 @@ class ReadoutNode(Node):
         self.last_k = -1
         self.refused = 0               # messages refused (ReadoutOutput.refused_messages)
         self.z_last = np.zeros(n_out)
+        self.last_u: np.ndarray | None = None      # the last input given (real time: held)
         self.next_command = 0
         self.started = False
         self.finished = False          # set when the run is done: the spin loop ends
@@ -238,8 +239,11 @@ class ReadoutNode(Node):
         self.pub_cmd = self.create_publisher(Float64MultiArray, TOPICS['commands'],
                                              QOS_ROS2_CONTROL if hardware else QOS_LOCKSTEP)
         self.pub_out = self.create_publisher(ReadoutOutput, TOPICS['readout'], QOS_LOCKSTEP)
-        # real time: the plant does not wait, so neither may the readout (common.AckGate)
+        # real time: the plant does not wait, so neither may the commands (common.AckGate);
+        # the outputs keep their gate: the task scores every one, and after a solve they go
+        # out in a burst (the test span) that a keep-last queue would partly overwrite
         self.gate = AckGate(self, every=0 if self.realtime else ACK_EVERY)
+        self.out_gate = AckGate(self)
         # the two inputs of every command are read by the node's own loop (run): waiting on
         # the readers, not on the executor, took a fifth off each lockstep step
         # (docs/BENCHMARKS.md, "Lockstep at the DDS ceiling"); the executor runs the rest
@@ -310,6 +314,8 @@ class ReadoutNode(Node):
 
     def on_teacher(self, msg: TeacherSignal) -> None:
         k = int(msg.step)
+        if self.realtime and self.weights is not None and k < self.next_command:
+            return                        # real time: came after its step was commanded
         why = check_teacher(msg, k < self.next_command or k in self.teacher, self.n_out)
         if why is not None:
             self.refuse(why)
@@ -427,7 +433,10 @@ class ReadoutNode(Node):
             if k > 0 and self.last_k < k - 1:
                 return
             sig = self.teacher.get(k)
-            if self.use_teacher and sig is None:
+            # real time, once solved: the controller does not wait for a late signal of the
+            # task node (its input is held, as hardware would hold it)
+            late_ok = self.realtime and self.weights is not None
+            if self.use_teacher and sig is None and not late_ok:
                 return
             closed = self.weights is not None and (sig is None
                                                    or sig.phase == TeacherSignal.CLOSED_LOOP
@@ -447,6 +456,9 @@ class ReadoutNode(Node):
             elif sig is not None and len(sig.input):   # one value for all input creases, or each
                 u = np.array(sig.input, dtype=float) if len(sig.input) == 1 \
                     else np.array(sig.input, dtype=float)[None, :]
+                self.last_u = u
+            elif sig is None and late_ok:
+                u = self.last_u
             cmd_in = (self.res.input_commands(u, 1)[0] if len(self.layout.input_ids)
                       else np.zeros(0))
             cmd_fb = (self.res.feedback_commands(z_cmd[None, :])[0]
@@ -458,7 +470,7 @@ class ReadoutNode(Node):
 
     def publish_output(self, k: int, z: np.ndarray, closed: bool) -> None:
         # stamped with the sample's sim time; from the CDR template (nodes/raw.py)
-        self.gate.publish(self.pub_out, self.raw_output.serialize(
+        self.out_gate.publish(self.pub_out, self.raw_output.serialize(
             stamp_parts((k + 0.5) * self.res.dt), int(k), z, math.nan, closed, self.refused))
 
 

@@ -136,6 +136,7 @@ class TaskNode(Node):
         self.waiting_k: int | None = None
         self.sent0 = False
         self.done_timer = None
+        self.outputs_seen = -1
         self.status: SimulatorStatus | None = None     # the newest simulator status
         self.status_timer = None
         self.finished = False          # set when the run is done: the spin loop ends
@@ -224,6 +225,11 @@ class TaskNode(Node):
             self.try_finish()
 
     def on_outputs_missing(self) -> None:
+        if self.realtime and len(self.outputs) > self.outputs_seen:
+            # real time: a readout that fell behind the plant is still working through its
+            # samples; only one that stops sending is missing
+            self.outputs_seen = len(self.outputs)
+            return
         raise OrigamiError(f'task: the simulator is done but {self.m - len(self.outputs)} of '
                            f'{self.m} scored readout outputs never arrived')
 
