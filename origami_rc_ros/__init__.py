@@ -33,8 +33,8 @@ def _version() -> str:
 __version__ = _version()
 
 # the modules with numba-compiled functions (cache=True)
-COMPILED_MODULES = ('physics/kernels.py', 'crawler/dynamics.py', 'reservoir/loop.py',
-                    'reservoir/targets.py')
+COMPILED_MODULES = ('physics/kernels.py', 'crawler/dynamics.py', 'nodes/lockstep.py',
+                    'reservoir/loop.py', 'reservoir/targets.py')
 
 
 def numba_cache_dir() -> str:

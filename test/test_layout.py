@@ -76,7 +76,7 @@ def test_node_executables_agree_everywhere():
 # third-party imports of the package -> the package.xml key that provides them
 _IMPORT_KEYS = {
     'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'numba': 'python3-numba',
-    'yaml': 'python3-yaml', 'matplotlib': 'python3-matplotlib',
+    'yaml': 'python3-yaml', 'matplotlib': 'python3-matplotlib', 'PIL': 'python3-pil',
     'threadpoolctl': 'python3-threadpoolctl', 'mcap': 'python3-mcap-pip',
     'mcap_ros2': 'python3-mcap-ros2-support-pip', 'rosbags': 'python3-rosbags-pip',
     'rclpy': 'rclpy', 'std_msgs': 'std_msgs', 'sensor_msgs': 'sensor_msgs',

@@ -189,6 +189,7 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
         + (['gait'] if crawler else [])
     logs = {n: open(out_dir / f'{n}.log', 'w') for n in names}
     procs: dict[str, subprocess.Popen] = {}
+    hung_after_score = False
     try:
         for name in names:
             # the recorder's first line says it is subscribed: the start waits for it
@@ -201,7 +202,15 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
                     raise OrigamiError(f'bringup {task}: the recorder did not start: '
                                        f'{line.strip()} (log {out_dir / "recorder.log"})')
         deadline = time.monotonic() + timeout
+        scored_at = None
         while procs['task'].poll() is None:
+            if score_file.is_file():
+                # the score is written whole: a task node that does not exit within 30 s of
+                # it hangs in its shutdown (seen once in rclpy's destroy_node) and is stopped
+                scored_at = scored_at or time.monotonic()
+                if time.monotonic() - scored_at > 30.0:
+                    hung_after_score = True
+                    break
             failed = {k: p.returncode for k, p in procs.items()
                       if k != 'task' and p.poll() not in (None, 0)}
             if failed:       # a node died: no score can come
@@ -226,7 +235,8 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
         for f in logs.values():
             f.close()
     # exit 4: the run ended and was scored, but is invalid (the score says why)
-    if procs['task'].returncode not in (0, 4) or not score_file.is_file():
+    if (procs['task'].returncode not in (0, 4) and not hung_after_score) \
+            or not score_file.is_file():
         failed = [k for k, c in codes.items() if c != 0] or ['task']
         raise OrigamiError(f'bringup {task}: task node exited {procs["task"].returncode} '
                            f'without a score; exit codes {codes}; logs in {out_dir}'
@@ -235,6 +245,9 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
     plot = plot_closed_loop(task, result_file, out_dir / f'{task}_closed_loop.png', score)
     files = {'closed_loop': str(result_file), 'plot': str(plot), 'score': str(score_file)}
     files['readout'] = str(readout_file) if spec.trained else str(weights_file)
+    if hung_after_score:
+        result_note = (f'the task node wrote its score but did not exit within 30 s; stopped '
+                       f'(exit {procs["task"].returncode})')
     result = {'task': task, 'score': score, 'exit_codes': codes, 'wall_s': time.monotonic() - t0,
               'domain_id': int(env['ROS_DOMAIN_ID']), 'parameters': str(params), 'files': files}
     if crawler:
@@ -264,6 +277,8 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
             files['crawl_plot'] = str(plot_crawl_bag(
                 arrays, out_dir / 'crawl.png',
                 title=f'crawl over DDS (from the bag): {1e3 * dist:.1f} mm'))
+    if hung_after_score:
+        result['task_shutdown'] = result_note
     if realtime:
         result['realtime'] = (json.loads(timing_file.read_text()) if timing_file.is_file()
                               else None)
