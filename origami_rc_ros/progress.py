@@ -18,14 +18,15 @@ API
     * ``wall_elapsed`` [s]: wall time since the phase started (steps/s and the ETA come from
       it: steps_done / wall_elapsed, and the simulated time left at the phase's rate so far).
 
-    Call it as often as convenient (the in-process runs call it after every piece of about a
-    second of wall time).  A plain line goes to ``stream`` (default ``sys.stderr``) only when
-    one is due: when the next call, expected one call interval after this one (after the
-    first call of a phase: ``wall_elapsed`` after it), would come more than ``every`` s after
-    the last line (or the reporter's creation).  So while calls come regularly a line comes
-    at least every ``every`` s, and no line comes that could have waited for the next call.
-    The throttle runs on ``clock`` (inject a fake one to test it).  Returns the line written
-    or drawn, None when none was due.
+    Call it as often as convenient (the in-process runs call it after every piece of about
+    half a second of wall time).  A plain line goes to ``stream`` (default ``sys.stderr``)
+    only when one is due: when the next call, expected one call interval after this one
+    (after the first call of a phase: ``wall_elapsed`` after it, or the median of the last 8
+    intervals within a phase if longer), would come more than ``every`` s after the last line
+    (or the reporter's creation).  So while calls come regularly a line comes at least every
+    ``every`` s, and no line comes that could have waited for the next call.  The throttle
+    runs on ``clock`` (inject a fake one to test it).  Returns the line written or drawn,
+    None when none was due; a stream that fails (a broken pipe) ends the lines, not the run.
 
     ``heartbeat=True`` starts a daemon thread that calls :meth:`~ProgressReporter.tick`
     every ``beat`` s: when no call came in time (work between the simulated phases: target
@@ -34,7 +35,8 @@ API
     since`` (after its phase ended) or ``; 6 s since the last piece`` (a phase whose calls
     stopped coming).  While a phase runs and its calls come, it leaves the lines to them.
     The compiled kernels hold the GIL, so the thread speaks between the pieces of a run, not
-    inside one.  ``tick()`` does the same by hand (the tests drive it with a fake clock).
+    inside one (and not at all on waking late after one: its call comes then).  ``tick()``
+    does the same by hand (the tests drive it with a fake clock).
 
     When ``stream`` is a terminal (``terminal=None``: ``stream.isatty()``) the reporter draws
     a tqdm bar instead of lines, with the same text beside it, redrawn in place on every
@@ -58,7 +60,7 @@ API
     each; returns the list of the pieces' results.  Without ``progress`` and ``chunk_steps``
     it is one piece, ``run(0, n_steps)``.  Pieces: ``chunk_steps`` each if given; else the
     first :data:`FIRST_CHUNK_S` s of simulated time, then as many steps as :data:`CHUNK_WALL_S`
-    s of wall time take at the rate so far (at least :data:`MIN_CHUNK_STEPS`).  Every piece
+    s of wall time took in the piece before (at least :data:`MIN_CHUNK_STEPS`).  Every piece
     but the last is a multiple of ``multiple`` steps.  ``run`` must continue where the last
     piece stopped (the kernels' continuation arguments), so the pieces give the run in one
     bit for bit.
@@ -69,9 +71,11 @@ from __future__ import annotations
 import io
 import math
 import os
+import statistics
 import sys
 import threading
 import time
+from collections import deque
 from typing import Any, Callable, TextIO
 
 from .errors import ParameterError
@@ -83,7 +87,7 @@ __all__ = ['ProgressReporter', 'ProgressCallback', 'format_progress', 'prefixed'
 ProgressCallback = Callable[[str, float, float, int, float], Any]
 
 FIRST_CHUNK_S = 0.5        # s of simulated time in the first piece of a chunked run
-CHUNK_WALL_S = 1.0         # s of wall time aimed at per later piece
+CHUNK_WALL_S = 0.5         # s of wall time aimed at per later piece
 MIN_CHUNK_STEPS = 100      # steps per piece at least (the overhead of a piece stays small)
 
 
@@ -118,8 +122,10 @@ class ProgressReporter:
             terminal = bool(isatty and isatty())
         self.terminal = terminal
         self.label = label
+        self._mute = False              # the stream failed: nothing more is written
         self._lock = threading.RLock()
         self._t0 = self._last_line = self._last_call = clock()
+        self._gaps: deque[float] = deque(maxlen=8)     # the last gaps between calls of a phase
         # the last call: (phase, sim_done, sim_total, steps_done, wall_elapsed, its clock)
         self._state: tuple[str, float, float, int, float, float] | None = None
         self._bar: Any = None
@@ -135,10 +141,16 @@ class ProgressReporter:
                  wall_elapsed: float) -> str | None:
         with self._lock:
             now = self.clock()
-            # the next call is expected as far ahead as the last one came; the first of a
-            # phase (after whatever ran before it) as far as the phase's first piece took
+            # the next call is expected as far ahead as the last one came; after the first of
+            # a phase (whatever ran before it) as far as its first piece took, or as the
+            # calls within the phases before came (their median) if longer: a short first
+            # piece to measure the rate, then pieces of about CHUNK_WALL_S
             same = self._state is not None and self._state[0] == phase
-            gap = now - self._last_call if same else wall_elapsed
+            if same:
+                gap = now - self._last_call
+                self._gaps.append(gap)
+            else:
+                gap = max(wall_elapsed, statistics.median(self._gaps) if self._gaps else 0.0)
             self._last_call = now
             self._state = (phase, sim_done, sim_total, steps_done, wall_elapsed, now)
             line = format_progress(phase, sim_done, sim_total, steps_done, wall_elapsed)
@@ -148,8 +160,18 @@ class ProgressReporter:
             if now - self._last_line + gap <= self.every:
                 return None
             self._last_line = now
-            print(line, file=self.stream, flush=True)
+            self._write(line)
             return line
+
+    def _write(self, line: str) -> None:
+        """A line on the stream; a stream that fails (closed, a broken pipe) ends the
+        reporting, not the run."""
+        if self._mute:
+            return
+        try:
+            print(line, file=self.stream, flush=True)
+        except (OSError, ValueError):
+            self._mute = True
 
     def status(self) -> str:
         """Where the run is now: the last call's line followed, after its phase ended, by
@@ -189,18 +211,31 @@ class ProgressReporter:
                 return None
             line = self.status()
             self._last_line = now
-            print(line, file=self.stream, flush=True)
+            self._write(line)
             return line
 
     def _beat(self) -> None:
-        while not self._stop.wait(self.beat):
-            try:
+        last = time.monotonic()
+        while not self._stop.wait(self.beat) and not self._mute:
+            now = time.monotonic()
+            # woken late: the GIL was held, by a compiled piece of a run as a rule, whose
+            # call comes now with the news; this tick would only say it stale
+            starved = now - last > self.beat + 0.5
+            last = now
+            if not starved:
                 self.tick()
-            except (OSError, ValueError):     # the stream closed under it: stop reporting
-                return
 
     def _draw(self, phase: str, line: str, sim_done: float, sim_total: float,
               new: bool) -> None:
+        if self._mute:
+            return
+        try:
+            self._draw_bar(phase, line, sim_done, sim_total, new)
+        except (OSError, ValueError):      # the terminal went away: no more bars
+            self._mute = True
+
+    def _draw_bar(self, phase: str, line: str, sim_done: float, sim_total: float,
+                  new: bool) -> None:
         from tqdm import tqdm
         if new and (self._bar is None or self._bar_phase != phase):
             self.clear()
@@ -220,10 +255,12 @@ class ProgressReporter:
         """Clears the terminal bar (before printing results on the terminal; the next call
         draws a new one); plain lines: nothing to do."""
         with self._lock:
-            if self._bar is not None:
-                self._bar.close()
-            self._bar = None
-            self._bar_phase = None
+            bar, self._bar, self._bar_phase = self._bar, None, None
+            if bar is not None:
+                try:
+                    bar.close()
+                except (OSError, ValueError):
+                    self._mute = True
 
     def close(self) -> None:
         """Stops the heartbeat and clears the terminal bar: the reporter's end."""
@@ -276,7 +313,7 @@ def run_chunked(run: Callable[[int, int], Any], n_steps: int, dt: float,
         raise ParameterError('multiple', multiple, 'an integer >= 1')
     if (progress is None and chunk_steps is None) or n_steps <= 0:
         return [run(0, n_steps)]
-    t0 = clock()
+    t0 = last = clock()
     out = []
     start = 0
     size = chunk_steps or max(1, int(round(FIRST_CHUNK_S / dt)))
@@ -284,11 +321,14 @@ def run_chunked(run: Callable[[int, int], Any], n_steps: int, dt: float,
         size = max(multiple, size - size % multiple)
         stop = min(n_steps, start + size)
         out.append(run(start, stop))
-        start = stop
-        wall = clock() - t0
+        now = clock()
         if progress is not None:
-            progress(phase, start * dt, n_steps * dt, start, wall)
-        if chunk_steps is None:               # as many steps as CHUNK_WALL_S take so far
-            size = max(MIN_CHUNK_STEPS, int(start / wall * CHUNK_WALL_S) if wall > 0
-                       else 2 * size)
+            progress(phase, stop * dt, n_steps * dt, stop, now - t0)
+        if chunk_steps is None:
+            # as many steps as CHUNK_WALL_S took in the last piece (its rate, not the
+            # average: on a machine that slows down the pieces stay about that long)
+            piece = now - last
+            size = max(MIN_CHUNK_STEPS, int((stop - start) / piece * CHUNK_WALL_S)
+                       if piece > 0 else 2 * size)
+        start, last = stop, now
     return out

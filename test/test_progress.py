@@ -78,12 +78,26 @@ def test_a_long_piece_is_reported_at_once_and_a_short_run_not_at_all():
     clock.t = 12.5                               # and then none again at once
     assert rep('b', 1.0, 10.0, 1000, 0.5) is None
     assert len(_lines(out)) == 1 and _lines(out)[0].startswith('a: 9.0/10.0 s sim (90 %)')
-    # a phase after 4.4 s of other work: its first piece (0.05 s) says when the next call
-    # comes, not the 4.4 s since the last call
-    clock.t = 16.95
+    # a phase after 3.35 s of other work: the calls within the phases before (1 s apart, the
+    # median) say when its next call comes, not the 3.35 s since the last call
+    clock.t = 15.9
     assert rep('c', 0.5, 100.0, 500, 0.05) is None
-    clock.t = 17.05
-    assert rep('c', 1.5, 100.0, 1500, 0.15) is not None
+    clock.t = 16.95
+    assert rep('c', 20.5, 100.0, 20_500, 1.1) is not None
+
+
+def test_the_first_call_of_a_phase_expects_the_next_as_far_as_the_calls_before():
+    """A phase's first piece is short (the rate is measured on it), the next ones take about
+    as long as those of the phase before: the line comes before the next call would be late."""
+    clock, out = FakeClock(), io.StringIO()
+    rep = P.ProgressReporter(out, every=5.0, clock=clock, terminal=False)
+    for k in range(1, 4):                        # phase a: calls 1 s apart
+        clock.t = float(k)
+        assert rep('a', k, 10.0, 1000 * k, k) is None
+    clock.t = 4.1                                # phase b after 1.05 s, its first piece 0.05 s
+    assert rep('b', 0.5, 100.0, 500, 0.05) is not None
+    clock.t = 5.1
+    assert rep('b', 20.0, 100.0, 20_000, 1.05) is None
 
 
 def test_the_heartbeat_speaks_for_the_work_between_the_calls():
@@ -142,6 +156,22 @@ def test_on_a_terminal_a_bar_is_redrawn_on_every_call_and_cleared_at_the_end():
     assert 'phase two: 1.0/4.0 s sim (25 %)' in text
 
 
+def test_a_failing_stream_ends_the_lines_not_the_run():
+    class Broken(io.StringIO):
+        def write(self, text):
+            raise BrokenPipeError(32, 'Broken pipe')
+    clock = FakeClock()
+    for terminal in (False, True):
+        rep = P.ProgressReporter(Broken(), every=1.0, clock=clock, terminal=terminal)
+        clock.t += 2.0
+        rep('a', 1.0, 2.0, 1000, 1.0)
+        clock.t += 2.0
+        rep('a', 2.0, 2.0, 2000, 3.0)
+        rep.tick()
+        rep.close()
+        assert rep._mute
+
+
 def test_prefixed_and_bad_arguments():
     calls = []
     cb = P.prefixed(lambda *a: calls.append(a), '[2/11] quadratic')
@@ -176,7 +206,8 @@ def test_run_chunked_covers_the_run_in_pieces_and_reports_after_each():
         clock.t += (b - a) * 1e-4                # 10,000 steps/s
         return (a, b)
     got = P.run_chunked(run, 100_000, 1e-3, progress=lambda *a: None, clock=clock)
-    assert got[0] == (0, 500) and 9_999 <= got[1][1] - got[1][0] <= 10_000
+    want = 10_000 * P.CHUNK_WALL_S               # steps of CHUNK_WALL_S at 10,000 steps/s
+    assert got[0] == (0, 500) and want - 1 <= got[1][1] - got[1][0] <= want
     assert got[-1][1] == 100_000
 
 
