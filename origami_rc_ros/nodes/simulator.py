@@ -214,8 +214,10 @@ class SimulatorNode(Node):
         self.seq0: int | None = None
         self.newest = -1                # index of the newest command taken (realtime)
         self.newest_anchor = -1
-        self.meter = DeadlineMeter(self.dt / self.rtf, max(self.max_steps, 1))
-        self.anchor_meter = DeadlineMeter(self.dt / self.rtf, max(self.max_steps, 1))
+        # per-step arrays, used in realtime only (lockstep and free keep one slot)
+        capacity = max(self.max_steps, 1) if self.realtime else 1
+        self.meter = DeadlineMeter(self.dt / self.rtf, capacity)
+        self.anchor_meter = DeadlineMeter(self.dt / self.rtf, capacity)
         self.last_warning: dict[str, float] = {}
         self.status_state = SimulatorStatus.WAITING
         self.status_message = ''
