@@ -170,6 +170,41 @@ def test_van_der_pol_over_dds_is_bit_identical_to_in_process(tmp_path):
     assert not shm_left, f'Fast DDS shared memory left behind: {sorted(shm_left)}'
 
 
+def test_realtime_task_fits_while_teacher_forcing_goes_on(tmp_path):
+    """``bringup --realtime`` with the task node: the plant runs on the wall clock, the task
+    node paces its teacher signals by the simulator's status (it reads no samples), the
+    readout fits in a worker process from the end of the fit window on (shortened to leave
+    REALTIME_SOLVE_S of teacher forcing) and every scored output fed back: the closed loop
+    began on time.  The timing file has the three phases."""
+    import yaml
+    from origami_rc_ros.bringup.run import REALTIME_SOLVE_S
+    from origami_rc_ros.errors import ParameterError
+    design = tmp_path / 'small.yaml'
+    design.write_text('geometry: {n: 5, m: 5}\n')
+    spans = {'train': 12.0, 'washout': 2.0, 'fit': 8.0, 'closed_loop': 2.0}
+    with pytest.raises(ParameterError, match='train_s'):      # no room for the fit
+        bringup('van_der_pol', tmp_path / 'short', str(design), domain_id=next_domain(),
+                overrides={**spans, 'train': 6.0, 'fit': 3.0}, realtime=True)
+    result = bringup('van_der_pol', tmp_path, str(design), timeout=600, domain_id=next_domain(),
+                     overrides=spans, realtime=True)
+    score = result['score']
+    assert score['valid'] and score['steps_scored'] == 2000, score
+    assert np.isfinite(score['mse_combined'])
+    params = yaml.safe_load(Path(result['parameters']).read_text())
+    assert params['task']['ros__parameters']['fit_s'] == 12.0 - 2.0 - REALTIME_SOLVE_S
+    log = (tmp_path / 'readout.log').read_text()
+    began = int(re.search(r'in the background from step (\d+)', log).group(1))
+    installed = int(re.search(r'the last sample is (\d+)', log).group(1))
+    assert 7000 <= began <= installed < 12000, (began, installed)
+    timing = result['realtime']
+    assert [p['phase'] for p in timing['phases']] == [
+        'teacher forcing (fit window)', 'teacher forcing (the fit runs)', 'closed loop']
+    assert [p['first_step'] for p in timing['phases']] == [0, 7000, 12000]
+    assert sum(p['steps'] for p in timing['phases']) == timing['commands']['steps'] == 14000
+    assert timing['commands']['commands'] == 14000       # one command a step, none lost
+    assert sum(timing['misses_per_s']) == timing['commands']['deadline_misses']
+
+
 def test_failure_recovery_over_dds_is_bit_identical_to_in_process(tmp_path):
     """The failure test over DDS: the simulator injects the sensor and actuator failure
     (commands dropped, sensors read 0) and reports it; the closed-loop outputs, the MSE and the

@@ -50,6 +50,25 @@ def test_late_commands_are_misses_and_a_stall_is_one_run():
     assert s.latency_max_ms == pytest.approx(49.5 - 39.1)
 
 
+def test_phase_summaries_split_the_run_where_the_misses_were():
+    """The timing file's phases: the summary of steps [first, end) counts only their misses,
+    commands and latencies, and the phases add up to the whole run; the misses per second
+    show where a stall was."""
+    arrivals = {0: -1e-3, **{k: (k - 1) * 1e-3 + 4e-4 for k in range(1, 3000)}}
+    for k in range(2100, 2400):      # a 300-step stall in the second phase
+        arrivals[k] = 2399.5e-3
+    m = _run(arrivals, 3000)
+    whole, first, second = m.summary(), m.summary(0, 2000), m.summary(2000, 3000)
+    assert (first.steps, second.steps) == (2000, 1000)
+    assert first.deadline_misses == 0 and first.latency_max_ms == pytest.approx(0.3)
+    assert second.deadline_misses == whole.deadline_misses == 300
+    assert second.longest_miss_run == 300 and second.miss_fraction == pytest.approx(0.3)
+    assert first.commands + second.commands == whole.commands == 3000
+    assert second.latency_max_ms == whole.latency_max_ms == pytest.approx(2399.5 - 2099.1)
+    assert first.achieved_rate_hz == pytest.approx(1000.0, rel=0.01)
+    assert m.misses_per_second() == [0, 0, 300]
+
+
 def test_overruns_count_steps_that_began_a_period_late():
     arrivals = {k: (k - 1) * 1e-3 + 4e-4 for k in range(0, 50)}
     s = _run(arrivals, 50, lateness={10: 0.5e-3, 20: 2.5e-3}).summary()
@@ -168,8 +187,10 @@ def test_readout_output_and_pose_templates_read_back_what_they_wrote():
     from origami_rc_ros.msg import ReadoutOutput
     from origami_rc_ros.nodes.raw import RawPoseStamped, RawReadoutOutput
     raw = RawReadoutOutput(2)
-    step, z, refused = raw.read(raw.serialize((1, 2), 77, np.array([0.5, -1.5]), 0.0, True, 4))
-    assert (step, refused) == (77, 4) and z.tolist() == [0.5, -1.5]
+    step, z, refused, closed = raw.read(raw.serialize((1, 2), 77, np.array([0.5, -1.5]), 0.0,
+                                                      True, 4))
+    assert (step, refused, closed) == (77, 4, True) and z.tolist() == [0.5, -1.5]
+    assert raw.read(raw.serialize((1, 2), 78, np.zeros(2), 0.0, False, 0))[3] is False
     assert raw.read(RawReadoutOutput(3).serialize((1, 2), 7, np.zeros(3), 0.0, True, 0)) is None
     assert raw.read(serialize_message(ReadoutOutput(output=[1.0, 2.0], reference=[0.0, 0.0]))) \
         is None

@@ -19,11 +19,16 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InvalidRun, OrigamiError, ParameterError
+from ..nodes.realtime import idle_priority
 from ..progress import ProgressReporter
 from ..reservoir.registry import get_task
 from .parameters import crawl_settings, node_parameters, write_parameters
 from .plots import plot_closed_loop
 from .supervisor import log_tails, node_command, ros_env, stop
+
+# real time: the teacher-forced seconds at least left after the fit window, for the fit that
+# runs meanwhile (the Van der Pol fit takes about a second here; its test span is 34 s)
+REALTIME_SOLVE_S = 5.0
 
 __all__ = ['PhaseTracker', 'bringup', 'run_phases']
 
@@ -150,6 +155,26 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
         for name in ('readout', 'task', 'gait'):
             if name in params_dict:
                 params_dict[name]['ros__parameters']['realtime'] = True
+        task_params = params_dict['task']['ros__parameters']
+        if spec.trained and spec.closed_loop:
+            # the readout fits in the background while teacher forcing goes on
+            # (nodes/readout.py): the fit window ends REALTIME_SOLVE_S before the closed loop
+            room = task_params['train_s'] - task_params['washout_s'] - REALTIME_SOLVE_S
+            if room <= 0:
+                raise ParameterError('train_s', task_params['train_s'],
+                                     f'> washout_s + {REALTIME_SOLVE_S:g} s in real time (the '
+                                     'fit runs while teacher forcing goes on)')
+            task_params['fit_s'] = min(task_params['fit_s'], room)
+        # the timing summary per phase: where the misses were (nodes/realtime.py)
+        phases = [(name, first) for name, first, _ in run_phases(params_dict, spec.trained)]
+        if spec.trained and spec.closed_loop:
+            fit_end = int(round((task_params['washout_s'] + task_params['fit_s'])
+                                / task_params['dt']))
+            phases = [('teacher forcing (fit window)', 0),
+                      ('teacher forcing (the fit runs)', fit_end)] + phases[1:]
+        params_dict['simulator']['ros__parameters'].update(
+            {'timing_phase_names': [n for n, _ in phases],
+             'timing_phase_steps': [k for _, k in phases]})
     if spec.trained:
         params_dict['readout']['ros__parameters']['weights_out'] = str(readout_file)
     first_node = 'simulator'
@@ -185,6 +210,8 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
                            float(params_dict['simulator']['ros__parameters']['dt']),
                            progress_file, reporter)
     env = ros_env(domain_id)
+    if realtime:     # one BLAS thread: the fit must not take the plant's core
+        env.setdefault('OPENBLAS_NUM_THREADS', '1')
     names = (['recorder'] if record is not None else []) + [first_node, 'readout', 'task'] \
         + (['gait'] if crawler else [])
     logs = {n: open(out_dir / f'{n}.log', 'w') for n in names}
@@ -196,6 +223,11 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
             stdout = subprocess.PIPE if name == 'recorder' else logs[name]
             procs[name] = subprocess.Popen(node_command(name, params), env=env, stdout=stdout,
                                            stderr=logs[name], text=True)
+            if realtime and name == 'task':
+                # the task node works seconds ahead of the plant (teacher signals) or behind it
+                # (the score): it yields the cores to the plant and the readout (set before
+                # the node starts its threads, which inherit it)
+                idle_priority(procs[name].pid)
             if name == 'recorder':      # subscribed before anything is published
                 line = procs[name].stdout.readline()
                 if not line.startswith('recording'):

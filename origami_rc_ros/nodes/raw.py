@@ -225,15 +225,15 @@ class RawReadoutOutput:
                                         (self.step_at, 8), (self.phase_at, 8),
                                         (self.refused_at, 8), (self.closed_at, 1)])
 
-    def read(self, data: bytes) -> tuple[int, np.ndarray, int] | None:
-        """(step, outputs, refused_messages) of a message in this template's layout (a readout
-        of ours with as many outputs), None for any other: read it typed."""
+    def read(self, data: bytes) -> tuple[int, np.ndarray, int, bool] | None:
+        """(step, outputs, refused_messages, closed_loop) of a message in this template's
+        layout (a readout of ours with as many outputs), None for any other: read it typed."""
         if len(data) != self.size or not all(data[a:b] == ref for a, b, ref in self.fixed):
             return None
         lay = self.template.layout
         return (struct.unpack_from('<Q', data, self.step_at)[0],
                 np.frombuffer(data, '<f8', self.n_outputs, lay.offsets['output']).astype(float),
-                struct.unpack_from('<Q', data, self.refused_at)[0])
+                struct.unpack_from('<Q', data, self.refused_at)[0], data[self.closed_at] != 0)
 
     def serialize(self, stamp: tuple[int, int], step: int, output: np.ndarray, phase: float,
                   closed_loop: bool, refused_messages: int) -> bytes:

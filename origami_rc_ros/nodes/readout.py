@@ -8,6 +8,14 @@ forcing, with the same teacher noise as the in-process training), states are col
 the SolveReadout service fits the weights and switches to the closed loop.  With
 ``weights_file`` it starts in the closed loop.
 
+Real time (``realtime``): the plant does not wait, so the solve does not stop the commands:
+SolveReadout is answered at once, the fit runs in a worker process (at idle priority; a
+thread would hold the interpreter lock from the node's loop) once the fit window's samples
+are in, and teacher forcing goes on meanwhile; the weights take
+over from the first closed-loop command that follows.  A fit still running when the closed
+loop should begin holds the plant on the last command, and the outputs of those steps say
+``closed_loop`` false, which makes the task's score invalid.
+
 Lockstep: command k + 1 is published as soon as sample k (and, when a task node drives the
 run, TeacherSignal k + 1) have arrived.  The first command goes out when the simulator reports
 that it waits at step 0.  No message ends the node: a sample it cannot use (names without the
@@ -20,7 +28,11 @@ which makes the task's score invalid.
 from __future__ import annotations
 
 import math
+import multiprocessing
+import os
 import time
+from collections import deque
+from concurrent.futures import Future, ProcessPoolExecutor
 
 import numpy as np
 import rclpy
@@ -35,6 +47,7 @@ from origami_rc_ros.srv import SolveReadout
 
 from ..config import load_config
 from ..errors import MessageRefused
+from ..physics.errors import OrigamiError
 from ..physics.errors import ParameterError
 from ..physics.geometry import build_sheet
 from ..physics.model import build_model
@@ -46,8 +59,9 @@ from .common import (ACK_EVERY, AckGate, QOS_LOCKSTEP, QOS_REALTIME, QOS_ROS2_CO
                      crease_name, declare, declare_dt, run_node, stamp_parts,
                      start_when_matched, reject_unknown_parameters)
 from .raw import JointStateReader, RawMessage, RawReadoutOutput
+from .realtime import idle_priority
 
-__all__ = ['ReadoutNode', 'check_solve_request', 'check_teacher', 'main']
+__all__ = ['ReadoutNode', 'check_solve_request', 'check_teacher', 'fit_weights', 'main']
 
 
 
@@ -216,9 +230,11 @@ class ReadoutNode(Node):
         self.noise = self.rng.standard_normal((self.train_steps, n_out)) \
             if self.teacher_noise > 0 else np.zeros((self.train_steps, n_out))
         self.phis: list[np.ndarray] = []
-        self.targets: dict[int, np.ndarray] = {}
+        # the training's samples and targets by step, until the solve
+        rows = self.train_steps + 1 if self.weights is None else 0
+        self.samples = StepRows(len(self.layout.sensor_ids), rows)
+        self.targets = StepRows(n_out, rows)
         self.teacher: dict[int, TeacherSignal] = {}
-        self.samples: dict[int, np.ndarray] = {}     # training samples (until solved)
         self.recent: dict[int, np.ndarray] = {}      # the last delay_steps + 1 samples
         self.first_sample: np.ndarray | None = None
         self.last_k = -1
@@ -226,9 +242,23 @@ class ReadoutNode(Node):
         self.z_last = np.zeros(n_out)
         self.last_u: np.ndarray | None = None      # the last input given (real time: held)
         self.next_command = 0
+        self.closed_from: int | None = None         # the first closed-loop command
         self.started = False
         self.finished = False          # set when the run is done: the spin loop ends
         self.start_armed = False
+        # real time: the solve asked for (w0, w1, noise, ridge), waiting for its samples; the
+        # fit running in the worker; the open-loop outputs of the samples before it finished
+        self.pending_solve: tuple[int, int, float, float] | None = None
+        self.fit_future: Future | None = None
+        self.fit_window: tuple[int, int] = (0, 0)
+        self.fit_pool: ProcessPoolExecutor | None = None
+        if self.realtime and self.weights is None and self.use_teacher:
+            # started now (a fresh interpreter: forking a process that runs DDS threads is
+            # unsafe), so that its imports do not compete with the plant at the solve
+            self.fit_pool = ProcessPoolExecutor(
+                1, mp_context=multiprocessing.get_context('spawn'), initializer=idle_priority)
+            self.fit_pool.submit(os.getpid).result()
+        self.backlog: deque[tuple[int, np.ndarray]] = deque()
 
     def wire(self) -> None:
         """Publishers, subscriptions and the solve service."""
@@ -238,12 +268,13 @@ class ReadoutNode(Node):
         # not match the broadcaster)
         self.pub_cmd = self.create_publisher(Float64MultiArray, TOPICS['commands'],
                                              QOS_ROS2_CONTROL if hardware else QOS_LOCKSTEP)
-        self.pub_out = self.create_publisher(ReadoutOutput, TOPICS['readout'], QOS_LOCKSTEP)
-        # real time: the plant does not wait, so neither may the commands (common.AckGate);
-        # the outputs keep their gate: the task scores every one, and after a solve they go
-        # out in a burst (the test span) that a keep-last queue would partly overwrite
+        # real time: the plant does not wait, so neither may the commands nor the outputs
+        # (common.AckGate: waiting for a reader's acknowledgement held the loop for seconds);
+        # the outputs after a real-time solve (a burst of the seconds the fit took) stay
+        # within the 10 s queue, and an output lost all the same is missing from the score
+        self.pub_out = self.create_publisher(ReadoutOutput, TOPICS['readout'],
+                                             QOS_REALTIME if self.realtime else QOS_LOCKSTEP)
         self.gate = AckGate(self, every=0 if self.realtime else ACK_EVERY)
-        self.out_gate = AckGate(self)
         # the two inputs of every command are read by the node's own loop (run): waiting on
         # the readers, not on the executor, took a fifth off each lockstep step
         # (docs/BENCHMARKS.md, "Lockstep at the DDS ceiling"); the executor runs the rest
@@ -251,7 +282,8 @@ class ReadoutNode(Node):
             self, JointState, TOPICS['joint_states'], QOS_ROS2_CONTROL if hardware else
             QOS_REALTIME if self.realtime else QOS_LOCKSTEP)
         self.teacher_reader = SequencedReader(self, TeacherSignal, TOPICS['teacher'],
-                                              QOS_LOCKSTEP, raw=False)
+                                              QOS_REALTIME if self.realtime else QOS_LOCKSTEP,
+                                              raw=False)
         self.input_wait = ReaderWaitSet(self, [self.sample_reader, self.teacher_reader])
         self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
         self.create_service(SolveReadout, TOPICS['solve'], self.on_solve)
@@ -274,8 +306,13 @@ class ReadoutNode(Node):
             if now - spun >= 0.02:
                 spun = now
                 self.loop_executor.spin_once(timeout_sec=0.0)
+            if self.realtime:
+                self.poll_solve()
             if self.take_inputs() == 0:
-                self.input_wait.wait(0.02)
+                if self.backlog:      # a few at a time: each publish takes about 60 us
+                    self.publish_backlog(5)
+                else:
+                    self.input_wait.wait(0.02)
 
     def take_inputs(self) -> int:
         got = 0
@@ -292,6 +329,8 @@ class ReadoutNode(Node):
                   getattr(self, 'teacher_reader', None)):
             if r is not None:
                 r.destroy()
+        if self.fit_pool is not None:
+            self.fit_pool.shutdown(wait=False, cancel_futures=True)
         super().destroy_node()
 
     # -- callbacks (thin)
@@ -322,7 +361,7 @@ class ReadoutNode(Node):
             return
         self.teacher[k] = msg
         if msg.step >= 1 and len(msg.teacher) and self.weights is None:
-            self.targets[int(msg.step) - 1] = np.array(msg.teacher, dtype=float)
+            self.targets.put(k - 1, msg.teacher)
         self.try_command()
 
     def on_state(self, data: bytes) -> None:
@@ -347,16 +386,19 @@ class ReadoutNode(Node):
             if k == 0:
                 self.first_sample = phi
         if self.weights is None:
-            self.samples[k] = phi
+            self.samples.put(k, phi)
             self.try_command()
             return
         self.z_last = self.res.output(self.weights, self.state(k, phi))
         # the command first: the plant waits for it, the output's readers do not
         self.try_command()
-        self.publish_output(k, self.z_last * self.scale, len(self.layout.feedback_ids) > 0)
+        self.publish_output(k, self.z_last * self.scale, self.feeds_back(k))
 
     def on_solve(self, request: SolveReadout.Request, response: SolveReadout.Response):
         why = check_solve_request(request.washout_s, request.fit_s, request.ridge, request.noise)
+        if why is None and (self.weights is not None or self.pending_solve is not None
+                            or self.fit_future is not None):
+            why = 'the readout is solved already (or being solved)'
         if why is not None:               # refused, not a crash: the node keeps its state
             response.success = False
             response.message = why
@@ -365,41 +407,104 @@ class ReadoutNode(Node):
         dt = self.res.dt
         w0, w1 = (int(round(request.washout_s / dt)),
                   int(round((request.washout_s + request.fit_s) / dt)))
-        ks = [k for k in range(w0, w1)]
-        missing = [k for k in ks if k not in self.samples or k not in self.targets]
-        if not ks or missing:
-            response.success = False
-            response.message = f'{len(missing)} of {len(ks)} samples/targets missing for the fit'
+        noise = request.noise if request.noise >= 0 else self.state_noise
+        ridge = max(request.ridge, 0.0)
+        if self.realtime:
+            # the plant does not wait for the fit: it runs in the worker (poll_solve)
+            self.pending_solve = (w0, w1, noise, ridge)
+            response.success = True
+            response.n_samples = w1 - w0
+            response.message = ('solving in the background (real time): teacher forcing goes '
+                                'on, the closed loop follows the fit')
             return response
-        states = np.stack([self.state(k, self.samples[k]) for k in ks])
-        targets = np.stack([self.targets[k] for k in ks]) / self.scale
-        self.weights = fit_readout(states, targets,
-                                   noise=request.noise if request.noise >= 0 else self.state_noise,
-                                   ridge=max(request.ridge, 0.0), rng=self.rng)
-        if self.mirror_strip:             # a mirror-symmetric crawler: as train_gait does
-            from ..crawler.gait import mirror_symmetric
-            self.weights = mirror_symmetric(self.weights, self.mirror_strip)
-        fitted = self.weights[0] + states @ self.weights[1:]
-        response.train_mse = (mse(targets, fitted) * self.scale ** 2).tolist()
-        response.n_samples = len(ks)
+        missing = self.missing_for_fit(w0, w1)
+        if w1 <= w0 or len(missing):
+            response.success = False
+            response.message = (f'{len(missing)} of {max(w1 - w0, 0)} samples/targets missing '
+                                'for the fit')
+            return response
+        states, targets = self.fit_data(w0, w1)
+        weights, train_mse = fit_weights(states, targets, noise, ridge, self.rng,
+                                         self.mirror_strip, self.scale)
+        self.install(weights, w1, train_mse)
+        response.train_mse = train_mse.tolist()
+        response.n_samples = w1 - w0
         response.success = True
         response.message = 'readout solved; closed loop from the next command on'
-        self.z_last = self.res.output(self.weights,
-                                      self.state(self.last_k, self.samples[self.last_k]))
-        # open loop: the samples that came before the solve (a burst of up to the test span;
-        # the gate keeps it within the topic's history for a slow reader such as a recorder)
-        for k in sorted(kk for kk in self.samples if kk >= w1):
-            self.publish_output(k, self.res.output(self.weights, self.state(k, self.samples[k]))
-                                * self.scale, False)
-        self.samples.clear()      # training data is not needed (nor kept) after the solve
-        self.targets.clear()
+        return response
+
+    def poll_solve(self) -> None:
+        """Real time: starts the fit once its window's samples are in, installs the weights
+        once it is done (both in the node's loop, so the weights change between commands)."""
+        if self.pending_solve is not None and self.last_k >= self.pending_solve[1] - 1:
+            w0, w1, noise, ridge = self.pending_solve
+            self.pending_solve = None
+            missing = self.missing_for_fit(w0, w1)
+            if len(missing):
+                raise OrigamiError(f'readout: {len(missing)} of {w1 - w0} samples/targets of the '
+                                   f'fit window [{w0}, {w1}) never arrived (first: step '
+                                   f'{missing[0]}); the readout cannot be solved')
+            states, targets = self.fit_data(w0, w1)
+            self.fit_window = (w0, w1)
+            self.fit_future = self.fit_pool.submit(fit_weights, states, targets, noise, ridge,
+                                                   self.rng, self.mirror_strip, self.scale)
+            self.get_logger().info(f'fitting the readout on {w1 - w0} samples in the '
+                                   f'background from step {self.last_k}')
+        if self.fit_future is not None and self.fit_future.done():
+            weights, train_mse = self.fit_future.result()     # a failed fit ends the node
+            self.fit_future = None
+            self.install(weights, self.fit_window[1], train_mse)
+
+    def missing_for_fit(self, w0: int, w1: int) -> np.ndarray:
+        """The steps of the fit window [w0, w1) without their sample, delayed sample or
+        target."""
+        ks = np.arange(w0, w1)
+        need = ~(self.samples.has(ks) & self.targets.has(ks))
+        if self.delay_steps:
+            need |= ~self.samples.has(np.maximum(ks - self.delay_steps, 0))
+        return ks[need]
+
+    def training_states(self, ks: np.ndarray) -> np.ndarray:
+        """The readout states of training samples ks (rows of ``state``)."""
+        phi = self.samples.rows[ks]
+        if not self.delay_steps:
+            return phi
+        # the run's first sample stands for the ones before it (as ``state``)
+        return np.hstack([phi, self.samples.rows[np.maximum(ks - self.delay_steps, 0)]])
+
+    def fit_data(self, w0: int, w1: int) -> tuple[np.ndarray, np.ndarray]:
+        """The readout states and (unscaled) targets of the fit window [w0, w1)."""
+        ks = np.arange(w0, w1)
+        return self.training_states(ks), self.targets.rows[w0:w1] / self.scale
+
+    def install(self, weights: np.ndarray, w1: int, train_mse: np.ndarray) -> None:
+        """The closed loop from the next command on; the open-loop outputs of the samples that
+        came after the fit window (up to the test span: at once in lockstep, where the gate
+        keeps them within the topic's history for a slow reader such as a recorder; a few at
+        a time between the inputs in real time)."""
+        self.weights = weights
+        last = self.training_states(np.array([self.last_k]))[0]
+        self.z_last = self.res.output(weights, last)
+        after = np.flatnonzero(self.samples.has(np.arange(w1, self.last_k + 1))) + w1
+        if len(after):       # one at a time, as in process (a matrix product rounds otherwise)
+            self.backlog.extend((k, self.res.output(weights, x) * self.scale)
+                                for k, x in zip(after.tolist(), self.training_states(after)))
+        if not self.realtime:
+            self.publish_backlog(len(self.backlog))
+        # training data is not needed (nor kept) after the solve
+        self.samples = self.targets = StepRows(0, 0)
         if self.weights_out:
-            Readout(weights=self.weights, layout=self.layout.to_dict(), design=self.design,
+            Readout(weights=weights, layout=self.layout.to_dict(), design=self.design,
                     task='readout_node', meta={'settings': {**self.settings, 'dt': self.res.dt}},
                     delay_steps=self.delay_steps).save(self.weights_out)
-        self.get_logger().info(f'solved readout on {len(ks)} samples, '
-                               f'train MSE {response.train_mse}')
-        return response
+        self.get_logger().info(f'solved readout on the samples up to step {w1 - 1}, '
+                               f'train MSE {train_mse.tolist()}; the last sample is '
+                               f'{self.last_k}')
+
+    def publish_backlog(self, n: int) -> None:
+        for _ in range(min(n, len(self.backlog))):
+            k, z = self.backlog.popleft()
+            self.publish_output(k, z, False)
 
     # -- logic
     def state(self, k: int, phi: np.ndarray) -> np.ndarray:
@@ -410,7 +515,7 @@ class ReadoutNode(Node):
             return phi
         j = k - self.delay_steps
         past = (self.first_sample if j < 0 else
-                self.recent[j] if j in self.recent else self.samples[j])
+                self.recent[j] if j in self.recent else self.samples.rows[j])
         return np.concatenate([phi, past])
 
     def refuse(self, why: str) -> None:
@@ -438,9 +543,15 @@ class ReadoutNode(Node):
             late_ok = self.realtime and self.weights is not None
             if self.use_teacher and sig is None and not late_ok:
                 return
-            closed = self.weights is not None and (sig is None
-                                                   or sig.phase == TeacherSignal.CLOSED_LOOP
-                                                   or not self.use_teacher)
+            closing = sig.phase == TeacherSignal.CLOSED_LOOP if sig is not None \
+                else k >= self.train_steps
+            if self.weights is None and self.use_teacher and closing:
+                # real time: the fit is still running when the closed loop should begin (in
+                # lockstep the task waits for the solve): the plant holds the last command
+                return
+            closed = self.weights is not None and (closing or not self.use_teacher)
+            if closed and self.closed_from is None:
+                self.closed_from = k
             if closed:
                 z_cmd = self.z_last if k > 0 else np.zeros_like(self.z_last)
             else:
@@ -468,10 +579,53 @@ class ReadoutNode(Node):
             self.teacher.pop(k - 2, None)
             self.next_command = k + 1
 
+    def feeds_back(self, k: int) -> bool:
+        """Output k (of sample k) drives command k + 1: is that command a closed-loop one?"""
+        return len(self.layout.feedback_ids) > 0 and self.closed_from is not None \
+            and k + 1 >= self.closed_from
+
     def publish_output(self, k: int, z: np.ndarray, closed: bool) -> None:
         # stamped with the sample's sim time; from the CDR template (nodes/raw.py)
-        self.out_gate.publish(self.pub_out, self.raw_output.serialize(
+        self.gate.publish(self.pub_out, self.raw_output.serialize(
             stamp_parts((k + 0.5) * self.res.dt), int(k), z, math.nan, closed, self.refused))
+
+
+class StepRows:
+    """Rows by step index (the training's samples or targets), growing as steps come, with
+    which steps are present: one array row a step rather than a dict entry, and the fit
+    window one slice rather than a stack of its steps."""
+
+    def __init__(self, width: int, capacity: int) -> None:
+        self.rows = np.zeros((capacity, width))
+        self.present = np.zeros(capacity, dtype=bool)
+
+    def put(self, k: int, row) -> None:
+        if k >= len(self.present):
+            grow = max(2 * len(self.present), k + 1) - len(self.present)
+            self.rows = np.vstack([self.rows, np.zeros((grow, self.rows.shape[1]))])
+            self.present = np.concatenate([self.present, np.zeros(grow, dtype=bool)])
+        self.rows[k] = row
+        self.present[k] = True
+
+    def has(self, ks: np.ndarray) -> np.ndarray:
+        inside = (ks >= 0) & (ks < len(self.present))
+        out = np.zeros(len(ks), dtype=bool)
+        out[inside] = self.present[ks[inside]]
+        return out
+
+
+def fit_weights(states: np.ndarray, targets: np.ndarray, noise: float, ridge: float,
+                rng: np.random.Generator, mirror_strip: int, scale: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The readout's weights and their training MSE, as the in-process training fits them
+    (the same random stream; a mirror-symmetric crawler's weights made symmetric as
+    train_gait does)."""
+    weights = fit_readout(states, targets, noise=noise, ridge=ridge, rng=rng)
+    if mirror_strip:
+        from ..crawler.gait import mirror_symmetric
+        weights = mirror_symmetric(weights, mirror_strip)
+    fitted = weights[0] + states @ weights[1:]
+    return weights, mse(targets, fitted) * scale ** 2
 
 
 def check_solve_request(washout_s: float, fit_s: float, ridge: float,

@@ -19,11 +19,28 @@ when the command computed from it came back, and reports
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ['DeadlineMeter', 'TimingSummary']
+__all__ = ['DeadlineMeter', 'TimingSummary', 'idle_priority']
+
+
+def idle_priority(pid: int = 0) -> str:
+    """Makes process ``pid`` (0: this one; its main thread, and the threads it starts from
+    then on) run only on a core nothing else wants: Linux SCHED_IDLE, else nice 19.  For the
+    work beside a real-time loop that is not on its path (the readout's background fit, the
+    task node's teacher signals and score).  Returns the policy set."""
+    try:
+        os.sched_setscheduler(pid, os.SCHED_IDLE, os.sched_param(0))
+        return 'SCHED_IDLE'
+    except (AttributeError, OSError):
+        try:
+            os.setpriority(os.PRIO_PROCESS, pid, 19)
+            return 'nice 19'
+        except OSError:
+            return 'unchanged'
 
 
 @dataclass(frozen=True)
@@ -102,32 +119,51 @@ class DeadlineMeter:
         self.lateness[k] = lateness
         self.steps = max(self.steps, k + 1)
 
-    def summary(self) -> TimingSummary:
-        n = self.steps
-        applied = self.applied[:n]
-        ks = np.arange(n)
-        # step 0 waits for its command (the loop starts with the controller); a step whose own
-        # command had not come ran on an older one
-        miss = (applied != ks) & (ks >= 1)
+    def misses(self) -> np.ndarray:
+        """Per step: did it run before its own command had come (on an older one)?  Step 0
+        waits for its command (the loop starts with the controller)."""
+        ks = np.arange(self.steps)
+        return (self.applied[:self.steps] != ks) & (ks >= 1)
+
+    def misses_per_second(self) -> list[int]:
+        """Deadline misses in each second of the run (1 / period steps): where a stall was."""
+        per = max(int(round(1.0 / (self.period))), 1)
+        miss = self.misses()
+        return [int(miss[i:i + per].sum()) for i in range(0, len(miss), per)]
+
+    def summary(self, first: int = 0, end: int | None = None) -> TimingSummary:
+        """The run's, or the steps [first, end)'s (a phase of the run)."""
+        n = self.steps if end is None else min(end, self.steps)
+        first = min(max(first, 0), n)
+        miss = self.misses()[first:n]
         runs, longest = 0, 0
         for m in miss:
             runs = runs + 1 if m else 0
             longest = max(longest, runs)
         arrived = self.arrived[:n]
-        seen = set(int(a) for a in applied if a >= 0)
-        got = np.flatnonzero(~np.isnan(arrived))
-        never = int(sum(1 for k in got if int(k) not in seen and k < n - 1))
-        lat = (arrived[1:n] - self.published[:max(n - 1, 0)])
+        seen = set(int(a) for a in self.applied[:self.steps] if a >= 0)
+        got = np.flatnonzero(~np.isnan(arrived[first:])) + first
+        never = int(sum(1 for k in got if int(k) not in seen and k < self.steps - 1))
+        # command k's latency: from sample k - 1's publication
+        lo = max(first, 1)
+        lat = (arrived[lo:n] - self.published[lo - 1:max(n - 1, lo - 1)])
         lat = lat[~np.isnan(lat)] * 1e3
         pct = (np.percentile(lat, [50, 99]) if lat.size else np.array([np.nan, np.nan]))
-        late = self.lateness[:n]
-        wall = (self.wall1 - self.wall0) if self.wall0 is not None else 0.0
+        late = self.lateness[first:n]
+        if first == 0 and end is None:
+            wall = (self.wall1 - self.wall0) if self.wall0 is not None else 0.0
+        else:
+            wall = float(self.published[n - 1] - self.published[first]) if n - first > 1 \
+                else 0.0
+        steps = n - first
         return TimingSummary(
-            steps=int(n), commands=int(got.size), deadline_misses=int(miss.sum()),
-            miss_fraction=float(miss.sum() / max(n - 1, 1)), longest_miss_run=int(longest),
+            steps=int(steps), commands=int(got.size), deadline_misses=int(miss.sum()),
+            miss_fraction=float(miss.sum() / max(steps - (first == 0), 1)),
+            longest_miss_run=int(longest),
             never_applied=never, latency_p50_ms=float(pct[0]), latency_p99_ms=float(pct[1]),
             latency_max_ms=float(lat.max()) if lat.size else float('nan'),
             overruns=int((late > self.period).sum()),
-            max_lateness_ms=float(late.max() * 1e3) if n else 0.0,
+            max_lateness_ms=float(late.max() * 1e3) if late.size else 0.0,
             period_ms=self.period * 1e3,
-            achieved_rate_hz=float((n - 1) / wall) if wall > 0 and n > 1 else float('nan'))
+            achieved_rate_hz=float((steps - 1) / wall) if wall > 0 and steps > 1
+            else float('nan'))

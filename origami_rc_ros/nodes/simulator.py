@@ -7,20 +7,21 @@ rest angles [rad] in the order of the read-only parameter ``command_joints``: th
 forward_command_controller convention), publishes /clock, a latched SimulatorStatus and a
 MarkerArray of the sheet at a low rate.
 
-Lockstep (default): step k runs only once the command for step k has arrived.  Which command
+Lockstep (default): step k runs only once the command for step k has arrived. Which command
 that is, the DDS publication sequence number says (nodes/lockstep.py): the readout's k-th
 sample after its first; duplicates, commands for other steps and a second publisher's are
-refused and counted (SimulatorStatus.refused_commands, late_commands).  While a command source
+refused and counted (SimulatorStatus.refused_commands, late_commands). While a command source
 (``command_sources``) is alive the simulator waits for it however long it takes; only once none
 is (or the command was lost) does the ``missing_command_policy`` apply after
 ``command_timeout`` s: ``hold`` (keep the last command) or ``zero`` (no actuation: rest angles
-back to phi0, as in the paper's failure test), counted as missed.  A run with a missed, refused
-or late command is marked invalid by the task node.  The status goes out on every change and
-once a second.  ``free``: steps on the wall clock at ``real_time_factor`` x real time from the
-start, with the newest command (a sheet to watch or record).  ``realtime``: the stand-in for a
-robot (docs/NODES.md, "Real time"): it waits at step 0 for the first command, then steps on
-the wall clock whatever the controller does, with the newest command (zero-order hold), and
-measures every step's deadline and the loop's latency (nodes/realtime.py; ``timing_file``).
+back to phi0, as in the paper's failure test), counted as missed. A run with a missed, refused
+or late command is marked invalid by the task node. The status goes out on every change and
+once a second (ten times a second in ``realtime``, where it paces the task node). ``free``:
+steps on the wall clock at ``real_time_factor`` x real time from the start, with the newest
+command (a sheet to watch or record). ``realtime``: the stand-in for a robot (docs/NODES.md,
+"Real time"): it waits at step 0 for the first command, then steps on the wall clock whatever
+the controller does, with the newest command (zero-order hold), and measures every step's
+deadline and the loop's latency (nodes/realtime.py; ``timing_file``).
 
 Fault injection (the paper's failure test): for ``fault_duration_s`` s of sim time from
 ``fault_start_s`` on, commands are dropped (rest angles phi0: no actuation) and every sensor
@@ -126,6 +127,16 @@ class SimulatorNode(Node):
                                      'progress line)', read_only=True)
         self.timing_file = declare(self, 'timing_file', '', 'realtime: write the deadline and '
                                    'latency summary here (.json) at the end', read_only=True)
+        names = declare(self, 'timing_phase_names', ['run'], 'realtime: the timing summary\'s '
+                        'phases', read_only=True)
+        firsts = declare(self, 'timing_phase_steps', [0], 'realtime: the first step of each '
+                         'timing phase (from 0, ascending)', read_only=True,
+                         check=lambda v: list(v)[:1] == [0] and all(
+                             int(a) < int(b) for a, b in zip(v, list(v)[1:])))
+        if len(names) != len(firsts):
+            raise ParameterError('timing_phase_steps', list(firsts),
+                                 f'{len(names)} first steps, one per timing_phase_names entry')
+        self.timing_phases = [(str(n), int(k)) for n, k in zip(names, firsts)]
         self.timeout = declare(self, 'command_timeout', 1.0,
                                'lockstep: wall seconds to wait for a command',
                                on_set=lambda v: setattr(self, 'timeout', v),
@@ -428,7 +439,9 @@ class SimulatorNode(Node):
         if self.pub_pose is not None:
             self.gate.publish(self.pub_pose, self.body_pose(t_sample))
         self.pub_clock.publish(clock_bytes(*stamp_parts(self.state.t)))
-        if self.marker_period > 0 and k % max(1, int(round(self.marker_period / self.dt))) == 0:
+        if self.marker_period > 0 and k % max(1, int(round(self.marker_period / self.dt))) == 0 \
+                and self.pub_markers.get_subscription_count() > 0:
+            # built only for a reader (RViz, a recorder): several ms a time in Python
             self.pub_markers.publish(self.markers())
 
     def run_lockstep(self) -> None:
@@ -509,6 +522,8 @@ class SimulatorNode(Node):
             self.take_commands()
             self.wait_for_command()     # step 0: the loop starts with the controller
         period = self.dt / self.rtf
+        # real time: the status paces the task node's teacher signals (nodes/task.py)
+        status_period = 0.1 if self.realtime else 1.0
         t0 = time.monotonic()
         while rclpy.ok() and (self.max_steps == 0 or self.state.step < self.max_steps):
             k = self.state.step
@@ -518,7 +533,7 @@ class SimulatorNode(Node):
                 if now - self.spin_wall >= 0.05:      # parameters, as in lockstep
                     self.spin_wall = now
                     self.loop_executor.spin_once(timeout_sec=0.0)
-                if now - self.status_wall >= 1.0:
+                if now - self.status_wall >= status_period:
                     self.publish_status()
                 if now >= slot or not rclpy.ok():
                     break
@@ -553,6 +568,11 @@ class SimulatorNode(Node):
         """The real-time run's deadlines and latencies (nodes/realtime.py)."""
         out = {'mode': self.mode, 'real_time_factor': self.rtf, 'dt': self.dt,
                'commands': self.meter.summary().to_dict()}
+        bounds = [k for _, k in self.timing_phases[1:]] + [self.meter.steps]
+        out['phases'] = [{'phase': name, 'first_step': first,
+                          **self.meter.summary(first, end).to_dict()}
+                         for (name, first), end in zip(self.timing_phases, bounds)]
+        out['misses_per_s'] = self.meter.misses_per_second()
         if self.anchor_names:
             out['anchor_commands'] = self.anchor_meter.summary().to_dict()
         return out

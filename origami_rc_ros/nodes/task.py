@@ -9,6 +9,12 @@ simulator missed, refused or got late commands (nodes/lockstep.py) is scored all
 marked invalid (TaskScore.valid, the JSON's ``valid`` and ``invalid``), and the node exits 4.
 Targets, input and scoring are the task's entry in ``reservoir.registry.TASKS``, as in the
 in-process tasks.
+
+Real time (``realtime``): the node stays off the per-sample path.  It reads no samples; the
+simulator's status (ten a second in real time) paces the teacher signals, LEAD_REALTIME steps
+ahead, and triggers the solve as soon as the fit window is complete, so that the readout fits
+in the background while teacher forcing goes on (nodes/readout.py).  Scored outputs that did
+not feed back (a fit that outlasted the test span) make the run invalid.
 """
 
 from __future__ import annotations
@@ -39,6 +45,11 @@ __all__ = ['TaskNode', 'main', 'solve_steps']
 
 
 LEAD = 200   # teacher signals published ahead of the simulator (QoS depth is 1000)
+# real time: ahead of the simulator's status (every 0.1 s) by 2 s of a 1 kHz plant (QoS depth
+# is 10,000), sent a few at a time every 5 ms: a burst of a hundred would hold a core for
+# 6 ms, which the plant and the readout, on two cores, feel as missed deadlines
+LEAD_REALTIME = 2000
+TEACHER_BATCH = 10
 
 
 class TaskNode(Node):
@@ -119,6 +130,8 @@ class TaskNode(Node):
         fit_end = int(round((self.washout + self.fit) / self.dt))
         self.solve_step, self.solve_trigger = solve_steps(self.spec.closed_loop, self.n,
                                                           fit_end)
+        if self.realtime:        # solved in the background from the end of the fit window on
+            self.solve_trigger = fit_end
         # the score covers [score_start, score_start + m)
         self.score_start = self.n
         self.target, self.input = self.spec.signals(self.n, self.m, self.dt, self.pattern)
@@ -128,8 +141,8 @@ class TaskNode(Node):
         self.outputs: dict[int, np.ndarray] = {}
         self.refused_messages = 0      # the readout's count, from its outputs
         self.refused_outputs = 0       # readout outputs this node refused
+        self.open_outputs = 0          # scored closed-loop outputs that did not feed back
         self.refused_samples = 0       # sensor samples this node refused
-        self.lost_samples = 0          # real time: samples gone before this node read them
         self.last_k = -1
         self.solving = False
         self.solved = False
@@ -141,21 +154,26 @@ class TaskNode(Node):
         self.status_timer = None
         self.finished = False          # set when the run is done: the spin loop ends
         self.next_signal = 0
+        self.signal_target = -1        # real time: the last teacher signal to send by now
 
     def wire(self) -> None:
         """Publishers, subscriptions and the solve client."""
-        self.pub_teacher = self.create_publisher(TeacherSignal, TOPICS['teacher'], QOS_LOCKSTEP)
+        self.pub_teacher = self.create_publisher(
+            TeacherSignal, TOPICS['teacher'], QOS_REALTIME if self.realtime else QOS_LOCKSTEP)
         self.gate = AckGate(self, every=0 if self.realtime else ACK_EVERY)
         self.pub_score = self.create_publisher(TaskScore, TOPICS['score'], QOS_STATUS)
-        # only the sample's step is needed: read from the raw bytes' stamp (nodes/raw.py)
-        self.create_subscription(JointState, TOPICS['joint_states'], self.on_state,
-                                 QOS_REALTIME if self.realtime else QOS_LOCKSTEP, raw=True)
+        if not self.realtime:
+            # only the sample's step is needed: read from the raw bytes' stamp (nodes/raw.py)
+            self.create_subscription(JointState, TOPICS['joint_states'], self.on_state,
+                                     QOS_LOCKSTEP, raw=True)
         # one output every step: read from its bytes (nodes/raw.py), typed for another layout
         self.raw_output = RawReadoutOutput(self.spec.n_outputs)
-        self.create_subscription(ReadoutOutput, TOPICS['readout'], self.on_output, QOS_LOCKSTEP,
-                                 raw=True)
+        self.create_subscription(ReadoutOutput, TOPICS['readout'], self.on_output,
+                                 QOS_REALTIME if self.realtime else QOS_LOCKSTEP, raw=True)
         self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
         self.solver = self.create_client(SolveReadout, TOPICS['solve'])
+        if self.realtime:
+            self.create_timer(0.005, self.send_teacher_batch)
 
     # -- callbacks
     def on_status(self, msg: SimulatorStatus) -> None:
@@ -168,7 +186,16 @@ class TaskNode(Node):
             self.sent0 = True
             start_when_matched(self, self.pub_teacher, self.min_subscribers,
                                lambda: self.publish_ahead(-1))
+        if self.realtime and self.spec.trained and self.next_signal > 0:
+            self.on_plant_step(int(msg.step))
         self.try_finish()
+
+    def on_plant_step(self, k: int) -> None:
+        """Real time: the simulator's status says it has published sample k."""
+        if k >= self.solve_trigger and not self.solved and not self.solving:
+            self.solving = True
+            self.solve(self.solve_step)
+        self.publish_ahead(k)
 
     def on_state(self, data: bytes) -> None:
         if not self.spec.trained:
@@ -177,12 +204,7 @@ class TaskNode(Node):
             k = stamp_step(data, self.dt)
         except struct.error:              # too short to hold a header: not a JointState
             k = None
-        if k is not None and self.realtime and k > self.last_k + 1:
-            # real time: a reader that fell too far behind lost these samples
-            self.lost_samples += k - self.last_k - 1
-            self.get_logger().warn(f'{k - self.last_k - 1} sample(s) lost before step {k}',
-                                   throttle_duration_sec=1.0)
-        elif k is None or k != self.last_k + 1:     # garbage, a duplicate, a second publisher
+        if k is None or k != self.last_k + 1:     # garbage, a duplicate, a second publisher
             self.refused_samples += 1
             self.get_logger().warn(f'refused sample for step {k} after step {self.last_k} '
                                    f'({self.refused_samples} so far)', throttle_duration_sec=1.0)
@@ -196,7 +218,13 @@ class TaskNode(Node):
 
     def publish_ahead(self, k: int) -> None:
         """The teacher signals are known in advance: keep LEAD steps ahead of sample k, so the
-        readout never waits for them; the closed loop starts only after the solve."""
+        readout never waits for them; in lockstep the closed loop starts only after the
+        solve."""
+        if self.realtime:
+            self.signal_target = min(k + 1 + LEAD_REALTIME, self.n + self.m - 1)
+            if k < 0:                     # the start: the first batch now
+                self.send_teacher_batch()
+            return
         last = k + 1 + LEAD
         if not self.solved:
             # up to the sample that triggers the solve (solve_steps)
@@ -205,12 +233,21 @@ class TaskNode(Node):
             self.publish_teacher(self.next_signal)
             self.next_signal += 1
 
+    def send_teacher_batch(self) -> None:
+        """Real time: the next few teacher signals up to the target publish_ahead set."""
+        for _ in range(TEACHER_BATCH):
+            if self.next_signal > self.signal_target:
+                return
+            self.publish_teacher(self.next_signal)
+            self.next_signal += 1
+
     def on_output(self, data: bytes) -> None:
         got = self.raw_output.read(data)
         if got is None:
             msg = deserialize_message(data, ReadoutOutput)
-            got = (msg.step, np.array(msg.output, dtype=float), msg.refused_messages)
-        k, output, refused = int(got[0]), got[1], int(got[2])
+            got = (msg.step, np.array(msg.output, dtype=float), msg.refused_messages,
+                   msg.closed_loop)
+        k, output, refused, closed = int(got[0]), got[1], int(got[2]), bool(got[3])
         self.refused_messages = max(self.refused_messages, refused)
         if k in self.outputs or len(output) != self.spec.n_outputs:
             self.refused_outputs += 1
@@ -222,6 +259,8 @@ class TaskNode(Node):
             return
         if self.score_start <= k < self.score_start + self.m:
             self.outputs[k] = output
+            if self.spec.closed_loop and not closed:
+                self.open_outputs += 1
             self.try_finish()
 
     def on_outputs_missing(self) -> None:
@@ -283,7 +322,8 @@ class TaskNode(Node):
                                f'{res.message}')
         self.get_logger().info(f'readout solved: {res.message} (train MSE {list(res.train_mse)})')
         self.solved = True
-        self.publish_ahead(j - 1)
+        if not self.realtime:         # real time: the status paces the signals (on_plant_step)
+            self.publish_ahead(j - 1)
 
     def finish(self) -> None:
         if self.finished:
@@ -302,9 +342,10 @@ class TaskNode(Node):
         if self.refused_samples:
             problems.append(f'the task node refused {self.refused_samples} sensor sample(s) '
                             '(out of step order: a duplicate or a second publisher)')
-        if self.lost_samples:
-            problems.append(f'the task node lost {self.lost_samples} sensor sample(s) (it fell '
-                            'more than the queue behind the real-time plant)')
+        if self.open_outputs:
+            problems.append(f'{self.open_outputs} scored readout output(s) did not feed back (in '
+                            'real time: the fit outlasted the test span, and the closed loop '
+                            'began late)')
         if self.refused_outputs:
             problems.append(f'{self.refused_outputs} readout output(s) refused (a second one '
                             'for a step, or of the wrong length)')
