@@ -15,7 +15,8 @@ from typing import Any, Callable, Hashable, Sequence
 
 import cloudpickle
 
-from origami_rc_ros.reservoir.cluster import format_eta, map_streaming, open_client
+from origami_rc_ros.progress import format_eta
+from origami_rc_ros.reservoir.cluster import map_streaming, open_client
 
 # the workers cannot import this folder's modules: send this one's functions by value
 cloudpickle.register_pickle_by_value(sys.modules[__name__])

@@ -1,8 +1,8 @@
 """Progress lines of long runs: the phase, the simulated time done, steps/s and the ETA.
 
-Nothing here imports ROS (nor numpy, but for the ETA's formatting, which is the sweep's:
-``reservoir.cluster.format_eta``): the in-process tasks (``origami-rc task``, ``reproduce``),
-the crawler (``origami-rc crawl``) and the runs over DDS can report through one reporter.
+Nothing here imports ROS or numpy (``format_eta`` is the sweep's ETA too): the in-process
+tasks (``origami-rc task``, ``reproduce``), the crawler (``origami-rc crawl``) and the runs
+over DDS can report through one reporter.
 
 API
 ---
@@ -49,7 +49,7 @@ API
         quadratic: teacher forcing: 42.0/100.0 s sim (42 %), 8400 steps/s, 5 s wall, ETA 7 s
 
 ``format_progress(phase, sim_done, sim_total, steps_done, wall_elapsed)``
-    That line (the wall time and the ETA formatted by ``reservoir.cluster.format_eta``, as
+    That line (the wall time and the ETA formatted by ``format_eta``, as
     the sweep's lines).
 
 ``prefixed(progress, prefix)``
@@ -80,8 +80,8 @@ from typing import Any, Callable, TextIO
 
 from .errors import ParameterError
 
-__all__ = ['ProgressReporter', 'ProgressCallback', 'format_progress', 'prefixed', 'run_chunked',
-           'FIRST_CHUNK_S', 'CHUNK_WALL_S', 'MIN_CHUNK_STEPS']
+__all__ = ['ProgressReporter', 'ProgressCallback', 'format_eta', 'format_progress', 'prefixed',
+           'run_chunked', 'FIRST_CHUNK_S', 'CHUNK_WALL_S', 'MIN_CHUNK_STEPS']
 
 # (phase, sim_done [s], sim_total [s], steps_done, wall_elapsed [s])
 ProgressCallback = Callable[[str, float, float, int, float], Any]
@@ -100,7 +100,7 @@ def format_progress(phase: str, sim_done: float, sim_total: float, steps_done: i
     eta = left / sim_rate if sim_rate > 0 else (0.0 if left == 0 else math.inf)
     pct = 100.0 * sim_done / sim_total if sim_total > 0 else 100.0
     return (f'{phase}: {sim_done:.1f}/{sim_total:.1f} s sim ({pct:.0f} %), '
-            f'{rate:.0f} steps/s, {_eta(wall_elapsed)} wall, ETA {_eta(eta)}')
+            f'{rate:.0f} steps/s, {format_eta(wall_elapsed)} wall, ETA {format_eta(eta)}')
 
 
 class ProgressReporter:
@@ -182,12 +182,13 @@ class ProgressReporter:
             now = self.clock()
             if self._state is None:
                 return (f'{self.label}: ' if self.label else '') + \
-                    f'nothing simulated yet, {_eta(now - self._t0)} wall'
+                    f'nothing simulated yet, {format_eta(now - self._t0)} wall'
             phase, done, total, steps, wall, at = self._state
             line = format_progress(phase, done, total, steps, wall)
             if done >= total:
-                return line + f'; {_eta(now - at)} of other work since'
-            return line + (f'; {_eta(now - at)} since the last piece' if now - at >= 1 else '')
+                return line + f'; {format_eta(now - at)} of other work since'
+            return line + (f'; {format_eta(now - at)} since the last piece' if now - at >= 1
+                           else '')
 
     def tick(self) -> str | None:
         """The heartbeat's check (also callable by hand): the :meth:`status` line if a line
@@ -285,9 +286,13 @@ def _columns(stream: Any) -> int | None:
         return None
 
 
-def _eta(seconds: float) -> str:
-    from .reservoir.cluster import format_eta
-    return format_eta(seconds)
+def format_eta(seconds: float) -> str:
+    """A duration as a progress line says it: '18 s', '2 min 5 s', '1 h 2 min', '?'."""
+    if not math.isfinite(seconds):
+        return '?'
+    s = int(round(seconds))
+    return f'{s // 3600} h {s % 3600 // 60} min' if s >= 3600 else \
+        f'{s // 60} min {s % 60} s' if s >= 60 else f'{s} s'
 
 
 def prefixed(progress: ProgressCallback | None, prefix: str) -> ProgressCallback | None:

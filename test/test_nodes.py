@@ -181,27 +181,27 @@ def test_realtime_task_fits_while_teacher_forcing_goes_on(tmp_path):
     from origami_rc_ros.errors import ParameterError
     design = tmp_path / 'small.yaml'
     design.write_text('geometry: {n: 5, m: 5}\n')
-    spans = {'train': 12.0, 'washout': 2.0, 'fit': 8.0, 'closed_loop': 2.0}
+    spans = {'train': 20.0, 'washout': 2.0, 'fit': 8.0, 'closed_loop': 2.0}
     with pytest.raises(ParameterError, match='train_s'):      # no room for the fit
         bringup('van_der_pol', tmp_path / 'short', str(design), domain_id=next_domain(),
-                overrides={**spans, 'train': 6.0, 'fit': 3.0}, realtime=True)
+                overrides={**spans, 'train': 12.0, 'fit': 3.0}, realtime=True)
     result = bringup('van_der_pol', tmp_path, str(design), timeout=600, domain_id=next_domain(),
                      overrides=spans, realtime=True)
     score = result['score']
     assert score['valid'] and score['steps_scored'] == 2000, score
     assert np.isfinite(score['mse_combined'])
     params = yaml.safe_load(Path(result['parameters']).read_text())
-    assert params['task']['ros__parameters']['fit_s'] == 12.0 - 2.0 - REALTIME_SOLVE_S
+    assert params['task']['ros__parameters']['fit_s'] == 20.0 - 2.0 - REALTIME_SOLVE_S
     log = (tmp_path / 'readout.log').read_text()
     began = int(re.search(r'in the background from step (\d+)', log).group(1))
     installed = int(re.search(r'the last sample is (\d+)', log).group(1))
-    assert 7000 <= began <= installed < 12000, (began, installed)
+    assert 5000 <= began <= installed < 20000, (began, installed)
     timing = result['realtime']
     assert [p['phase'] for p in timing['phases']] == [
         'teacher forcing (fit window)', 'teacher forcing (the fit runs)', 'closed loop']
-    assert [p['first_step'] for p in timing['phases']] == [0, 7000, 12000]
-    assert sum(p['steps'] for p in timing['phases']) == timing['commands']['steps'] == 14000
-    assert timing['commands']['commands'] == 14000       # one command a step, none lost
+    assert [p['first_step'] for p in timing['phases']] == [0, 5000, 20000]
+    assert sum(p['steps'] for p in timing['phases']) == timing['commands']['steps'] == 22000
+    assert timing['commands']['commands'] == 22000       # one command a step, none lost
     assert sum(timing['misses_per_s']) == timing['commands']['deadline_misses']
 
 

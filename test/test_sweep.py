@@ -14,6 +14,7 @@ from origami_rc_ros.config import DesignConfig
 from origami_rc_ros.physics.errors import ParameterError
 from origami_rc_ros.physics.geometry import CREASE, build_sheet
 from origami_rc_ros.physics.model import Materials, build_model
+from origami_rc_ros.progress import format_eta
 from origami_rc_ros.reservoir.sweep import (SweepCase, SweepOptions, run_case, run_sweep,
                                             study_cases, summarize)
 
@@ -162,8 +163,8 @@ def test_cluster_refuses_bad_addresses_and_foreign_workers(monkeypatch):
         cluster._checked_call(len, [1], 'f' * 64)
     assert cluster._checked_call(len, [1, 2], cluster.package_fingerprint()) == 2
     p = cluster.Progress(done=3, total=12, elapsed=6.0, workers=2)
-    assert p.rate == 0.5 and p.eta == 18.0 and cluster.format_eta(p.eta) == '18 s'
-    assert cluster.format_eta(3725) == '1 h 2 min' and cluster.format_eta(math.inf) == '?'
+    assert p.rate == 0.5 and p.eta == 18.0 and format_eta(p.eta) == '18 s'
+    assert format_eta(3725) == '1 h 2 min' and format_eta(math.inf) == '?'
 
 
 def test_base_layouts_from_the_feedback_study(tmp_path):

@@ -27,8 +27,9 @@ from .plots import plot_closed_loop
 from .supervisor import log_tails, node_command, ros_env, stop
 
 # real time: the teacher-forced seconds at least left after the fit window, for the fit that
-# runs meanwhile (the Van der Pol fit takes about a second here; its test span is 34 s)
-REALTIME_SOLVE_S = 5.0
+# runs meanwhile at idle priority (measured here: 2-3 s for Van der Pol's 51,000 samples, whose
+# test span is 34 s; 5.4 s for the crawler's 80,000 beside four busy nodes)
+REALTIME_SOLVE_S = 15.0
 
 __all__ = ['PhaseTracker', 'bringup', 'run_phases']
 
@@ -89,7 +90,7 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
             overrides: dict[str, Any] | None = None, *, pattern: str = 'van_der_pol',
             weights_file: str = '', spans: dict[str, float] | None = None,
             record: str | Path | None = None, replay: str | Path | None = None,
-            turn: float = 0.0, realtime: bool = False,
+            turn: float = 0.0, realtime: bool = False, real_time_factor: float = 1.0,
             progress: ProgressReporter | None = None) -> dict[str, Any]:
     """Runs the task end to end over DDS; returns the score and the children's exit codes.
     ``record``: a recorder node writes every project topic into this bag (MCAP).
@@ -100,7 +101,8 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
     then the closed loop from total rest with a fresh simulator and readout.
     ``realtime``: the simulator stands in for a robot on the wall clock (``mode: realtime`` at
     1 kHz): it does not wait for the controller past its first command; the deadline misses
-    and latencies it measured are the result's ``realtime`` (docs/NODES.md, "Real time").
+    and latencies it measured are the result's ``realtime`` (docs/NODES.md, "Real time");
+    ``real_time_factor``: its sim seconds per wall second (1: a 1 kHz plant).
     ``progress``: hears where the simulator is (the phase, its sim time, steps/s) from the
     simulator's ``progress_file`` while the nodes run."""
     reporter = progress
@@ -131,7 +133,7 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
         first = bringup(first_task, out_dir / first_task, design_file, quick, timeout, domain_id,
                         overrides, record=Path(str(record) + '.training')
                         if record and not crawler else None, realtime=realtime,
-                        progress=progress)
+                        real_time_factor=real_time_factor, progress=progress)
         weights_file = first['files']['readout']
     params_dict = node_parameters(task, design_file, quick, overrides, pattern=pattern,
                                   weights_file=weights_file, spans=spans, turn=turn)
@@ -146,12 +148,17 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
         params_dict['gait']['ros__parameters']['result_file'] = str(crawl_file)
     timing_file = (out_dir / f'{task}_timing.json').resolve()
     timing_file.unlink(missing_ok=True)
+    if not (realtime or real_time_factor == 1.0):
+        raise ParameterError('real_time_factor', real_time_factor, '1.0 without realtime')
+    if not 1e-3 <= real_time_factor <= 1000.0:
+        raise ParameterError('real_time_factor', real_time_factor, '[0.001, 1000]')
     if realtime:
         if replay is not None:
             raise ParameterError('realtime', realtime, 'False with replay (a bag replays in '
                                  'lockstep)')
         params_dict['simulator']['ros__parameters'].update(
-            {'mode': 'realtime', 'real_time_factor': 1.0, 'timing_file': str(timing_file)})
+            {'mode': 'realtime', 'real_time_factor': real_time_factor,
+             'timing_file': str(timing_file)})
         for name in ('readout', 'task', 'gait'):
             if name in params_dict:
                 params_dict[name]['ros__parameters']['realtime'] = True
@@ -201,6 +208,11 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
             params_dict['task']['ros__parameters']['min_subscribers'] = 2   # readout, rec.
         if crawler:
             params_dict['gait']['ros__parameters']['min_subscribers'] = 2   # simulator, rec.
+    sim_params = params_dict['simulator']['ros__parameters']
+    if realtime and sim_params.get('min_subscribers', 0) > 0:
+        # the sample readers counted above include the task node, which reads none in real
+        # time (the simulator's status paces it)
+        sim_params['min_subscribers'] -= 1
     progress_file = (out_dir / f'{task}_progress.json').resolve()
     progress_file.unlink(missing_ok=True)
     if first_node == 'simulator':
@@ -227,7 +239,7 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
                 # the task node works seconds ahead of the plant (teacher signals) or behind it
                 # (the score): it yields the cores to the plant and the readout (set before
                 # the node starts its threads, which inherit it)
-                idle_priority(procs[name].pid)
+                idle_priority(procs[name].pid, idle=False)
             if name == 'recorder':      # subscribed before anything is published
                 line = procs[name].stdout.readline()
                 if not line.startswith('recording'):

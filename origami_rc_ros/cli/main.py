@@ -469,6 +469,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--realtime', action='store_true',
                    help='the simulator stands in for a robot on the wall clock at 1 kHz (it does '
                    'not wait for the controller): deadline misses and latency are measured')
+    p.add_argument('--real-time-factor', type=float, default=1.0, metavar='F',
+                   help='--realtime: sim seconds per wall second (default 1; 0.5: the plant '
+                   'at half speed, for a machine that cannot simulate it and run the '
+                   'controller at 1 kHz)')
     p.add_argument('--write-config', metavar='YAML',
                    help='only write the three nodes\' parameter file and exit')
     p.add_argument('--json', metavar='PATH')
@@ -500,7 +504,8 @@ def cmd_bringup(args: argparse.Namespace) -> dict[str, Any]:
     try:
         result = bringup(args.name, out, args.config, args.quick, args.timeout, None, overrides,
                          record=args.record, replay=args.replay, turn=args.turn,
-                         realtime=args.realtime, progress=reporter, **extra)
+                         realtime=args.realtime, real_time_factor=args.real_time_factor,
+                         progress=reporter, **extra)
     except InvalidRun as exc:        # scored, but not the run asked for: shown, then exit 4
         if not isinstance(exc.result, dict) or exc.result.get('task') != args.name:
             raise

@@ -92,7 +92,8 @@ def cmd_sweep(args: argparse.Namespace, design) -> dict[str, Any]:
 
 
 def _run_studies(args, design, opt, plans, out: Path, engine: str, client) -> dict[str, Any]:
-    from ..reservoir.cluster import Progress, format_eta
+    from ..progress import format_eta
+    from ..reservoir.cluster import Progress
     from ..reservoir.sweep import run_sweep, summarize
     from ..reservoir.sweep_plots import plot_study
     summary: dict[str, Any] = {}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import faulthandler
 import json
 import math
 import sys
@@ -365,6 +366,9 @@ def _allowed(float_range, int_range, choices, allowed) -> str:
     return 'a valid value'
 
 
+SHUTDOWN_TIMEOUT_S = 30.0
+
+
 def run_node(factory: Callable[[], Node], spin: Callable[[Node], None] | None = None,
              args: list[str] | None = None, *, rclpy_signal_handlers: bool = True) -> int:
     """rclpy.init, build the node, spin (or run its own loop), shut down; exit codes:
@@ -408,6 +412,10 @@ def run_node(factory: Callable[[], Node], spin: Callable[[Node], None] | None = 
         if node is None or node.context.ok():
             raise
     finally:
+        # the teardown and the interpreter's exit must not hang the node (seen twice in CI,
+        # cause unknown: a readout 60 s after SIGINT, a task node in destroy_node): past
+        # SHUTDOWN_TIMEOUT_S every thread's traceback goes to stderr and the process exits 1
+        faulthandler.dump_traceback_later(SHUTDOWN_TIMEOUT_S, exit=True)
         shut_down(node)
     return code
 

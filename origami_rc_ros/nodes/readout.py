@@ -61,7 +61,8 @@ from .common import (ACK_EVERY, AckGate, QOS_LOCKSTEP, QOS_REALTIME, QOS_ROS2_CO
 from .raw import JointStateReader, RawMessage, RawReadoutOutput
 from .realtime import idle_priority
 
-__all__ = ['ReadoutNode', 'check_solve_request', 'check_teacher', 'fit_weights', 'main']
+__all__ = ['ReadoutNode', 'check_solve_request', 'check_teacher', 'fit_weights',
+           'fit_worker_init', 'main']
 
 
 
@@ -256,7 +257,7 @@ class ReadoutNode(Node):
             # started now (a fresh interpreter: forking a process that runs DDS threads is
             # unsafe), so that its imports do not compete with the plant at the solve
             self.fit_pool = ProcessPoolExecutor(
-                1, mp_context=multiprocessing.get_context('spawn'), initializer=idle_priority)
+                1, mp_context=multiprocessing.get_context('spawn'), initializer=fit_worker_init)
             self.fit_pool.submit(os.getpid).result()
         self.backlog: deque[tuple[int, np.ndarray]] = deque()
 
@@ -538,13 +539,14 @@ class ReadoutNode(Node):
             if k > 0 and self.last_k < k - 1:
                 return
             sig = self.teacher.get(k)
-            # real time, once solved: the controller does not wait for a late signal of the
-            # task node (its input is held, as hardware would hold it)
-            late_ok = self.realtime and self.weights is not None
-            if self.use_teacher and sig is None and not late_ok:
-                return
             closing = sig.phase == TeacherSignal.CLOSED_LOOP if sig is not None \
                 else k >= self.train_steps
+            # real time, in the closed loop: the controller does not wait for a late signal of
+            # the task node (its input is held, as hardware would hold it); a teacher-forced
+            # command needs its teacher
+            late_ok = self.realtime and self.weights is not None and closing
+            if self.use_teacher and sig is None and not late_ok:
+                return
             if self.weights is None and self.use_teacher and closing:
                 # real time: the fit is still running when the closed loop should begin (in
                 # lockstep the task waits for the solve): the plant holds the last command
@@ -612,6 +614,14 @@ class StepRows:
         out = np.zeros(len(ks), dtype=bool)
         out[inside] = self.present[ks[inside]]
         return out
+
+
+def fit_worker_init() -> None:
+    """The real-time fit's worker: idle priority, and BLAS on every core (the nodes run with
+    one BLAS thread; at idle priority the fit may take every spare moment of both cores)."""
+    idle_priority()
+    from threadpoolctl import threadpool_limits
+    threadpool_limits(os.cpu_count() or 1)
 
 
 def fit_weights(states: np.ndarray, targets: np.ndarray, noise: float, ridge: float,

@@ -27,20 +27,23 @@ import numpy as np
 __all__ = ['DeadlineMeter', 'TimingSummary', 'idle_priority']
 
 
-def idle_priority(pid: int = 0) -> str:
+def idle_priority(pid: int = 0, idle: bool = True) -> str:
     """Makes process ``pid`` (0: this one; its main thread, and the threads it starts from
-    then on) run only on a core nothing else wants: Linux SCHED_IDLE, else nice 19.  For the
-    work beside a real-time loop that is not on its path (the readout's background fit, the
-    task node's teacher signals and score).  Returns the policy set."""
-    try:
-        os.sched_setscheduler(pid, os.SCHED_IDLE, os.sched_param(0))
-        return 'SCHED_IDLE'
-    except (AttributeError, OSError):
+    then on) yield the cores to the real-time loop it runs beside: nice 19, and with ``idle``
+    Linux SCHED_IDLE (it runs only on a core nothing else wants, not even a nice-19 process).
+    The readout's background fit is idle, the task node's teacher signals and score nice 19:
+    they must not starve while the fit takes the spare time.  Returns the policy set."""
+    if idle:
         try:
-            os.setpriority(os.PRIO_PROCESS, pid, 19)
-            return 'nice 19'
-        except OSError:
-            return 'unchanged'
+            os.sched_setscheduler(pid, os.SCHED_IDLE, os.sched_param(0))
+            return 'SCHED_IDLE'
+        except (AttributeError, OSError):
+            pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, pid, 19)
+        return 'nice 19'
+    except OSError:
+        return 'unchanged'
 
 
 @dataclass(frozen=True)

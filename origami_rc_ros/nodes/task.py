@@ -45,10 +45,11 @@ __all__ = ['TaskNode', 'main', 'solve_steps']
 
 
 LEAD = 200   # teacher signals published ahead of the simulator (QoS depth is 1000)
-# real time: ahead of the simulator's status (every 0.1 s) by 2 s of a 1 kHz plant (QoS depth
-# is 10,000), sent a few at a time every 5 ms: a burst of a hundred would hold a core for
-# 6 ms, which the plant and the readout, on two cores, feel as missed deadlines
-LEAD_REALTIME = 2000
+# real time: ahead of the simulator's status (every 0.1 s) by 5 s of a 1 kHz plant (QoS depth
+# is 10,000; the node runs at nice 19 and may wait seconds for a core), sent a few at a time
+# every 5 ms: a burst of a hundred would hold a core for 6 ms, which the plant and the
+# readout, on two cores, feel as missed deadlines
+LEAD_REALTIME = 5000
 TEACHER_BATCH = 10
 
 

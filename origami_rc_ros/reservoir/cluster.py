@@ -30,7 +30,7 @@ from typing import Any, Callable, Iterator, Sequence
 
 from ..errors import ClusterError, ParameterError
 
-__all__ = ['Progress', 'open_client', 'map_streaming', 'package_fingerprint', 'format_eta']
+__all__ = ['Progress', 'open_client', 'map_streaming', 'package_fingerprint']
 
 _ADDRESS = re.compile(r'^(tcp|tls)://[^\s/:]+:\d{1,5}$')
 CONNECT_TIMEOUT = 30.0          # s, to reach a scheduler that was named
@@ -56,14 +56,6 @@ class Progress:
         """Seconds left at the rate so far (inf before the first item)."""
         left = self.total - self.done
         return left / self.rate if self.rate > 0 else (0.0 if left == 0 else math.inf)
-
-
-def format_eta(seconds: float) -> str:
-    if not math.isfinite(seconds):
-        return '?'
-    s = int(round(seconds))
-    return f'{s // 3600} h {s % 3600 // 60} min' if s >= 3600 else \
-        f'{s // 60} min {s % 60} s' if s >= 60 else f'{s} s'
 
 
 @lru_cache(maxsize=1)
