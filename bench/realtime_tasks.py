@@ -1,11 +1,13 @@
 """The whole task over DDS in lockstep and in real time, side by side (issue 17, item 1).
 
-    python bench/realtime_tasks.py [--tasks van_der_pol crawl] [--rounds 1]
+    python bench/realtime_tasks.py [--tasks van_der_pol crawl crawl@0.5] [--rounds 1]
         [--json docs/realtime_tasks.json]
 
-Each round runs every task twice, one after the other on the same machine: ``bringup TASK``
+Each round runs every task, one run after the other on the same machine: ``bringup TASK``
 (lockstep: the simulator waits for every command) and ``bringup TASK --realtime`` (the
-simulator stands in for a robot at 1 kHz on the wall clock; docs/NODES.md, "Real time").
+simulator stands in for a robot at 1 kHz on the wall clock; docs/NODES.md, "Real time");
+``TASK@F`` only the real-time run at real-time factor F (``--real-time-factor``: 0.5 is the
+plant at half speed, for a machine that cannot simulate it beside the controller at 1 kHz).
 It reports the closed-loop MSE of both (for ``crawl``: of the training run and of the gait
 from total rest, with the distance crawled), the wall time, and for the real-time run the
 deadline misses, their longest run and the latency per phase (teacher forcing while the fit
@@ -27,17 +29,26 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from origami_rc_ros.bringup import bringup  # noqa: E402
-from origami_rc_ros.errors import InvalidRun  # noqa: E402
+from origami_rc_ros.errors import InvalidRun, OrigamiError  # noqa: E402
 
 
-def run(task: str, out: Path, realtime: bool) -> dict:
+def run(task: str, out: Path, realtime: bool, factor: float = 1.0) -> dict:
     t0 = time.monotonic()
     try:
-        result = bringup(task, out, realtime=realtime, timeout=1800.0)
+        result = bringup(task, out, realtime=realtime, real_time_factor=factor,
+                         timeout=3600.0)
     except InvalidRun as exc:            # scored but invalid: reported, not dropped
         result = exc.result if isinstance(getattr(exc, 'result', None), dict) else {
             'score': {'valid': False, 'invalid': [str(exc)]}}
-    row = {'task': task, 'mode': 'realtime' if realtime else 'lockstep',
+    except OrigamiError as exc:          # no score (a diverged plant): reported, not dropped
+        result = {'task': task, 'score': {'valid': False, 'invalid': [str(exc)[:2000]]}}
+        for first in out.glob('*/*_score.json'):          # a training run that did finish
+            stem = str(first)[:-len('_score.json')]
+            timing = Path(stem + '_timing.json')
+            result['training_run'] = {
+                'task': first.parent.name, 'score': json.loads(first.read_text()),
+                'realtime': json.loads(timing.read_text()) if timing.is_file() else None}
+    row = {'task': task, 'mode': (f'realtime x{factor:g}' if realtime else 'lockstep'),
            'wall_s': time.monotonic() - t0}
     runs = [('training', result.get('training_run')), ('run', result)]
     for name, r in runs:
@@ -73,7 +84,9 @@ def table(rows: list[dict]) -> str:
             miss = (f"{c['deadline_misses']:,} ({100 * c['miss_fraction']:.2f} %, "
                     f"{c['longest_miss_run']})" if c else '-')
             lat = (f"{c['latency_p50_ms']:.2f} / {c['latency_p99_ms']:.2f} ms" if c else '-')
-            mse = fmt(e['mse_combined'], '.3e')
+            # the gait from rest: the crawler's MSE counted from total rest (crawler.gait)
+            mse = (fmt(e['mse_from_rest'], '.3e') + ' from rest'
+                   if e.get('mse_from_rest') is not None else fmt(e['mse_combined'], '.3e'))
             if e.get('distance_m') is not None:
                 mse += f" ({1e3 * e['distance_m']:.1f} mm)"
             lines.append(f"| {row['task']} | {row['mode']} | {e['task']} | {mse} | "
@@ -89,14 +102,21 @@ def main() -> None:
     ap.add_argument('--tasks', nargs='+', default=['van_der_pol', 'crawl'])
     ap.add_argument('--rounds', type=int, default=1)
     ap.add_argument('--json', type=Path, default=None)
+    ap.add_argument('--table', type=Path, default=None,
+                    help='only print the table of this JSON (written by --json)')
     args = ap.parse_args()
+    if args.table:
+        print(table(json.loads(args.table.read_text())['rows']))
+        return
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds):
-            for task in args.tasks:
-                for realtime in (False, True):
-                    out = Path(tmp) / f'{task}_{r}_{"rt" if realtime else "ls"}'
-                    row = run(task, out, realtime)
+            for spec in args.tasks:
+                task, _, factor = spec.partition('@')
+                modes = [(True, float(factor))] if factor else [(False, 1.0), (True, 1.0)]
+                for realtime, f in modes:
+                    out = Path(tmp) / f'{task}_{r}_{"rt" if realtime else "ls"}{f:g}'
+                    row = run(task, out, realtime, f)
                     row['round'] = r + 1
                     rows.append(row)
                     print(json.dumps({k: v for k, v in row.items() if k != 'timing'},

@@ -200,3 +200,32 @@ def test_readout_output_and_pose_templates_read_back_what_they_wrote():
     other = PoseStamped()
     other.header.frame_id = 'map'
     assert pose.read(serialize_message(other)) is None
+
+
+def test_step_rows_grow_and_say_which_steps_are_in():
+    """The readout keeps its training samples and targets as rows by step: a step past the
+    capacity grows the array, and ``has`` says which steps arrived (outside: not)."""
+    from origami_rc_ros.nodes.readout import StepRows
+    rows = StepRows(3, 2)
+    rows.put(0, [1.0, 2.0, 3.0])
+    rows.put(5, np.array([4.0, 5.0, 6.0]))
+    assert len(rows.rows) >= 6 and rows.rows[5].tolist() == [4.0, 5.0, 6.0]
+    assert rows.rows[0].tolist() == [1.0, 2.0, 3.0]
+    assert rows.has(np.array([-1, 0, 1, 5, 6, 100])).tolist() == [
+        False, True, False, True, False, False]
+
+
+def test_background_fit_is_the_in_process_fit():
+    """The real-time readout's worker runs ``fit_weights``: the same weights as the lockstep
+    path from the same random stream (the generator travels to the worker by value)."""
+    import pickle
+    from origami_rc_ros.nodes.readout import fit_weights
+    from origami_rc_ros.reservoir.readout import fit_readout
+    rng = np.random.default_rng(4)
+    states, targets = rng.standard_normal((500, 6)), rng.standard_normal((500, 2))
+    w, train_mse = fit_weights(states, targets, 1e-3, 0.0,
+                               pickle.loads(pickle.dumps(np.random.default_rng(7))), 0, 2.0)
+    want = fit_readout(states, targets, noise=1e-3, rng=np.random.default_rng(7))
+    assert np.array_equal(w, want)
+    fitted = want[0] + states @ want[1:]
+    assert np.allclose(train_mse, 4.0 * np.mean((targets - fitted) ** 2, axis=0))
