@@ -162,19 +162,18 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
         for name in ('readout', 'task', 'gait'):
             if name in params_dict:
                 params_dict[name]['ros__parameters']['realtime'] = True
-        task_params = params_dict['task']['ros__parameters']
+        # the timing summary per phase: where the misses were (nodes/realtime.py)
+        phases = [(name, first) for name, first, _ in run_phases(params_dict, spec.trained)]
         if spec.trained and spec.closed_loop:
             # the readout fits in the background while teacher forcing goes on
             # (nodes/readout.py): the fit window ends REALTIME_SOLVE_S before the closed loop
+            task_params = params_dict['task']['ros__parameters']
             room = task_params['train_s'] - task_params['washout_s'] - REALTIME_SOLVE_S
             if room <= 0:
                 raise ParameterError('train_s', task_params['train_s'],
                                      f'> washout_s + {REALTIME_SOLVE_S:g} s in real time (the '
                                      'fit runs while teacher forcing goes on)')
             task_params['fit_s'] = min(task_params['fit_s'], room)
-        # the timing summary per phase: where the misses were (nodes/realtime.py)
-        phases = [(name, first) for name, first, _ in run_phases(params_dict, spec.trained)]
-        if spec.trained and spec.closed_loop:
             fit_end = int(round((task_params['washout_s'] + task_params['fit_s'])
                                 / task_params['dt']))
             phases = [('teacher forcing (fit window)', 0),
@@ -222,7 +221,9 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
                            float(params_dict['simulator']['ros__parameters']['dt']),
                            progress_file, reporter)
     env = ros_env(domain_id)
-    if realtime:     # one BLAS thread: the fit must not take the plant's core
+    if realtime:
+        # one BLAS thread in the nodes beside the 1 kHz loop (the readout's fit worker, at
+        # idle priority, takes every core again: nodes/readout.fit_worker_init)
         env.setdefault('OPENBLAS_NUM_THREADS', '1')
     names = (['recorder'] if record is not None else []) + [first_node, 'readout', 'task'] \
         + (['gait'] if crawler else [])

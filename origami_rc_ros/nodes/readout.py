@@ -11,8 +11,8 @@ the SolveReadout service fits the weights and switches to the closed loop.  With
 Real time (``realtime``): the plant does not wait, so the solve does not stop the commands:
 SolveReadout is answered at once, the fit runs in a worker process (at idle priority; a
 thread would hold the interpreter lock from the node's loop) once the fit window's samples
-are in, and teacher forcing goes on meanwhile; the weights take
-over from the first closed-loop command that follows.  A fit still running when the closed
+are in, and teacher forcing goes on meanwhile; the weights take over from the first
+closed-loop command that follows.  A fit still running when the closed
 loop should begin holds the plant on the last command, and the outputs of those steps say
 ``closed_loop`` false, which makes the task's score invalid.
 
@@ -47,8 +47,7 @@ from origami_rc_ros.srv import SolveReadout
 
 from ..config import load_config
 from ..errors import MessageRefused
-from ..physics.errors import OrigamiError
-from ..physics.errors import ParameterError
+from ..physics.errors import OrigamiError, ParameterError
 from ..physics.geometry import build_sheet
 from ..physics.model import build_model
 from ..reservoir.layout import draw_layout
@@ -230,7 +229,6 @@ class ReadoutNode(Node):
             self.training_u = training_input(self.train_steps, self.gait)
         self.noise = self.rng.standard_normal((self.train_steps, n_out)) \
             if self.teacher_noise > 0 else np.zeros((self.train_steps, n_out))
-        self.phis: list[np.ndarray] = []
         # the training's samples and targets by step, until the solve
         rows = self.train_steps + 1 if self.weights is None else 0
         self.samples = StepRows(len(self.layout.sensor_ids), rows)

@@ -130,7 +130,7 @@ class DeadlineMeter:
 
     def misses_per_second(self) -> list[int]:
         """Deadline misses in each second of the run (1 / period steps): where a stall was."""
-        per = max(int(round(1.0 / (self.period))), 1)
+        per = max(int(round(1.0 / self.period)), 1)
         miss = self.misses()
         return [int(miss[i:i + per].sum()) for i in range(0, len(miss), per)]
 

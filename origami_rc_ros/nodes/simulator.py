@@ -7,18 +7,18 @@ rest angles [rad] in the order of the read-only parameter ``command_joints``: th
 forward_command_controller convention), publishes /clock, a latched SimulatorStatus and a
 MarkerArray of the sheet at a low rate.
 
-Lockstep (default): step k runs only once the command for step k has arrived. Which command
+Lockstep (default): step k runs only once the command for step k has arrived.  Which command
 that is, the DDS publication sequence number says (nodes/lockstep.py): the readout's k-th
 sample after its first; duplicates, commands for other steps and a second publisher's are
-refused and counted (SimulatorStatus.refused_commands, late_commands). While a command source
+refused and counted (SimulatorStatus.refused_commands, late_commands).  While a command source
 (``command_sources``) is alive the simulator waits for it however long it takes; only once none
 is (or the command was lost) does the ``missing_command_policy`` apply after
 ``command_timeout`` s: ``hold`` (keep the last command) or ``zero`` (no actuation: rest angles
-back to phi0, as in the paper's failure test), counted as missed. A run with a missed, refused
-or late command is marked invalid by the task node. The status goes out on every change and
-once a second (ten times a second in ``realtime``, where it paces the task node). ``free``:
+back to phi0, as in the paper's failure test), counted as missed.  A run with a missed, refused
+or late command is marked invalid by the task node.  The status goes out on every change and
+once a second (ten times a second in ``realtime``, where it paces the task node).  ``free``:
 steps on the wall clock at ``real_time_factor`` x real time from the start, with the newest
-command (a sheet to watch or record). ``realtime``: the stand-in for a robot (docs/NODES.md,
+command (a sheet to watch or record).  ``realtime``: the stand-in for a robot (docs/NODES.md,
 "Real time"): it waits at step 0 for the first command, then steps on the wall clock whatever
 the controller does, with the newest command (zero-order hold), and measures every step's
 deadline and the loop's latency (nodes/realtime.py; ``timing_file``).
