@@ -103,10 +103,17 @@ def test_robot_rests_on_the_ground_and_zero_feedback_goes_nowhere():
     assert z.min() > -1e-4 and z.min() < 0.0              # bottom nodes pressed ~0.03 mm in
 
 
+def held_steps(rec, g):
+    """Steps whose start and end both find anchor g fully engaged (grip 1)."""
+    full = rec['grip'][:, g] >= 1.0
+    return np.flatnonzero(full[:-1] & full[1:])
+
+
 def test_ideal_anchored_nodes_do_not_move_while_the_sheet_is_driven():
-    """Kinematic anchors (anchor_damping 0): teacher-forced folding engages and releases the
-    anchors; while an anchor grips, its nodes stay exactly where they were."""
-    res = CrawlerReservoir(QUICK, CrawlerDesign(anchor_damping=0.0))
+    """Kinematic anchors (anchor_damping 0) held at once (engage time one step): teacher-forced
+    folding engages and releases the anchors; while an anchor holds, its nodes stay exactly
+    where they were."""
+    res = CrawlerReservoir(QUICK, CrawlerDesign(anchor_damping=0.0, anchor_engage_time=1e-3))
     res.settle()
     n = 8000
     t = (np.arange(n) + 0.5) * QUICK.dt
@@ -122,6 +129,75 @@ def test_ideal_anchored_nodes_do_not_move_while_the_sheet_is_driven():
         if len(held):
             moved = np.abs(rec['x'][held + 1][:, ids] - rec['x'][held][:, ids]).max()
             assert moved == 0.0
+
+
+def test_paper_anchors_hold_the_centre_node_in_the_ground_plane_after_a_ramp():
+    """The paper's anchors (PAPER_ANCHORS): one node per anchor, the bottom row's centre; its
+    hold ramps in over the engage time (the node slows down, no jolt) and then keeps it
+    exactly in place in x and y, while z is left to the ground contact."""
+    from origami_rc_ros.crawler.robot import PAPER_ANCHORS
+    d = CrawlerDesign(**PAPER_ANCHORS)
+    c = build_crawler(d)
+    assert c.anchor_nodes.shape == (10, 1)
+    strip = d.strip
+    assert c.anchor_nodes[1, 0] == strip.node_id(1, 2)          # L_row2: its centre node
+    assert (c.anchor_creases == build_crawler().anchor_creases).all()   # the rule: the row's
+    res = CrawlerReservoir(QUICK, d)
+    res.settle()
+    n = 8000
+    t = (np.arange(n) + 0.5) * QUICK.dt
+    z = np.vstack([np.zeros((1, 2)), gait_targets(t)[:-1]])
+    rec = res.run(n, z_drive=z, x_every=1)
+    grip = rec['grip']
+    engaged = np.flatnonzero(~rec['anchored'][:-1, 0] & rec['anchored'][1:, 0]) + 1
+    assert len(engaged)
+    k = engaged[0]
+    ramp = int(round(PAPER_ANCHORS['anchor_engage_time'] / QUICK.dt))
+    # the rule engages after step k; the grip rises from step k + 1 on
+    np.testing.assert_allclose(grip[k + 1:k + 1 + ramp, 0], np.arange(1, ramp + 1) / ramp,
+                               rtol=1e-9)
+    checked = 0
+    for g in range(c.n_anchors):
+        a = c.anchor_nodes[g, 0]
+        held = held_steps(rec, g)
+        if len(held):
+            xy = rec['x'][:, a, :2]
+            assert np.abs(xy[held + 1] - xy[held]).max() == 0.0
+            checked += 1
+    assert checked >= 5
+    z_moved = max(np.ptp(rec['x'][held_steps(rec, g) + 1, c.anchor_nodes[g, 0], 2])
+                  for g in range(c.n_anchors) if len(held_steps(rec, g)))
+    assert z_moved > 0.0                                         # the vertical is not held
+    # released at once: the step after the rule lets go has no grip left
+    released = np.flatnonzero(rec['anchored'][:-1, 0] & ~rec['anchored'][1:, 0]) + 1
+    assert len(released) and (grip[released[released < n - 1] + 1, 0] == 0.0).all()
+    with pytest.raises(ParameterError, match='crawler.anchor_axes'):
+        CrawlerDesign(anchor_axes='z')
+    with pytest.raises(ParameterError, match='crawler.anchor_contact'):
+        CrawlerDesign(anchor_contact='edge')
+
+
+@pytest.mark.slow
+def test_paper_anchors_learn_the_gait_and_crawl_from_rest_without_slip(cli, tmp_path):
+    """Issue 15 item 1: with the paper's kinematic anchors the closed loop survives the
+    switching, learns the gait below the paper's MSE and crawls forward and straight from
+    total rest on the target cycle, the engaged anchors slipping under 10 % of the stride
+    (layout seed 0)."""
+    code, out, err = cli(['crawl', '--anchors', 'paper', '--duration', '24',
+                          '--out-dir', tmp_path, '--json', tmp_path / 'r.json'])
+    assert code == 0, err
+    assert 'paper anchors' in out
+    r = json.loads((tmp_path / 'r.json').read_text())
+    assert r['design']['anchor_contact'] == 'centre' and r['design']['anchor_damping'] == 0
+    assert r['training']['mse_combined'] <= 3.9e-4                # measured 1.4e-4
+    g = r['gait']
+    assert g['distance_m'] > 20e-3                               # measured 60 mm in 40 s
+    assert abs(g['sideways_m']) < 0.05 * g['distance_m']
+    assert g['last_window_aligned_nmse'] < 0.05                  # on the target cycle
+    assert g['anchor_slip_m'] < 0.1 * g['displacement_per_cycle_mm'] * 1e-3
+    code, _, err = cli(['crawl', '--anchors', 'paper', '--friction', '-1', '--out-dir',
+                        tmp_path])
+    assert code == 2 and '--friction' in err
 
 
 def test_the_anchoring_rule_has_hysteresis():

@@ -36,6 +36,13 @@ def add_crawl_parser(sub, json_option) -> None:
     p.add_argument('--delay', type=real(0.0, 1.0), default=0.2,
                    help='the readout also reads the fold angles this many s ago (default '
                         '0.2; 0: the current ones only, docs/CRAWLER.md)')
+    p.add_argument('--anchors', choices=('grip', 'paper'), default='grip',
+                   help='grip: a viscous grip of the bottom rows (default); paper: the '
+                        'paper\'s kinematic anchors, each holding its row\'s centre node '
+                        'fixed while the row is folded (docs/CRAWLER.md)')
+    p.add_argument('--friction', type=real(0.0, 2.0), default=0.0,
+                   help='Coulomb friction coefficient of the ground for the nodes no anchor '
+                        'holds (default 0)')
     p.add_argument('--out-dir', default='out/crawl')
     progress_options(p)
     json_option(p)
@@ -53,11 +60,15 @@ def cmd_crawl(args: argparse.Namespace) -> dict[str, Any]:
         raise ParameterError('--duration', args.duration, f'>= {3 * GAIT_PERIOD} s (three cycles)')
     turn_grip(np.array([0, 1]), args.turn)          # checked before the training
     t0 = time.perf_counter()
-    from ..crawler.robot import CrawlerDesign
+    from ..crawler.gait import PAPER_TEACHER_NOISE
+    from ..crawler.robot import PAPER_ANCHORS, CrawlerDesign
+    paper = args.anchors == 'paper'
     s = GaitSettings(seed=args.layout_seed, delay=args.delay, reverse_wave=args.reverse_wave,
-                     input_fraction=args.input_fraction)
+                     input_fraction=args.input_fraction,
+                     **({'teacher_noise': PAPER_TEACHER_NOISE} if paper else {}))
     s.validate()
-    design = CrawlerDesign(mirrored=args.mirrored)
+    design = CrawlerDesign(mirrored=args.mirrored, friction=args.friction,
+                           **(PAPER_ANCHORS if paper else {}))
     res = CrawlerReservoir(s, design)
     # the gait keeps every node position per step (x_every=1), plus angles and outputs
     check_run_memory('--duration', args.duration, s.dt, 3 * res.crawler.model.sheet.n_nodes + 64)
@@ -82,18 +93,23 @@ def cmd_crawl(args: argparse.Namespace) -> dict[str, Any]:
     finally:
         if reporter is not None:
             reporter.close()        # the bar (on a terminal) gone before the results
-    result = {'training': train, 'gait': m, 'wall_s': time.perf_counter() - t0,
+    result = {'design': design.to_dict(), 'settings': {'teacher_noise': s.teacher_noise},
+              'training': train, 'gait': m, 'wall_s': time.perf_counter() - t0,
               'files': {'plot': str(plot), 'arrays': str(out / 'crawl.npz')}}
     (out / 'crawl.json').write_text(json.dumps(result, indent=2) + '\n')
-    paper = TASKS['crawl_training'].paper_mse
-    print(f"crawl: closed-loop MSE after training {train['mse_combined']:.3e} "
-          f"(paper {paper:.1e}); "
-          f"from rest {1e3 * m['distance_m']:.1f} mm forward and {1e3 * m['sideways_m']:+.1f} mm "
+    paper_mse = TASKS['crawl_training'].paper_mse
+    stride = m['displacement_per_cycle_mm'] * 1e-3
+    slip_share = (f" ({100 * m['anchor_slip_m'] / stride:.2g} % of the stride)" if stride > 0
+                  else '')
+    print(f"crawl ({args.anchors} anchors, friction {args.friction:g}): closed-loop MSE after "
+          f"training {train['mse_combined']:.3e} (paper {paper_mse:.1e}), from rest "
+          f"{m['mse_from_rest']:.2e}; "
+          f"{1e3 * m['distance_m']:.1f} mm forward and {1e3 * m['sideways_m']:+.1f} mm "
           f"sideways in {args.duration:g} s ({m['displacement_per_cycle_mm']:.2f} mm per cycle, "
           f"{m['speed_mm_s']:.2f} mm/s after two cycles), heading change "
           f"{m['heading_change_deg']:+.2f} deg, cost of transport {m['cost_of_transport']:.2f} "
           f"({m['work_per_metre_J_m']:.2f} J of actuator work per m), engaged-anchor slip "
-          f"{1e3 * m['anchor_slip_m']:.2f} mm; {result['wall_s']:.1f} s wall")
+          f"{1e3 * m['anchor_slip_m']:.3g} mm{slip_share}; {result['wall_s']:.1f} s wall")
     for f in result['files'].values():
         print(f'wrote {f}')
     return result

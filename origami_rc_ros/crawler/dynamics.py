@@ -36,6 +36,7 @@ class Anchors(NamedTuple):
     stiffness: float                # N/m tangential spring to the engage point (0: none)
     held: np.ndarray                # (n_anchors,) bool, state: its engage point is set
     points: np.ndarray              # (n, 2) state: each node's engage point [m]
+    axes: np.ndarray                # (3,) 1.0 on the axes a kinematic anchor holds, else 0.0
 
 
 class Ground(NamedTuple):
@@ -55,7 +56,8 @@ class CrawlWork(NamedTuple):
 
     f: np.ndarray                   # (n, 3) forces
     vm: np.ndarray                  # (n, 3) predicted midpoint velocities
-    inv: np.ndarray                 # (n,) 1/m_p, 0 where an ideal anchor holds the node
+    inv: np.ndarray                 # (n,) 1/m_p
+    keep: np.ndarray                # (n,) velocity kept on a kinematic anchor's axes (1: free)
     drag: np.ndarray                # (n,) the grips' tangential drag coefficients
     spring: np.ndarray              # (n,) the grips' tangential spring constants
 
@@ -156,9 +158,11 @@ def crawl_step(x, v, acc, dt, args, anchors, ground, work, phi, centroid, strain
     grip_scale = anchors.grip_scale
     anchor_c = anchors.damping
     anchor_tau = anchors.engage_time
+    axes = anchors.axes
     f = work.f
     vm = work.vm
     inv = work.inv
+    keep = work.keep
     drag = work.drag
     spring = work.spring
     points = anchors.points
@@ -167,10 +171,18 @@ def crawl_step(x, v, acc, dt, args, anchors, ground, work, phi, centroid, strain
     rate = np.empty(0)
     for a in range(n):
         inv[a] = 1.0 / mass[a]
+        keep[a] = 1.0
         drag[a] = 0.0
         spring[a] = 0.0
     for g in range(anchor_nodes.shape[0]):
-        grip[g] += ((1.0 if anchored[g] else 0.0) - grip[g]) * min(1.0, dt / anchor_tau)
+        if anchor_c > 0.0:
+            grip[g] += ((1.0 if anchored[g] else 0.0) - grip[g]) * min(1.0, dt / anchor_tau)
+        elif anchored[g]:
+            # kinematic: the hold ramps in linearly over engage_time (a node stopped at once
+            # jolts the sheet) and lets go at once (a held node starts from rest)
+            grip[g] = min(1.0, grip[g] + dt / anchor_tau)
+        else:
+            grip[g] = 0.0
         if anchor_k > 0.0:
             if anchored[g] and not anchors.held[g]:      # engaged now: here it holds
                 for a in anchor_nodes[g]:
@@ -182,14 +194,13 @@ def crawl_step(x, v, acc, dt, args, anchors, ground, work, phi, centroid, strain
                 drag[a] = anchor_c * grip_scale[g] * grip[g]
                 if anchor_k > 0.0:
                     spring[a] = anchor_k * grip_scale[g] * grip[g]
-            elif anchored[g]:
-                inv[a] = 0.0
+            elif grip[g] > 0.0:
+                keep[a] = min(keep[a], 1.0 - min(1.0, grip_scale[g] * grip[g]))
     h = 0.5 * dt
     for a in range(n):
-        if inv[a] == 0.0:
-            for c in range(3):
-                v[a, c] = 0.0
         for c in range(3):
+            if keep[a] == 0.0 and axes[c] > 0.0:
+                v[a, c] = 0.0            # fully held: not even the first half-drift moves it
             x[a, c] += h * v[a, c]
             vm[a, c] = v[a, c] + h * acc[a, c]
             f[a, c] = mass[a] * gravity[c]
@@ -212,6 +223,11 @@ def crawl_step(x, v, acc, dt, args, anchors, ground, work, phi, centroid, strain
                 v[a, c] = vn
             elif c < 2 and drag[a] > 0.0:
                 vn = (v[a, c] + dt * f[a, c] * inv[a]) / (1.0 + dt * drag[a] * inv[a])
+                acc[a, c] = (vn - v[a, c]) / dt
+                v[a, c] = vn
+            elif keep[a] < 1.0 and axes[c] > 0.0:
+                # a kinematic anchor's axis: keep * the free update; held fixed at keep 0
+                vn = keep[a] * (v[a, c] + dt * f[a, c] * inv[a])
                 acc[a, c] = (vn - v[a, c]) / dt
                 v[a, c] = vn
             else:
@@ -269,7 +285,8 @@ def crawl_loop(x, v, acc, n_steps, dt, args, layout, anchors, ground, z_drive, i
     d = history.shape[0]
     state = np.empty(2 * n_s if d > 0 else n_s)
     n = x.shape[0]
-    work = CrawlWork(np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n), np.empty(n))
+    work = CrawlWork(np.empty((n, 3)), np.empty((n, 3)), np.empty(n), np.empty(n), np.empty(n),
+                     np.empty(n))
     in_ids = layout.input_ids
     for s in range(n_steps):
         for k in range(in_ids.shape[0]):

@@ -40,6 +40,10 @@ STRAIN_LIMIT = 0.2      # bar strain at which the crawler run stops as diverged
 WRAP_MARGIN = 0.05      # rad: fold angle this close to 0 or 2 pi stops it
 
 
+# with the paper's kinematic anchors (robot.PAPER_ANCHORS) a readout trained on a teacher
+# with 0.003 noise leaves the cycle from rest for a fast oscillation; 0.01 keeps it on
+PAPER_TEACHER_NOISE = 0.01
+
 @dataclass(frozen=True)
 class GaitSettings:
     train: float = 100.0           # s of teacher forcing (paper)
@@ -49,7 +53,7 @@ class GaitSettings:
     feedback_fraction: float = 0.5  # of the front-half creases of a strip (then mirrored)
     w_fb: float = 0.5              # rad
     state_noise: float = 1e-5
-    teacher_noise: float = 0.003
+    teacher_noise: float = 0.003   # PAPER_TEACHER_NOISE with the paper's anchors
     seed: int = 0
     noise_seed: int = 1
     dt: float = 1e-3
@@ -193,7 +197,8 @@ class CrawlerReservoir:
             anchored=np.zeros(c.n_anchors, dtype=np.bool_), grip=np.zeros(c.n_anchors),
             grip_scale=np.ones(c.n_anchors),                    # per anchor: turning
             ref=m.sheet.rest_angles.copy(), stiffness=d.anchor_stiffness,
-            held=np.zeros(c.n_anchors, dtype=np.bool_), points=self.x[:, :2].copy())
+            held=np.zeros(c.n_anchors, dtype=np.bool_), points=self.x[:, :2].copy(),
+            axes=np.array([float(a in d.anchor_axes) for a in 'xyz']))
         self.ground = Ground(stiffness=d.ground_stiffness, damping=d.ground_damping,
                              friction=d.friction, friction_stiffness=d.friction_stiffness,
                              friction_damping=d.friction_damping, stick=self.x[:, :2].copy())
@@ -206,7 +211,7 @@ class CrawlerReservoir:
             feedback_group=group, sensor_ids=self.sensor_ids)
         n = len(self.x)                 # step(): the kernel's scratch, allocated once
         self.work = CrawlWork(f=np.empty((n, 3)), vm=np.empty((n, 3)), inv=np.empty(n),
-                              drag=np.empty(n), spring=np.empty(n))
+                              keep=np.empty(n), drag=np.empty(n), spring=np.empty(n))
         self.t = 0.0
 
     @property

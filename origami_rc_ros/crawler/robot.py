@@ -31,7 +31,15 @@ from ..physics.errors import ParameterError
 from ..physics.geometry import CREASE, FACET, MiuraDesign, Sheet, build_sheet
 from ..physics.model import BoundaryCondition, Materials, Model, build_model
 
-__all__ = ['CrawlerDesign', 'Crawler', 'build_crawler']
+__all__ = ['ANCHOR_AXES', 'PAPER_ANCHORS', 'CrawlerDesign', 'Crawler', 'build_crawler']
+
+ANCHOR_AXES = ('xyz', 'xy', 'y')      # what a kinematic anchor may hold
+
+# The paper's ideal anchors (docs/CRAWLER.md, "The paper's anchors"): each anchor holds its
+# bottom row's centre node fixed in the ground plane while the row is folded, ramped in over
+# 50 ms.  Holding the whole row, or the vertical too, locks the Miura-ori's folding there.
+PAPER_ANCHORS = {'anchor_damping': 0.0, 'anchor_contact': 'centre', 'anchor_axes': 'xy',
+                 'anchor_engage_time': 0.05, 'anchor_band': 0.03}
 
 
 def _check(name: str, value: float, lo: float, hi: float = float('inf'), unit: str = '') -> None:
@@ -54,7 +62,11 @@ class CrawlerDesign:
     anchor_damping: float = 20.0          # N s/m tangential grip per node; 0: kinematic
     anchor_stiffness: float = 0.0         # N/m tangential spring to the point where the anchor
                                           # engaged, ramped in with the grip (0: none)
-    anchor_engage_time: float = 0.1       # s, time constant of the grip
+    anchor_engage_time: float = 0.1       # s, time constant of the grip (kinematic anchors:
+                                          # the time their hold ramps in over)
+    anchor_axes: str = 'xyz'              # the axes a kinematic anchor holds: xyz, xy or y
+    anchor_contact: str = 'row'           # the nodes an anchor acts on: its bottom row's
+                                          # nodes, or the row's centre node ('centre')
     mirrored: bool = True                 # right strip the mirror image of the left (and a
                                           # cross-braced bridge); False: a translated copy
                                           # (the default until 2026-12-17)
@@ -89,6 +101,10 @@ class CrawlerDesign:
             raise ParameterError('crawler.anchor_stiffness', self.anchor_stiffness,
                                  '0 with kinematic anchors (anchor_damping 0)')
         _check('anchor_engage_time', self.anchor_engage_time, 0.0, unit='s')
+        if self.anchor_axes not in ANCHOR_AXES:
+            raise ParameterError('crawler.anchor_axes', self.anchor_axes, ' | '.join(ANCHOR_AXES))
+        if self.anchor_contact not in ('row', 'centre'):
+            raise ParameterError('crawler.anchor_contact', self.anchor_contact, 'row | centre')
         if not isinstance(self.mirrored, bool):
             raise ParameterError('crawler.mirrored', self.mirrored, 'true or false')
 
@@ -195,9 +211,10 @@ def build_crawler(design: CrawlerDesign | None = None, materials: Materials | No
     a_nodes, a_creases, names, side, row = [], [], [], [], []
     for s, off in ((0, 0), (1, nn)):
         for j in range(0, m, 2):
-            ids = [off + design.strip.node_id(i, j) for i in range(n)]
-            touching = np.flatnonzero(np.isin(crease_bars[:, 0], ids)
-                                      | np.isin(crease_bars[:, 1], ids))
+            row_ids = [off + design.strip.node_id(i, j) for i in range(n)]
+            ids = row_ids if design.anchor_contact == 'row' else [row_ids[n // 2]]
+            touching = np.flatnonzero(np.isin(crease_bars[:, 0], row_ids)
+                                      | np.isin(crease_bars[:, 1], row_ids))
             touching = touching[(touching >= s * nc) & (touching < (s + 1) * nc)]
             a_nodes.append(ids)
             a_creases.append(touching)
