@@ -18,10 +18,14 @@ sys.path.insert(0, str(ROOT))
 
 from origami_rc_ros.crawler.gait import (CrawlerReservoir, GaitSettings, run_gait,  # noqa: E402
                                          train_gait)
-from origami_rc_ros.crawler.robot import CrawlerDesign  # noqa: E402
+from origami_rc_ros.crawler.gait import ANCHOR_TRAINING  # noqa: E402
+from origami_rc_ros.crawler.robot import GRIP_ANCHORS, CrawlerDesign  # noqa: E402
 from origami_rc_ros.physics.errors import SimulationDiverged  # noqa: E402
 
-ROWS = ([{'anchor_damping': 0.0}, {'anchor_damping': 0.0, 'friction': 0.2}, {'friction': 0.2}]
+# the whole bottom row held at once (docs/CRAWLER.md; the paper's anchors as they are now:
+# bench/crawler_paper_anchors.py)
+KINEMATIC = {'anchor_damping': 0.0, 'anchor_engage_time': 1e-3}
+ROWS = ([KINEMATIC, {**KINEMATIC, 'friction': 0.2}, {'friction': 0.2}]
         + [{'anchor_damping': c} for c in (20.0, 50.0, 100.0, 200.0, 500.0, 1000.0, 1200.0,
                                            1500.0, 2000.0, 3000.0)]
         + [{'anchor_damping': 1000.0, 'anchor_engage_time': 0.05},
@@ -31,7 +35,9 @@ ROWS = ([{'anchor_damping': 0.0}, {'anchor_damping': 0.0, 'friction': 0.2}, {'fr
 
 
 def row(design: dict) -> dict:
-    s, d = GaitSettings(), CrawlerDesign(**design)
+    # the viscous grip and its training (the default until 2026-12-18), as measured
+    s = GaitSettings(**ANCHOR_TRAINING['grip'])
+    d = CrawlerDesign(**{**GRIP_ANCHORS, **design})
     try:
         weights, metrics, _ = train_gait(CrawlerReservoir(s, d))
         g = run_gait(CrawlerReservoir(s, d), weights, 40.0, x_every=1)['metrics']

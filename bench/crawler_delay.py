@@ -24,9 +24,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from origami_rc_ros.crawler.gait import (CrawlerReservoir, GaitSettings, run_gait,  # noqa: E402
-                                         train_gait)
-from origami_rc_ros.crawler.robot import CrawlerDesign  # noqa: E402
+from origami_rc_ros.crawler.gait import (ANCHOR_TRAINING, CrawlerReservoir,  # noqa: E402
+                                         GaitSettings, run_gait, train_gait)
+from origami_rc_ros.crawler.robot import GRIP_ANCHORS, CrawlerDesign  # noqa: E402
 from origami_rc_ros.physics.errors import SimulationDiverged  # noqa: E402
 
 PAPER_MSE = 3.9e-4
@@ -34,8 +34,10 @@ PAPER_MSE = 3.9e-4
 
 def crawl(seed: int, delay: float, reverse: bool, input_fraction: float,
           anchor_damping: float) -> dict:
-    s = GaitSettings(seed=seed, delay=delay, reverse_wave=reverse, input_fraction=input_fraction)
-    d = CrawlerDesign(mirrored=True, anchor_damping=anchor_damping)
+    # measured with the viscous grip (the default until 2026-12-18) and its training
+    s = GaitSettings(seed=seed, delay=delay, reverse_wave=reverse, input_fraction=input_fraction,
+                     **ANCHOR_TRAINING['grip'])
+    d = CrawlerDesign(**{**GRIP_ANCHORS, 'mirrored': True, 'anchor_damping': anchor_damping})
     row = {'seed': seed, 'delay_s': delay, 'reverse_wave': reverse,
            'input_fraction': input_fraction, 'anchor_damping': anchor_damping}
     try:

@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 from origami_rc_ros.crawler.gait import (CrawlerReservoir, GaitSettings, run_gait,  # noqa: E402
                                          train_gait)
 from origami_rc_ros.crawler import gait  # noqa: E402
-from origami_rc_ros.crawler.robot import CrawlerDesign  # noqa: E402
+from origami_rc_ros.crawler.robot import GRIP_ANCHORS, CrawlerDesign  # noqa: E402
 from origami_rc_ros.physics.errors import SimulationDiverged  # noqa: E402
 
 TRANSLATED = CrawlerReservoir._layout
@@ -88,8 +88,9 @@ LAYOUTS = {  # name: (feedback layout, mirrored robot, reservoir class)
 def crawl(layout: str, seed: int) -> dict:
     make_layout, mirrored, reservoir = LAYOUTS[layout]
     CrawlerReservoir._layout = staticmethod(make_layout)
-    s = GaitSettings(seed=seed, delay=0.0, input_fraction=0.0)   # the readout of the angles
-    d = CrawlerDesign(mirrored=mirrored)
+    # the readout of the angles; the viscous grip and its training (the default until 12-18)
+    s = GaitSettings(seed=seed, delay=0.0, input_fraction=0.0, **gait.ANCHOR_TRAINING['grip'])
+    d = CrawlerDesign(mirrored=mirrored, **GRIP_ANCHORS)
     # the actuator work needs every feedback crease's fold angle, which left_sensors lacks
     gait.cost_of_transport = (lambda *a: {}) if reservoir is LeftSensors else COST
     try:

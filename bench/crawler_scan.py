@@ -21,15 +21,18 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from origami_rc_ros.crawler.gait import CrawlerReservoir, GaitSettings, run_gait, train_gait  # noqa: E402
-from origami_rc_ros.crawler.robot import CrawlerDesign  # noqa: E402
+from origami_rc_ros.crawler.gait import ANCHOR_TRAINING  # noqa: E402
+from origami_rc_ros.crawler.robot import GRIP_ANCHORS, CrawlerDesign  # noqa: E402
 
 
 def row(label: str, design: dict | None = None, settings: dict | None = None,
         turns=(0.0,)) -> dict:
     # the robot these scans were taken on (docs/CRAWLER.md "Measured"): a translated copy of
-    # the strip, the readout of the current angles, turning through the grips
-    d = CrawlerDesign(**{'mirrored': False, **(design or {})})
-    s = GaitSettings(**{'delay': 0.0, 'input_fraction': 0.0, **(settings or {})})
+    # the strip, the readout of the current angles, turning through the grips, the viscous
+    # grip and its training (kinematic rows: held at once, as measured)
+    d = CrawlerDesign(**{**GRIP_ANCHORS, 'mirrored': False, **(design or {})})
+    s = GaitSettings(**{**ANCHOR_TRAINING['grip'], 'delay': 0.0, 'input_fraction': 0.0,
+                        **(settings or {})})
     w, m, _ = train_gait(CrawlerReservoir(s, d))
     out = {'row': label, 'design': design or {}, 'settings': settings or {},
            'closed_loop_mse': m['mse_combined'], 'train_mse': m['train_mse']}
@@ -58,7 +61,8 @@ def main() -> None:
     rows += [row(f'layout seed {k}', settings={'seed': k}) for k in (1, 2, 3)]
     rows += [row('noise seed 2', settings={'noise_seed': 2})]
     rows += [row(f'anchor_damping {c:g}', design={'anchor_damping': c}) for c in (10.0, 50.0)]
-    rows += [row('kinematic anchors', design={'anchor_damping': 0.0})]
+    rows += [row('kinematic anchors', design={'anchor_damping': 0.0,
+                                                      'anchor_engage_time': 1e-3})]
     rows += [row('anchor_engage_time 0.02', design={'anchor_engage_time': 0.02})]
     rows += [row('friction 0.2', design={'friction': 0.2}),
              row('friction 0.6', design={'friction': 0.6})]

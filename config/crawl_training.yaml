@@ -43,6 +43,8 @@ simulator:
     marker_period: 0.1
     min_subscribers: 3
     max_command_deviation: 0.6
+    anchors: paper
+    friction: 0.0
 readout:
   ros__parameters:
     robot: crawler
@@ -51,14 +53,14 @@ readout:
     layout_seed: 0
     feedback_fraction: 0.5
     input_fraction: 0.5
-    w_in: 0.1
+    w_in: 0.01
     input_hold: 10.0
     turn: 0.0
     sensors: all
     w_fb: 0.5
     feedback_scale: 1.0
     state_noise: 1.0e-05
-    teacher_noise: 0.003
+    teacher_noise: 0.01
     noise_seed: 1
     train_steps: 100000
     command_joints:
@@ -112,6 +114,7 @@ gait:
   ros__parameters:
     dt: 0.001
     turn: 0.0
+    anchor_band: 0.03
     state_period: 0.01
     command_joints:
     - crease_002

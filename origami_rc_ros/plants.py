@@ -98,10 +98,11 @@ class CrawlerPlant:
     description = 'two-strip crawler (settled on the ground)'
     has_rates = False
 
-    def __init__(self, dt: float) -> None:
+    def __init__(self, dt: float, anchors: str = 'paper', friction: float = 0.0) -> None:
         from .crawler.gait import CrawlerReservoir, GaitSettings
+        from .crawler.robot import crawler_design
         self.dt = dt
-        self.reservoir = CrawlerReservoir(GaitSettings(dt=dt))
+        self.reservoir = CrawlerReservoir(GaitSettings(dt=dt), crawler_design(anchors, friction))
         self.model = self.reservoir.crawler.model
         self.sheet = self.model.sheet
         self.anchor_names = tuple(self.reservoir.crawler.anchor_names)
@@ -111,7 +112,9 @@ class CrawlerPlant:
         # default layout's are not those (another layout seed, input creases)
         if set(map(int, command_ids)) != set(map(int, self.model.actuated)):
             from .crawler.gait import CrawlerReservoir
-            self.reservoir = CrawlerReservoir(self.reservoir.settings, actuated=command_ids)
+            self.reservoir = CrawlerReservoir(self.reservoir.settings,
+                                              self.reservoir.crawler.design,
+                                              actuated=command_ids)
             self.model = self.reservoir.crawler.model
             self.sheet = self.model.sheet
         self.reservoir.settle()               # at rest on the ground before step 0
@@ -140,10 +143,12 @@ class CrawlerPlant:
 PLANTS = ('sheet', 'crawler')
 
 
-def make_plant(robot: str, design: DesignConfig, dt: float) -> Plant:
-    """The plant ``robot`` ('sheet': the design's; 'crawler': the crawler's own design)."""
+def make_plant(robot: str, design: DesignConfig, dt: float, anchors: str = 'paper',
+               friction: float = 0.0) -> Plant:
+    """The plant ``robot`` ('sheet': the design's; 'crawler': the crawler's own design, with
+    the named ``anchors`` and ground ``friction``, crawler.robot.crawler_design)."""
     if robot == 'sheet':
         return SheetPlant(design, dt)
     if robot == 'crawler':
-        return CrawlerPlant(dt)
+        return CrawlerPlant(dt, anchors, friction)
     raise ParameterError('robot', robot, f'one of {", ".join(PLANTS)}')

@@ -10,7 +10,8 @@ import pytest
 from origami_rc_ros.crawler.dynamics import update_anchors
 from origami_rc_ros.crawler.gait import (CrawlerReservoir, GaitSettings, anchor_slip, gait_targets,
                                         run_gait, train_gait, turn_grip)
-from origami_rc_ros.crawler.robot import CrawlerDesign, build_crawler
+from origami_rc_ros.crawler.robot import (GRIP_ANCHORS, CrawlerDesign, build_crawler,
+                                          crawler_design)
 from origami_rc_ros.physics.errors import ParameterError
 from origami_rc_ros.physics.geometry import MiuraDesign, dihedral_angles
 
@@ -110,10 +111,11 @@ def held_steps(rec, g):
 
 
 def test_ideal_anchored_nodes_do_not_move_while_the_sheet_is_driven():
-    """Kinematic anchors (anchor_damping 0) held at once (engage time one step): teacher-forced
-    folding engages and releases the anchors; while an anchor holds, its nodes stay exactly
-    where they were."""
-    res = CrawlerReservoir(QUICK, CrawlerDesign(anchor_damping=0.0, anchor_engage_time=1e-3))
+    """Kinematic anchors (anchor_damping 0) of the whole row in x, y and z, held at once
+    (engage time one step): teacher-forced folding engages and releases the anchors; while
+    an anchor holds, its nodes stay exactly where they were."""
+    res = CrawlerReservoir(QUICK, CrawlerDesign(**{**GRIP_ANCHORS, 'anchor_damping': 0.0,
+                                                   'anchor_engage_time': 1e-3}))
     res.settle()
     n = 8000
     t = (np.arange(n) + 0.5) * QUICK.dt
@@ -219,9 +221,9 @@ def test_the_anchoring_rule_has_hysteresis():
 
 
 def test_gripping_anchors_hold_their_nodes():
-    """The default (viscous, implicit) grip: while engaged, an anchor's nodes move far less
-    than the same nodes do while released."""
-    res = CrawlerReservoir(QUICK)
+    """The viscous, implicit grip (GRIP_ANCHORS, the default until 2026-12-18): while engaged,
+    an anchor's nodes move far less than the same nodes do while released."""
+    res = CrawlerReservoir(QUICK, crawler_design('grip'))
     res.settle()
     n = 8000
     t = (np.arange(n) + 0.5) * QUICK.dt
@@ -252,10 +254,11 @@ def test_spring_anchors_hold_their_nodes_where_they_engaged():
         rec = res.run(n, z_drive=np.vstack([np.zeros((1, 2)), gait_targets(t)[:-1]]),
                       x_every=1)
         return anchor_slip(rec['x'], rec['grip'], res.crawler.anchor_nodes)
-    viscous, spring = slip(CrawlerDesign()), slip(CrawlerDesign(anchor_stiffness=5000.0))
+    viscous = slip(crawler_design('grip'))
+    spring = slip(crawler_design('grip', anchor_stiffness=5000.0))
     assert spring < 0.25 * viscous and spring > 0
     with pytest.raises(ParameterError, match='anchor_stiffness'):
-        CrawlerDesign(anchor_stiffness=-1.0)
+        crawler_design('grip', anchor_stiffness=-1.0)
     with pytest.raises(ParameterError, match='anchor_stiffness'):
         CrawlerDesign(anchor_stiffness=10.0, anchor_damping=0.0)
 
@@ -313,7 +316,7 @@ def test_input_creases_turn_through_the_reservoir():
     k = len(res.input_ids) // 2
     assert k == round(0.5 * (nc - len(res.feedback_ids) // 2))
     np.testing.assert_array_equal(res.input_ids[k:], res.input_ids[:k] + nc)
-    np.testing.assert_array_equal(res.w_in, np.r_[np.full(k, -0.1), np.full(k, 0.1)])
+    np.testing.assert_array_equal(res.w_in, np.r_[np.full(k, -0.01), np.full(k, 0.01)])
     assert not set(res.input_ids) & set(res.feedback_ids)
     assert set(res.crawler.model.actuated) == set(res.input_ids) | set(res.feedback_ids)
     plain = CrawlerReservoir(replace(QUICK, input_fraction=0.0))

@@ -63,6 +63,8 @@ def test_bad_crawler_parameters_stop_the_nodes(tmp_path):
     for name, args, field in (
             ('simulator', ['-p', 'robot:=crawler', '-p', 'design_file:=x.yaml'], 'design_file'),
             ('simulator', ['-p', 'robot:=worm'], 'robot'),
+            ('simulator', ['-p', 'robot:=crawler', '-p', 'anchors:=glue'], 'anchors'),
+            ('simulator', ['-p', 'friction:=0.1'], 'friction'),          # robot sheet
             ('gait', ['-p', 'turn:=3.0'], 'turn'),
             ('gait', ['-p', "command_joints:=['crease_001', 'crease_044']"], 'command_joints'),
             ('readout', ['-p', 'robot:=crawler', '-p', 'sensors:=actuated'], 'sensors')):
@@ -152,6 +154,32 @@ def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
     assert np.array_equal(b['outputs']['output'], a['outputs']['output'])
     assert np.array_equal(b['crease_angles']['position'], a['crease_angles']['position'])
     assert replayed['crawler']['distance_m'] == result['crawler']['distance_m']
+
+
+def test_paper_anchors_with_friction_over_dds_are_bit_identical_to_in_process(tmp_path):
+    """bringup crawl --anchors paper --friction 0.05 (short spans): the simulator holds the
+    anchors' centre nodes kinematically, the gait node decides with the paper's band, the
+    readout trains with the paper's teacher noise; weights, outputs, the final pose and every
+    anchor decision equal the in-process run bit for bit."""
+    from origami_rc_ros.crawler.robot import crawler_design
+    overrides = {'train': 6.0, 'washout': 2.0, 'closed_loop': 1.0, 'anchors': 'paper',
+                 'friction': 0.05}
+    result = bringup('crawl', tmp_path, quick=True, timeout=900, domain_id=next_domain(),
+                     overrides=overrides, spans={'duration': 6.0})
+    assert all(c == 0 for c in result['exit_codes'].values()), result['exit_codes']
+    s = crawl_settings(quick=True, overrides=overrides)
+    assert s.teacher_noise == 0.01
+    design = crawler_design('paper', 0.05)
+    weights, metrics, _ = train_gait(CrawlerReservoir(s, design))
+    assert np.array_equal(Readout.load(result['files']['readout']).weights, weights)
+    assert result['training_run']['score']['mse_combined'] == metrics['mse_combined']
+    gait = run_gait(CrawlerReservoir(s, design), weights, 6.0)
+    with np.load(result['files']['closed_loop'], allow_pickle=False) as d:
+        assert np.array_equal(d['output'], gait['record']['z'])
+    last = json.loads((tmp_path / 'crawl_crawler.json').read_text())['last']
+    assert (last['x'], last['y']) == tuple(gait['record']['centroid'][-1, :2])
+    assert gait['record']['anchored'].any()
+    assert result['crawler']['distance_m'] == gait['metrics']['distance_m']
 
 
 def _log_times_are_sim_times(reader, dt: float) -> None:

@@ -16,14 +16,28 @@ from ..reservoir.readout import Readout
 from ..reservoir.registry import TASKS, TaskSettings, default_settings, get_task
 from ..reservoir.tasks import make_reservoir
 
-__all__ = ['NODES', 'crawl_parameters', 'crawl_settings', 'launch_parameters',
+__all__ = ['NODES', 'crawl_overrides', 'crawl_parameters', 'crawl_settings', 'launch_parameters',
            'node_parameters', 'task_settings', 'write_parameters']
+
+
+def crawl_overrides(overrides: dict[str, Any] | None) -> tuple[dict[str, Any], str, float]:
+    """Splits a crawler bringup's overrides into the GaitSettings' and the robot's: its
+    ``anchors`` (crawler.robot.ANCHORS, default the paper's) and ground ``friction``.  The
+    anchors' training settings (crawler.gait.ANCHOR_TRAINING) apply unless given."""
+    from ..crawler.gait import ANCHOR_TRAINING
+    from ..crawler.robot import crawler_design
+    gait = dict(overrides or {})
+    anchors = gait.pop('anchors', 'paper')
+    friction = gait.pop('friction', 0.0)
+    crawler_design(anchors, friction)                      # checked: names the field
+    return {**ANCHOR_TRAINING[anchors], **gait}, anchors, float(friction)
 
 
 def crawl_settings(quick: bool = False, overrides: dict[str, Any] | None = None):
     """The crawler's GaitSettings a bringup runs with (as ``origami-rc crawl`` in process)."""
     from ..crawler.gait import GaitSettings
-    s = replace(GaitSettings(**TASKS['crawl_training'].values(quick)), **(overrides or {}))
+    gait, _, _ = crawl_overrides(overrides)
+    s = replace(GaitSettings(**TASKS['crawl_training'].values(quick)), **gait)
     s.validate()
     return s
 
@@ -34,10 +48,14 @@ def crawl_parameters(task: str, quick: bool = False, *, weights_file: str = '',
     """ros__parameters of simulator, readout, task and gait node for the crawler:
     ``crawl_training`` is ``train_gait`` over DDS (teacher forcing of the ``peristaltic``
     pattern, solve, closed loop), ``crawl`` the gait from total rest with trained weights
-    (scored as the stability task), as ``run_gait(turn=turn)``."""
+    (scored as the stability task), as ``run_gait(turn=turn)``; ``overrides``: GaitSettings
+    fields and the robot's ``anchors`` and ``friction`` (crawl_overrides)."""
     from ..crawler.gait import CrawlerReservoir, turn_grip
+    from ..crawler.robot import crawler_design
     spec = get_task(task, robot='crawler')
     s = crawl_settings(quick, overrides)
+    _, anchors, friction = crawl_overrides(overrides)
+    design = crawler_design(anchors, friction)
     turn_grip(np.array([0, 1]), turn)
     res = CrawlerReservoir(s)
     joints = [f'crease_{k:03d}' for k in res.layout().actuated_ids]   # inputs, then feedback
@@ -55,7 +73,8 @@ def crawl_parameters(task: str, quick: bool = False, *, weights_file: str = '',
             'robot': 'crawler', 'dt': s.dt, 'mode': 'lockstep', 'command_timeout': 10.0,
             'missing_command_policy': 'hold', 'max_steps': n_train + n_closed,
             'command_joints': list(joints), 'marker_period': 0.1, 'min_subscribers': 3,
-            'max_command_deviation': command_deviation(s.w_fb)}},
+            'max_command_deviation': command_deviation(s.w_fb), 'anchors': anchors,
+            'friction': friction}},
         'readout': {'ros__parameters': {
             'robot': 'crawler', 'dt': s.dt, 'n_outputs': 2, 'layout_seed': s.seed,
             'feedback_fraction': s.feedback_fraction, 'input_fraction': s.input_fraction,
@@ -72,6 +91,7 @@ def crawl_parameters(task: str, quick: bool = False, *, weights_file: str = '',
             'state_noise': s.state_noise,
             **({} if training else {'every_s': spec.span('every')})}},
         'gait': {'ros__parameters': {'dt': s.dt, 'turn': 0.0 if by_input else float(turn),
+                                     'anchor_band': design.anchor_band,
                                      'state_period': 0.01,
                                      'command_joints': list(joints)}},
     }

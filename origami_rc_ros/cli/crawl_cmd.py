@@ -36,10 +36,10 @@ def add_crawl_parser(sub, json_option) -> None:
     p.add_argument('--delay', type=real(0.0, 1.0), default=0.2,
                    help='the readout also reads the fold angles this many s ago (default '
                         '0.2; 0: the current ones only, docs/CRAWLER.md)')
-    p.add_argument('--anchors', choices=('grip', 'paper'), default='grip',
-                   help='grip: a viscous grip of the bottom rows (default); paper: the '
-                        'paper\'s kinematic anchors, each holding its row\'s centre node '
-                        'fixed while the row is folded (docs/CRAWLER.md)')
+    p.add_argument('--anchors', choices=('paper', 'grip'), default='paper',
+                   help='paper: the paper\'s kinematic anchors, each holding its bottom '
+                        'row\'s centre node fixed while the row is folded (default); grip: a '
+                        'viscous grip of the bottom rows, with its training (docs/CRAWLER.md)')
     p.add_argument('--friction', type=real(0.0, 2.0), default=0.0,
                    help='Coulomb friction coefficient of the ground for the nodes no anchor '
                         'holds (default 0)')
@@ -60,15 +60,12 @@ def cmd_crawl(args: argparse.Namespace) -> dict[str, Any]:
         raise ParameterError('--duration', args.duration, f'>= {3 * GAIT_PERIOD} s (three cycles)')
     turn_grip(np.array([0, 1]), args.turn)          # checked before the training
     t0 = time.perf_counter()
-    from ..crawler.gait import PAPER_TEACHER_NOISE
-    from ..crawler.robot import PAPER_ANCHORS, CrawlerDesign
-    paper = args.anchors == 'paper'
+    from ..crawler.gait import ANCHOR_TRAINING
+    from ..crawler.robot import crawler_design
     s = GaitSettings(seed=args.layout_seed, delay=args.delay, reverse_wave=args.reverse_wave,
-                     input_fraction=args.input_fraction,
-                     **({'teacher_noise': PAPER_TEACHER_NOISE} if paper else {}))
+                     input_fraction=args.input_fraction, **ANCHOR_TRAINING[args.anchors])
     s.validate()
-    design = CrawlerDesign(mirrored=args.mirrored, friction=args.friction,
-                           **(PAPER_ANCHORS if paper else {}))
+    design = crawler_design(args.anchors, args.friction, mirrored=args.mirrored)
     res = CrawlerReservoir(s, design)
     # the gait keeps every node position per step (x_every=1), plus angles and outputs
     check_run_memory('--duration', args.duration, s.dt, 3 * res.crawler.model.sheet.n_nodes + 64)

@@ -23,7 +23,7 @@ from ..errors import InvalidRun
 from ..physics.errors import OrigamiError, ParameterError
 from ..physics.geometry import CREASE_LENGTH, MAX_SIDE
 from ..physics.model import BOUNDARY_PRESETS, DAMPING_MODELS, MATERIAL_LIMITS
-from ..reservoir.registry import CYCLES, TASKS, task_names
+from ..reservoir.registry import CYCLES, TASKS, get_task, task_names
 from .args import (DURATION, SEED, Parser, check_run_memory, check_writable, integer,
                    progress_options, progress_reporter, real)
 
@@ -454,6 +454,10 @@ def build_parser() -> argparse.ArgumentParser:
                         'crawl: gait from rest (default 40, --quick 12)')
     p.add_argument('--turn', type=real(-1.0, 1.0), default=0.0,
                    help='crawl: turning input in [-1, 1] (> 0: left)')
+    p.add_argument('--anchors', choices=('paper', 'grip'), default='paper',
+                   help='crawl: the paper\'s kinematic anchors (default) or the viscous grip')
+    p.add_argument('--friction', type=real(0.0, 2.0), default=0.0,
+                   help='crawl: Coulomb friction coefficient of the ground (default 0)')
     p.add_argument('--sensor-set', choices=('all', 'feedback'), default='all',
                    help='failure_recovery: N_s = N or only the feedback creases')
     p.add_argument('--failure', type=real(0.0, 1e6, unit='s'), nargs=3,
@@ -484,6 +488,12 @@ def build_parser() -> argparse.ArgumentParser:
 def cmd_bringup(args: argparse.Namespace) -> dict[str, Any]:
     from ..bringup import bringup, node_parameters, write_parameters
     overrides = {'sensors': 'actuated'} if args.sensor_set == 'feedback' else None
+    if args.anchors != 'paper' or args.friction:
+        if get_task(args.name, bringup=True).robot != 'crawler':
+            raise ParameterError('--anchors' if args.anchors != 'paper' else '--friction',
+                                 args.anchors if args.anchors != 'paper' else args.friction,
+                                 'the defaults (paper, 0) except for the crawler')
+        overrides = {**(overrides or {}), 'anchors': args.anchors, 'friction': args.friction}
     spans: dict[str, float] = {}
     if args.failure:
         spans.update(zip(('before', 'outage', 'after'), args.failure))

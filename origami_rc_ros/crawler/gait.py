@@ -33,16 +33,20 @@ from .state import actuator_work, locomotion, steady_start, transport_cost
 __all__ = ['GaitSettings', 'CrawlerReservoir', 'train_gait', 'run_gait', 'turn_grip',
            'delayed_states', 'mirror_symmetric', 'training_input', 'mse_from_rest',
            'gait_targets', 'run_locomotion', 'cost_of_transport', 'heading', 'anchor_slip',
-           'GAIT_PATTERN', 'GAIT_PERIOD']
+           'ANCHOR_TRAINING', 'GAIT_PATTERN', 'GAIT_PERIOD']
 
 
 STRAIN_LIMIT = 0.2      # bar strain at which the crawler run stops as diverged
 WRAP_MARGIN = 0.05      # rad: fold angle this close to 0 or 2 pi stops it
 
 
-# with the paper's kinematic anchors (robot.PAPER_ANCHORS) a readout trained on a teacher
-# with 0.003 noise leaves the cycle from rest for a fast oscillation; 0.01 keeps it on
-PAPER_TEACHER_NOISE = 0.01
+# the training that goes with each set of anchors (robot.ANCHORS), GaitSettings' defaults the
+# paper's: with the kinematic anchors a readout trained on a teacher with 0.003 noise leaves
+# the cycle from rest for a fast oscillation (0.01 keeps it on), and input weights of 0.1 rad
+# shift the rows' fold measure past the anchoring band (the loop leaves the cycle when
+# turning; 0.01 rad turns it on the cycle)
+ANCHOR_TRAINING = {'paper': {'teacher_noise': 0.01, 'w_in': 0.01},
+                   'grip': {'teacher_noise': 0.003, 'w_in': 0.1}}
 
 @dataclass(frozen=True)
 class GaitSettings:
@@ -53,7 +57,7 @@ class GaitSettings:
     feedback_fraction: float = 0.5  # of the front-half creases of a strip (then mirrored)
     w_fb: float = 0.5              # rad
     state_noise: float = 1e-5
-    teacher_noise: float = 0.003   # PAPER_TEACHER_NOISE with the paper's anchors
+    teacher_noise: float = 0.01    # ANCHOR_TRAINING
     seed: int = 0
     noise_seed: int = 1
     dt: float = 1e-3
@@ -66,7 +70,7 @@ class GaitSettings:
     # held input_hold s at a time.  0: no input creases (turning through the grips, the
     # default until 2026-12-17).
     input_fraction: float = 0.5
-    w_in: float = 0.1              # rad
+    w_in: float = 0.01             # rad (ANCHOR_TRAINING)
     input_hold: float = 10.0       # s
 
     def validate(self) -> None:

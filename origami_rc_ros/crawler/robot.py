@@ -31,15 +31,22 @@ from ..physics.errors import ParameterError
 from ..physics.geometry import CREASE, FACET, MiuraDesign, Sheet, build_sheet
 from ..physics.model import BoundaryCondition, Materials, Model, build_model
 
-__all__ = ['ANCHOR_AXES', 'PAPER_ANCHORS', 'CrawlerDesign', 'Crawler', 'build_crawler']
+__all__ = ['ANCHOR_AXES', 'ANCHORS', 'GRIP_ANCHORS', 'PAPER_ANCHORS', 'CrawlerDesign',
+           'Crawler', 'build_crawler', 'crawler_design']
 
 ANCHOR_AXES = ('xyz', 'xy', 'y')      # what a kinematic anchor may hold
 
-# The paper's ideal anchors (docs/CRAWLER.md, "The paper's anchors"): each anchor holds its
-# bottom row's centre node fixed in the ground plane while the row is folded, ramped in over
-# 50 ms.  Holding the whole row, or the vertical too, locks the Miura-ori's folding there.
+# The paper's ideal anchors, the default (docs/CRAWLER.md, "The paper's anchors"): each
+# anchor holds its bottom row's centre node fixed in the ground plane while the row is
+# folded, ramped in over 50 ms and let go at once.  Holding the whole row, or the vertical
+# too, locks the Miura-ori's folding there (the bars strain past the validity limit).
 PAPER_ANCHORS = {'anchor_damping': 0.0, 'anchor_contact': 'centre', 'anchor_axes': 'xy',
                  'anchor_engage_time': 0.05, 'anchor_band': 0.03}
+# The viscous grip of the whole bottom row (the default until 2026-12-18): engaged anchors
+# slip 58 % of the stride
+GRIP_ANCHORS = {'anchor_damping': 20.0, 'anchor_contact': 'row', 'anchor_axes': 'xyz',
+                'anchor_engage_time': 0.1, 'anchor_band': 0.01}
+ANCHORS = {'paper': PAPER_ANCHORS, 'grip': GRIP_ANCHORS}
 
 
 def _check(name: str, value: float, lo: float, hi: float = float('inf'), unit: str = '') -> None:
@@ -58,15 +65,16 @@ class CrawlerDesign:
     friction: float = 0.0                 # Coulomb coefficient (0: the anchors are the grip)
     friction_stiffness: float = 1000.0    # N/m, tangential spring to the stick point
     friction_damping: float = 1.0         # N s/m, tangential damper of a node in contact
-    anchor_band: float = 0.01             # rad: grip above +band, release below -band
-    anchor_damping: float = 20.0          # N s/m tangential grip per node; 0: kinematic
+    # the anchors: PAPER_ANCHORS (GRIP_ANCHORS: the viscous grip)
+    anchor_band: float = 0.03             # rad: grip above +band, release below -band
+    anchor_damping: float = 0.0           # N s/m tangential grip per node; 0: kinematic
     anchor_stiffness: float = 0.0         # N/m tangential spring to the point where the anchor
                                           # engaged, ramped in with the grip (0: none)
-    anchor_engage_time: float = 0.1       # s, time constant of the grip (kinematic anchors:
+    anchor_engage_time: float = 0.05      # s, time constant of the grip (kinematic anchors:
                                           # the time their hold ramps in over)
-    anchor_axes: str = 'xyz'              # the axes a kinematic anchor holds: xyz, xy or y
-    anchor_contact: str = 'row'           # the nodes an anchor acts on: its bottom row's
-                                          # nodes, or the row's centre node ('centre')
+    anchor_axes: str = 'xy'               # the axes a kinematic anchor holds: xyz, xy or y
+    anchor_contact: str = 'centre'        # the nodes an anchor acts on: its bottom row's
+                                          # centre node, or all its nodes ('row')
     mirrored: bool = True                 # right strip the mirror image of the left (and a
                                           # cross-braced bridge); False: a translated copy
                                           # (the default until 2026-12-17)
@@ -107,6 +115,13 @@ class CrawlerDesign:
             raise ParameterError('crawler.anchor_contact', self.anchor_contact, 'row | centre')
         if not isinstance(self.mirrored, bool):
             raise ParameterError('crawler.mirrored', self.mirrored, 'true or false')
+
+
+def crawler_design(anchors: str = 'paper', friction: float = 0.0, **fields) -> 'CrawlerDesign':
+    """The crawler with the named anchors (ANCHORS) and ground friction mu, plus ``fields``."""
+    if anchors not in ANCHORS:
+        raise ParameterError('anchors', anchors, ' | '.join(ANCHORS))
+    return CrawlerDesign(friction=friction, **ANCHORS[anchors], **fields)
 
 
 @dataclass

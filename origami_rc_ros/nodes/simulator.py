@@ -59,6 +59,7 @@ from origami_rc_ros.msg import AnchorState, SimulatorStatus
 from ..config import load_config
 from ..errors import MessageRefused
 from ..physics.errors import ParameterError, SimulationDiverged
+from ..crawler.robot import ANCHORS
 from ..plants import PLANTS, make_plant
 from .common import (ACK_EVERY, AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_MARKERS, QOS_REALTIME,
                      QOS_STATUS, TOPICS,
@@ -116,6 +117,15 @@ class SimulatorNode(Node):
                              '(docs/CRAWLER.md)', read_only=True, choices=PLANTS)
         if self.robot == 'crawler' and design_file:
             raise ParameterError('design_file', design_file, "'' with robot = crawler")
+        self.anchors = declare(self, 'anchors', 'paper', 'crawler: paper (kinematic anchors) or '
+                               'grip (a viscous grip of the bottom rows), docs/CRAWLER.md',
+                               read_only=True, choices=tuple(ANCHORS))
+        self.friction = declare(self, 'friction', 0.0, 'crawler: Coulomb friction coefficient '
+                                'of the ground', read_only=True, float_range=(0.0, 2.0))
+        if self.robot != 'crawler' and (self.anchors != 'paper' or self.friction):
+            raise ParameterError('anchors' if self.anchors != 'paper' else 'friction',
+                                 self.anchors if self.anchors != 'paper' else self.friction,
+                                 'the defaults (paper, 0.0) with robot = sheet')
         cfg = load_config(design_file or None)
         self.dt = declare_dt(self, cfg.simulation.dt)
         self.mode = declare(self, 'mode', 'lockstep', 'lockstep | free | realtime',
@@ -177,7 +187,7 @@ class SimulatorNode(Node):
                                  'length of the failure [s] (0: no failure)', read_only=True,
                                  float_range=(0.0, 1e9))
         self.fault_steps = fault_window(fault_start, fault_duration, self.dt)
-        self.plant = make_plant(self.robot, cfg, self.dt)
+        self.plant = make_plant(self.robot, cfg, self.dt, self.anchors, self.friction)
         n = self.plant.sheet.n_creases
         sensors = declare(self, 'sensor_creases', [crease_name(k) for k in range(n)],
                           'published crease names (crease_NNN)', read_only=True,
