@@ -1,10 +1,11 @@
 """Issue 15, items 1 and 4: the paper's kinematic anchors, the default (``robot.PAPER_ANCHORS``:
 each anchor holds its bottom row's centre node in the ground plane while the row is folded,
 ramped in over 50 ms; trained as ``gait.ANCHOR_TRAINING['paper']``), over 8 layout seeds
-and both wave directions, with Coulomb friction on the ground for the nodes no anchor holds,
-the variants that fail (the whole row held, the vertical held, the smaller band and teacher
-noise, no ramp, the grip's input weight), and turning.  Each row: the default training (100 s
-teacher forcing, 15 s washout, 10 s closed loop scored), then 40 s from total rest.
+and both wave directions; Coulomb friction on the ground for the nodes no anchor holds; the
+variants (the whole row held, the vertical held, the smaller band, teacher noise and the
+grip's input weight, also turning, other ramp times); turning; and the seeds and turning once
+more with friction (``--friction-study``, mu 0.05).  Each row: the default training (100 s teacher
+forcing, 15 s washout, 10 s closed loop scored), then 40 s from total rest.
 
     python bench/crawler_paper_anchors.py [--seeds 0 1 ...] [--out docs/crawler_paper_anchors.json]
 """
@@ -84,9 +85,19 @@ def summary(rows: list[dict]) -> dict:
                                        if r['distance_m'] > 5e-3), default=None)}
 
 
+def best_of(a: dict, b: dict) -> dict:
+    """Of a layout's two wave directions the one that crawls further forward on the cycle."""
+    def good(r: dict) -> float:
+        return (r['distance_m'] if 'diverged' not in r
+                and r['last_window_aligned_nmse'] < ON_CYCLE else -1.0)
+    return a if good(a) >= good(b) else b
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument('--seeds', type=int, nargs='+', default=list(range(8)))
+    ap.add_argument('--friction-study', type=float, default=0.05,
+                    help='the Coulomb friction coefficient of the second study (seeds, turning)')
     ap.add_argument('--out', default=None)
     args = ap.parse_args()
     out: dict = {'command': 'python bench/crawler_paper_anchors.py ' + ' '.join(sys.argv[1:]),
@@ -103,19 +114,32 @@ def main() -> None:
             'seed', seed, settings={'reverse_wave': True} if reverse else None))]
         out[key] = {'rows': rows, 'summary': summary(rows)}
         print(json.dumps(out[key]['summary']), flush=True)
-    # per layout the wave direction that crawls forward on the cycle, if either does
-    best = []
-    for a, b in zip(out['seeds']['rows'], out['seeds_reverse_wave']['rows']):
-        def good(r: dict) -> float:
-            return (r['distance_m'] if 'diverged' not in r
-                    and r['last_window_aligned_nmse'] < ON_CYCLE else -1.0)
-        best.append(a if good(a) >= good(b) else b)
+    best = [best_of(a, b) for a, b in zip(out['seeds']['rows'], out['seeds_reverse_wave']['rows'])]
     out['seeds_best_direction'] = {'rows': best, 'summary': summary(best)}
     print(json.dumps(out['seeds_best_direction']['summary']), flush=True)
     out['friction'] = [r for mu in (0.02, 0.05, 0.1, 0.2)
                        for r in show(crawl(f'friction {mu:g}', design={'friction': mu}))]
+    # the whole study (seeds, best direction, turning) once more on a ground with friction
+    mu = args.friction_study
+    study: dict = {'friction': mu}
+    for reverse in (False, True):
+        key = 'seeds_reverse_wave' if reverse else 'seeds'
+        rows = [r for seed in args.seeds for r in show(crawl(
+            f'seed, friction {mu:g}', seed, design={'friction': mu},
+            settings={'reverse_wave': True} if reverse else None))]
+        study[key] = {'rows': rows, 'summary': summary(rows)}
+    study['seeds_best_direction'] = {'summary': summary(
+        [best_of(a, b) for a, b in zip(study['seeds']['rows'],
+                                        study['seeds_reverse_wave']['rows'])])}
+    study['turning'] = show(crawl(f'turning, friction {mu:g}', design={'friction': mu},
+                                  turns=(-0.9, 0.0, 0.9)))
+    out['friction_study'] = study
+    print(json.dumps({k: v['summary'] for k, v in study.items() if isinstance(v, dict)}),
+          flush=True)
     out['variants'] = [r for label, d, s in VARIANTS for r in show(crawl(label, design=d,
                                                                         settings=s))]
+    out['turning_input_weight_0.1'] = show(crawl('turning, input weight 0.1 rad',
+                                                 settings={'w_in': 0.1}, turns=(-0.9, 0.9)))
     out['turning'] = show(crawl('turning', turns=(-0.9, -0.45, 0.0, 0.25, 0.45, 0.7, 0.9)))
     if args.out:
         Path(args.out).write_text(json.dumps(out, indent=2) + '\n')

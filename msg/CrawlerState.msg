@@ -19,8 +19,9 @@ float64 forward_velocity
 # Distance crawled along the start heading since the first sample [m].
 float64 distance
 
-# Gait phase atan2(z1, z2) of the readout output, in (-pi, pi] [rad], and the number of gait
-# cycles since the first sample (unwrapped phase / 2 pi).
+# Gait phase atan2(z1, z2) of the readout output of this step, in (-pi, pi] [rad], and the
+# number of gait cycles since the first output (unwrapped phase / 2 pi); NaN when the readout
+# sent no output for the step (not yet trained).
 float64 gait_phase
 float64 cycles
 

@@ -191,7 +191,7 @@ def test_paper_anchors_learn_the_gait_and_crawl_from_rest_without_slip(cli, tmp_
     assert 'paper anchors' in out
     r = json.loads((tmp_path / 'r.json').read_text())
     assert r['design']['anchor_contact'] == 'centre' and r['design']['anchor_damping'] == 0
-    assert r['training']['mse_combined'] <= 3.9e-4                # measured 1.4e-4
+    assert r['training']['mse_combined'] <= 3.9e-4                # measured 2.1e-5
     g = r['gait']
     assert g['distance_m'] > 20e-3                               # measured 60 mm in 40 s
     assert abs(g['sideways_m']) < 0.05 * g['distance_m']

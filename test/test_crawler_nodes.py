@@ -19,7 +19,7 @@ from origami_rc_ros.bag import BagReader  # noqa: E402
 from origami_rc_ros.bag.export import bag_arrays, export_bag  # noqa: E402
 from origami_rc_ros.crawler.gait import CrawlerReservoir, run_gait, train_gait  # noqa: E402
 from origami_rc_ros.crawler.robot import build_crawler  # noqa: E402
-from origami_rc_ros.crawler.state import BodyTracker, gait_phase  # noqa: E402
+from origami_rc_ros.crawler.state import BodyTracker, GaitPhase, gait_phase  # noqa: E402
 from origami_rc_ros.bringup import bringup, crawl_settings, ros_env  # noqa: E402
 from origami_rc_ros.nodes.simulator import check_anchor_command  # noqa: E402
 from origami_rc_ros.reservoir.readout import Readout  # noqa: E402
@@ -45,15 +45,19 @@ def test_check_anchor_command_rules():
 
 def test_body_tracker_velocity_distance_and_phase():
     tr = BodyTracker(window=1.0)
+    phase = GaitPhase()
     w = 2 * math.pi / 4.0
     for k in range(3001):                     # 3 s at 1 ms, 2 mm/s along +y, heading 0
         t = k * 1e-3
-        s = tr.update(t, 0.0, 0.002 * t, 0.0, math.sin(w * t), math.cos(w * t))
+        s = tr.update(t, 0.0, 0.002 * t, 0.0)
+        now, cycles = phase.update(math.sin(w * t), math.cos(w * t))
     assert s.forward_velocity == pytest.approx(0.002, rel=1e-9)
     assert s.distance == pytest.approx(0.006, rel=1e-9)
-    assert s.cycles == pytest.approx(0.75, abs=1e-6)
+    assert cycles == pytest.approx(0.75, abs=1e-6)
+    assert now == pytest.approx(w * 3.0 - 2 * math.pi, abs=1e-9)
     assert gait_phase(1.0, 0.0) == pytest.approx(math.pi / 2)
-    assert math.isnan(tr.update(3.001, 0.0, 0.0, 0.0, math.nan, math.nan).gait_phase)
+    now, later = phase.update(math.nan, math.nan)       # no output: NaN, the count kept
+    assert math.isnan(now) and later == cycles
     with pytest.raises(ValueError, match='window'):
         BodyTracker(0.0)
 
@@ -132,6 +136,14 @@ def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
     # the turn goes into the reservoir's input creases (the readout's turn), the grips stay 1
     assert np.all(a['anchors']['grip_strength'] == 1.0)
     assert len(a['crawler_state']['t']) == 600
+    # CrawlerState k carries the gait phase of readout output k (not the newest one that had
+    # come in when pose k did) and the cycles unwrapped over every output before it
+    tracked = GaitPhase()
+    want = np.array([tracked.update(*zk) for zk in gait['record']['z']])
+    k = np.round(a['crawler_state']['t'] / s.dt - 0.5).astype(int)
+    assert np.array_equal(k, np.arange(0, 6000, 10))
+    assert np.array_equal(a['crawler_state']['gait_phase'], want[k, 0])
+    assert np.array_equal(a['crawler_state']['cycles'], want[k, 1]) and want[-1, 1] > 1
     assert gait['record']['anchored'].any()                   # the anchors did switch
     assert (tmp_path / 'crawl.png').stat().st_size > 0
     written = {p.name for p in export_bag(bag, tmp_path / 'export')}
@@ -153,6 +165,8 @@ def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
     assert np.array_equal(b['body_pose']['position'], a['body_pose']['position'])
     assert np.array_equal(b['outputs']['output'], a['outputs']['output'])
     assert np.array_equal(b['crease_angles']['position'], a['crease_angles']['position'])
+    for key in ('distance', 'gait_phase', 'cycles'):
+        assert np.array_equal(b['crawler_state'][key], a['crawler_state'][key]), key
     assert replayed['crawler']['distance_m'] == result['crawler']['distance_m']
 
 

@@ -70,7 +70,8 @@ def cmd_bag_plot(args: argparse.Namespace) -> dict[str, Any]:
 def cmd_bag_animate(args: argparse.Namespace) -> dict[str, Any]:
     from ..crawler.animation import animate_crawl_bag
     gif = animate_crawl_bag(args.path, args.out or f'{Path(args.path).name}.gif',
-                            frame_period=args.frame_period, fps=args.fps)
+                            frame_period=args.frame_period, fps=args.fps,
+                            anchors=args.anchors)
     print(f'wrote {gif}')
     return {'animation': str(gif)}
 
@@ -162,6 +163,9 @@ def add_bag_parsers(sub, add_json) -> None:
     q.add_argument('--frame-period', type=real(0.01, 60.0, unit='s'), default=0.2,
                    help='sim s between frames (the markers come every 0.1 s)')
     q.add_argument('--fps', type=real(1.0, 60.0), default=10.0)
+    q.add_argument('--anchors', choices=('paper', 'grip'), default='paper',
+                   help="the nodes an engaged anchor holds, as the run's simulator parameter "
+                        "anchors (default paper: each row's centre node; grip: the whole row)")
     add_json(q)
     q.set_defaults(func=cmd_bag_animate)
     q = bsub.add_parser('recover', help='rebuild a complete bag from a killed or damaged one, '

@@ -539,8 +539,11 @@ def cmd_bringup(args: argparse.Namespace) -> dict[str, Any]:
               f"{1e3 * cr.get('distance_m', float('nan')):.1f} mm forward and "
               f"{1e3 * cr.get('sideways_m', float('nan')):+.1f} mm sideways in "
               f"{sc['steps_scored'] / 1000:g} s ({cr.get('speed_mm_s', float('nan')):.2f} mm/s "
-              f"after two cycles), heading change "
-              f"{cr.get('heading_change_deg', float('nan')):+.2f} deg, on the gait cycle "
+              f"after two cycles, {cr.get('displacement_per_cycle_mm', float('nan')):.2f} mm "
+              f"per cycle), heading change "
+              f"{cr.get('heading_change_deg', float('nan')):+.2f} deg, cost of transport "
+              f"{cr.get('cost_of_transport', float('nan')):.2f}, MSE from rest "
+              f"{cr.get('mse_from_rest', float('nan')):.2e}, on the gait cycle "
               + (f'from {rt:.0f} s on' if rt is not None else 'never')
               + f" (phase-aligned NMSE windows); {result['wall_s']:.1f} s wall; "
               f"exit codes {result['exit_codes']}")

@@ -6,10 +6,11 @@ loop, and the crawler state.  Imports nothing from ROS; the figures are in
 from .gait import (GAIT_PATTERN, GAIT_PERIOD, CrawlerReservoir, GaitSettings, anchor_slip,
                    gait_targets, heading, run_locomotion, run_gait, train_gait, turn_grip)
 from .robot import Crawler, CrawlerDesign, build_crawler
-from .state import BodyTracker, CrawlerStateSample, gait_phase
+from .state import BodyTracker, CrawlerStateSample, GaitPhase, gait_phase
 
 __all__ = [
     'GAIT_PATTERN', 'GAIT_PERIOD', 'BodyTracker', 'Crawler', 'CrawlerDesign', 'CrawlerReservoir',
-    'CrawlerStateSample', 'GaitSettings', 'anchor_slip', 'build_crawler', 'gait_phase',
-    'gait_targets', 'heading', 'run_locomotion', 'run_gait', 'train_gait', 'turn_grip',
+    'CrawlerStateSample', 'GaitPhase', 'GaitSettings', 'anchor_slip', 'build_crawler',
+    'gait_phase', 'gait_targets', 'heading', 'run_locomotion', 'run_gait', 'train_gait',
+    'turn_grip',
 ]

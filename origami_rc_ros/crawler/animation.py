@@ -19,16 +19,17 @@ ANIMATED = {MARKERS: 'visualization_msgs/msg/MarkerArray', ANCHORS: EXPORTED[ANC
             BODY_POSE: EXPORTED[BODY_POSE]}
 
 
-def crawl_frames(path: str | Path, frame_period: float = 0.2):
+def crawl_frames(path: str | Path, frame_period: float = 0.2, anchors: str = 'paper'):
     """(t, node positions (n, 3)) every ``frame_period`` s from the bag's sheet markers, the
     anchor commands (t, anchored) and the body track (t, x, y).  The markers list each facet
     triangle's corners in the order of the crawler's ``sheet.triangles``, which gives back the
-    node positions; a bag of another sheet is refused."""
-    from .robot import build_crawler
-    crawler = build_crawler()
+    node positions; a bag of another sheet is refused.  ``anchors`` (robot.ANCHORS, the
+    simulator's ``anchors`` parameter) says which nodes an engaged anchor holds."""
+    from .robot import build_crawler, crawler_design
+    crawler = build_crawler(crawler_design(anchors))
     tri = crawler.model.sheet.triangles
     frames: list[tuple[float, np.ndarray]] = []
-    anchors: list[tuple[float, np.ndarray]] = []
+    commands: list[tuple[float, np.ndarray]] = []
     track: list[tuple[float, float, float]] = []
     with BagReader(path) as reader:
         check_topic_types(reader, ANIMATED)
@@ -53,25 +54,26 @@ def crawl_frames(path: str | Path, frame_period: float = 0.2):
                 frames.append((t, x))
                 next_t = t + frame_period
             elif topic == ANCHORS:
-                anchors.append((stamp_seconds(msg.header.stamp),
+                commands.append((stamp_seconds(msg.header.stamp),
                                 np.array(msg.anchored, dtype=bool)))
             elif topic == BODY_POSE:
                 track.append((stamp_seconds(msg.header.stamp), msg.pose.position.x,
                               msg.pose.position.y))
     if not frames:
         raise BagError(f'{path}: the bag holds no sheet markers')
-    return crawler, frames, anchors, np.array(track).reshape(-1, 3)
+    return crawler, frames, commands, np.array(track).reshape(-1, 3)
 
 
 def animate_crawl_bag(path: str | Path, out: str | Path, frame_period: float = 0.2,
-                      fps: float = 10.0) -> Path:
-    """The GIF ``out``: one frame every ``frame_period`` s of sim time."""
+                      fps: float = 10.0, anchors: str = 'paper') -> Path:
+    """The GIF ``out``: one frame every ``frame_period`` s of sim time; ``anchors`` as in
+    :func:`crawl_frames`."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     from matplotlib.collections import PolyCollection
 
-    crawler, frames, anchors, track = crawl_frames(path, frame_period)
+    crawler, frames, anchors, track = crawl_frames(path, frame_period, anchors)
     tri = crawler.model.sheet.triangles
     allx = np.concatenate([x for _, x in frames])
     lo, hi = np.nanmin(allx, axis=0), np.nanmax(allx, axis=0)

@@ -146,7 +146,8 @@ def crawl_step(x, v, acc, dt, args, anchors, ground, work, phi, centroid, strain
     nodes, plus with anchor stiffness k > 0 a spring k * grip_scale * grip pulling each node
     back to where it was when the anchor engaged (so an engaged anchor holds its nodes up to
     F / k, ramped in with the grip), both integrated implicitly (stable however strong); with
-    c = 0 an engaged anchor holds its nodes fixed (ideal kinematic anchor).  ``ground``:
+    c = 0 an engaged anchor holds its nodes fixed on its axes (ideal kinematic anchor), the
+    hold ramped in linearly over engage_time and let go at once.  ``ground``:
     :class:`Ground`.  Writes the mid-step fold angles into phi and the centroid after the
     step; returns the kernel status.  ``work``: :class:`CrawlWork`, scratch allocated once by
     the caller."""

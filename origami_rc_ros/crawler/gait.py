@@ -43,8 +43,8 @@ WRAP_MARGIN = 0.05      # rad: fold angle this close to 0 or 2 pi stops it
 # the training that goes with each set of anchors (robot.ANCHORS), GaitSettings' defaults the
 # paper's: with the kinematic anchors a readout trained on a teacher with 0.003 noise leaves
 # the cycle from rest for a fast oscillation (0.01 keeps it on), and input weights of 0.1 rad
-# shift the rows' fold measure past the anchoring band (the loop leaves the cycle when
-# turning; 0.01 rad turns it on the cycle)
+# shift the rows' fold measure past the anchoring band (turning, the loop leaves the cycle
+# and the body yaws the wrong way; 0.01 rad turns it on the cycle; bench/crawler_paper_anchors)
 ANCHOR_TRAINING = {'paper': {'teacher_noise': 0.01, 'w_in': 0.01},
                    'grip': {'teacher_noise': 0.003, 'w_in': 0.1}}
 

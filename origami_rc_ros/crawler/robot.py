@@ -42,7 +42,7 @@ ANCHOR_AXES = ('xyz', 'xy', 'y')      # what a kinematic anchor may hold
 # too, locks the Miura-ori's folding there (the bars strain past the validity limit).
 PAPER_ANCHORS = {'anchor_damping': 0.0, 'anchor_contact': 'centre', 'anchor_axes': 'xy',
                  'anchor_engage_time': 0.05, 'anchor_band': 0.03}
-# The viscous grip of the whole bottom row (the default until 2026-12-18): engaged anchors
+# The viscous grip of the whole bottom row (the default until 2026-12-21): engaged anchors
 # slip 58 % of the stride
 GRIP_ANCHORS = {'anchor_damping': 20.0, 'anchor_contact': 'row', 'anchor_axes': 'xyz',
                 'anchor_engage_time': 0.1, 'anchor_band': 0.01}

@@ -11,8 +11,8 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ['BodyTracker', 'CrawlerStateSample', 'gait_phase', 'locomotion', 'steady_start',
-           'steady_sample', 'actuator_work', 'transport_cost', 'ActuatorWorkMeter',
+__all__ = ['BodyTracker', 'CrawlerStateSample', 'GaitPhase', 'gait_phase', 'locomotion',
+           'steady_start', 'steady_sample', 'actuator_work', 'transport_cost', 'ActuatorWorkMeter',
            'SKIP_CYCLES', 'G']
 
 G = 9.81                  # m/s^2, for the cost of transport
@@ -35,12 +35,10 @@ class CrawlerStateSample:
     heading: float            # rad from +y, counter-clockwise
     forward_velocity: float   # m/s along the heading, over the last ``window`` s
     distance: float           # m along the start heading since the first sample
-    gait_phase: float         # rad
-    cycles: float             # unwrapped gait phase / 2 pi since the first sample
 
 
 class BodyTracker:
-    """Follows the body centroid and heading (e.g. from odometry) and the gait phase."""
+    """Follows the body centroid and heading (e.g. from odometry), one pose per sample."""
 
     def __init__(self, window: float) -> None:
         if not (math.isfinite(window) and window > 0):
@@ -48,12 +46,8 @@ class BodyTracker:
         self.window = window
         self.history: deque[tuple[float, float, float]] = deque()
         self.start: tuple[float, float, float] | None = None
-        self.phase0: float | None = None
-        self.phase_last = 0.0
-        self.unwrapped = 0.0
 
-    def update(self, t: float, x: float, y: float, heading: float, z1: float,
-               z2: float) -> CrawlerStateSample:
+    def update(self, t: float, x: float, y: float, heading: float) -> CrawlerStateSample:
         if self.start is None:
             self.start = (x, y, heading)
         self.history.append((t, x, y))
@@ -64,17 +58,27 @@ class BodyTracker:
         v = ((x - x0) * ux + (y - y0) * uy) / (t - t0) if t > t0 else 0.0
         sx, sy, sh = self.start
         dist = (x - sx) * -math.sin(sh) + (y - sy) * math.cos(sh)
-        phase = gait_phase(z1, z2)           # NaN while there is no output (training)
-        if math.isfinite(phase):
-            if self.phase0 is None:
-                self.phase0 = self.phase_last = phase
-            d = phase - self.phase_last
-            d -= 2 * math.pi * round(d / (2 * math.pi))
-            self.unwrapped += d
-            self.phase_last = phase
         return CrawlerStateSample(t=t, x=x, y=y, heading=heading, forward_velocity=v,
-                                  distance=dist, gait_phase=phase,
-                                  cycles=self.unwrapped / (2 * math.pi))
+                                  distance=dist)
+
+
+class GaitPhase:
+    """The gait phase of the readout's outputs, fed one output per sample in step order, and
+    the gait cycles since the first finite one (the unwrapped phase / 2 pi)."""
+
+    def __init__(self) -> None:
+        self.last: float | None = None
+        self.unwrapped = 0.0
+
+    def update(self, z1: float, z2: float) -> tuple[float, float]:
+        """(phase, cycles) after the output (z1, z2); NaN phase for a NaN output."""
+        phase = gait_phase(z1, z2)
+        if math.isfinite(phase):
+            if self.last is not None:
+                d = phase - self.last
+                self.unwrapped += d - 2 * math.pi * round(d / (2 * math.pi))
+            self.last = phase
+        return phase, self.unwrapped / (2 * math.pi)
 
 
 def steady_sample(dt: float, period: float) -> int:

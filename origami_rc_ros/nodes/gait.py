@@ -18,6 +18,7 @@ transport, as run_gait does in process.
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
@@ -34,7 +35,8 @@ from ..config import DesignConfig
 from ..crawler.dynamics import update_anchors
 from ..crawler.gait import GAIT_PERIOD, turn_grip
 from ..crawler.robot import CrawlerDesign, build_crawler
-from ..crawler.state import (ActuatorWorkMeter, BodyTracker, CrawlerStateSample, locomotion,
+from ..crawler.state import (ActuatorWorkMeter, BodyTracker, CrawlerStateSample, GaitPhase,
+                             locomotion,
                              steady_sample, transport_cost)
 from ..errors import MessageRefused
 from ..physics.errors import OrigamiError, ParameterError
@@ -44,6 +46,11 @@ from .common import (ACK_EVERY, AckGate, QOS_LOCKSTEP, QOS_REALTIME, QOS_STATUS,
 from .raw import JointStateReader, RawLayout, RawMessage, RawPoseStamped, RawReadoutOutput
 
 __all__ = ['GaitNode', 'main']
+
+# samples a CrawlerState waits for its readout output: in lockstep the output of sample k
+# is acknowledged (AckGate) before the readout sends command k + ACK_EVERY + 2, so before
+# pose k + PHASE_WAIT comes (with a margin); a readout not yet trained sends none
+PHASE_WAIT = 2 * ACK_EVERY + 2
 
 
 class GaitNode(Node):
@@ -118,8 +125,14 @@ class GaitNode(Node):
         c = self.crawler.anchor_creases           # -1 padded: masked out of the row means
         self.row_creases, self.row_mask = np.maximum(c, 0), (c >= 0).astype(float)
         self.row_count = self.row_mask.sum(axis=1)
-        self.z = (math.nan, math.nan)
         self.tracker = BodyTracker(GAIT_PERIOD)
+        # CrawlerState k carries the phase of readout output k: the states wait for their
+        # output (it comes on another topic, after command k + 1), at most PHASE_WAIT samples
+        self.phase = GaitPhase()
+        self.phases: dict[int, tuple[float, float]] = {}     # state step -> (phase, cycles)
+        self.pending_states: deque[CrawlerState] = deque()
+        self.last_output_k = -1
+        self.last_state_k = -1
         self.first: CrawlerStateSample | None = None
         self.last: CrawlerStateSample | None = None
         # the locomotion figures (crawler.state.locomotion, as in process): the pose at the
@@ -185,6 +198,9 @@ class GaitNode(Node):
             return
         if self.work_meter is not None and self.work_meter.done <= self.final_step:
             return                           # a command still on its way (another topic)
+        if 0 <= self.last_output_k < self.final_step and not self.realtime:
+            return                           # an output still on its way (another topic)
+        self.publish_states(flush=True)
         if self.result_file and self.last is not None:
             write_result(self.result_file, self.first, self.last, self.final_step + 1,
                          self.locomotion(),
@@ -213,9 +229,10 @@ class GaitNode(Node):
         if not self.finished:
             counted = ('' if self.work_meter is None else
                        f', steps with command and sample: {self.work_meter.done}')
-            raise OrigamiError(f'gait: the final score came, but the body pose or the command '
-                               f'of the last step {self.final_step} did not within 10 s (last '
-                               f'pose: {self.last_pose_k}{counted})')
+            raise OrigamiError(f'gait: the final score came, but the body pose, the command '
+                               f'or the readout output of the last step {self.final_step} did '
+                               f'not within 10 s (last pose: {self.last_pose_k}, last output: '
+                               f'{self.last_output_k}{counted})')
 
     def on_state(self, data: bytes) -> None:
         try:
@@ -259,9 +276,21 @@ class GaitNode(Node):
 
     def on_output(self, data: bytes) -> None:
         got = self.raw_output.read(data)
-        z = got[1] if got is not None else deserialize_message(data, ReadoutOutput).output
-        if len(z) >= 2:
-            self.z = (float(z[0]), float(z[1]))
+        if got is None:
+            msg = deserialize_message(data, ReadoutOutput)
+            k, z = int(msg.step), msg.output
+        else:
+            k, z = int(got[0]), got[1]
+        if len(z) < 2 or k <= self.last_output_k:
+            self.refuse(f'readout output for step {k}: {len(z)} output(s), the last step '
+                        f'{self.last_output_k}')
+            return
+        phase = self.phase.update(float(z[0]), float(z[1]))
+        self.last_output_k = k
+        if k % self.state_steps == 0 and k > self.last_state_k:
+            self.phases[k] = phase
+        self.publish_states()
+        self.maybe_finish()
 
     def on_pose(self, data: bytes) -> None:
         got = self.raw_pose.read(data)
@@ -275,7 +304,7 @@ class GaitNode(Node):
         # the sample's step from its stamp (k + 1/2) dt
         k = int(round((sec_ns[0] + sec_ns[1] * 1e-9) / self.dt - 0.5))
         sample = self.tracker.update((k + 0.5) * self.dt, pose[0], pose[1],
-                                     2 * math.atan2(pose[5], pose[6]), *self.z)
+                                     2 * math.atan2(pose[5], pose[6]))
         self.first = self.first or sample
         if k == self.k_steady:
             self.steady = sample
@@ -289,11 +318,24 @@ class GaitNode(Node):
             out.x, out.y, out.heading = sample.x, sample.y, sample.heading
             out.forward_velocity = sample.forward_velocity
             out.distance = sample.distance
-            out.gait_phase = sample.gait_phase
-            out.cycles = sample.cycles
             out.anchored = self.anchored.tolist()
-            self.gate.publish(self.pub_state, out)
+            self.pending_states.append(out)
+            self.publish_states()
         self.maybe_finish()
+
+    def publish_states(self, flush: bool = False) -> None:
+        """The waiting CrawlerStates, in order, each once its readout output is in (NaN phase
+        when none came within PHASE_WAIT samples: a readout not yet trained, or at the end)."""
+        while self.pending_states:
+            out = self.pending_states[0]
+            got = self.phases.pop(out.step, None)
+            if got is None and not flush and self.last_output_k < out.step \
+                    and self.last_pose_k < out.step + PHASE_WAIT:
+                return                                   # its output may still come
+            out.gait_phase, out.cycles = got if got is not None else (math.nan, math.nan)
+            self.pending_states.popleft()
+            self.last_state_k = out.step
+            self.gate.publish(self.pub_state, out)
 
     # -- logic
     def refuse(self, why: str) -> None:
