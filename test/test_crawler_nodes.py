@@ -168,6 +168,9 @@ def test_crawl_over_dds_is_bit_identical_to_in_process_and_recorded(tmp_path):
     for key in ('distance', 'gait_phase', 'cycles'):
         assert np.array_equal(b['crawler_state'][key], a['crawler_state'][key]), key
     assert replayed['crawler']['distance_m'] == result['crawler']['distance_m']
+    # the player reports its progress as the simulator does (bringup's progress lines)
+    progress = json.loads((tmp_path / 'replay' / 'crawl_progress.json').read_text())
+    assert progress['step'] == 6000 and progress['state'] == 'done'
 
 
 def test_paper_anchors_with_friction_over_dds_are_bit_identical_to_in_process(tmp_path):

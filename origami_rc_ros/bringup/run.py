@@ -214,8 +214,7 @@ def bringup(task: str, out_dir: Path, design_file: str = '', quick: bool = False
         sim_params['min_subscribers'] -= 1
     progress_file = (out_dir / f'{task}_progress.json').resolve()
     progress_file.unlink(missing_ok=True)
-    if first_node == 'simulator':
-        params_dict['simulator']['ros__parameters']['progress_file'] = str(progress_file)
+    params_dict[first_node]['ros__parameters']['progress_file'] = str(progress_file)
     params = write_parameters(out_dir / f'{task}.yaml', params_dict)
     tracker = PhaseTracker(task, run_phases(params_dict, spec.trained),
                            float(params_dict['simulator']['ros__parameters']['dt']),

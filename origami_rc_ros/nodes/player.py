@@ -31,7 +31,7 @@ from ..bag import BagReader
 from ..bag.errors import BagError
 from ..physics.errors import OrigamiError, ParameterError
 from .common import (AckGate, QOS_CLOCK, QOS_LOCKSTEP, QOS_STATUS, TOPICS, declare, run_node,
-                     stamp, wait_for_subscribers, reject_unknown_parameters)
+                     stamp, wait_for_subscribers, write_json, reject_unknown_parameters)
 from .recorder import RECORDABLE, project_topic
 
 __all__ = ['PlayerNode', 'main', 'from_bag_qos']
@@ -93,6 +93,10 @@ class PlayerNode(Node):
         self.min_subscribers = declare(
             self, 'min_subscribers', 0, 'wait for this many joint_states subscribers first',
             read_only=True, int_range=(0, 1000))
+        self.progress_file = declare(self, 'progress_file', '', 'write the sample, sim time '
+                                     'and state here (.json) twice a second, as the '
+                                     'simulator does (a supervisor\'s progress line)',
+                                     read_only=True)
         wanted = declare(self, 'topics', list(SIMULATOR_TOPICS), 'topics to replay',
                          read_only=True, check=lambda v: len(v) > 0, allowed='a non-empty list')
         wanted = [project_topic(t) for t in wanted]
@@ -132,6 +136,7 @@ class PlayerNode(Node):
                                 else None)
         self.samples = 0
         self.published = 0
+        self.progress_wall = -1.0
 
     def wire(self) -> None:
         """A publisher per replayed topic with the QoS the bag offered; in lockstep the
@@ -170,6 +175,14 @@ class PlayerNode(Node):
     def publish_status(self, state: int, step: int, t: float = 0.0) -> None:
         self.pub_status.publish(SimulatorStatus(header=Header(stamp=stamp(t)), step=step,
                                                 sim_time=t, state=state))
+
+    def write_progress(self, t: float, state: str, force: bool = False) -> None:
+        """The progress file (the simulator's keys): samples replayed, the sim time."""
+        now = time.monotonic()
+        if self.progress_file and (force or now - self.progress_wall >= 0.5):
+            self.progress_wall = now
+            write_json(self.progress_file, {'step': self.samples, 'sim_time': t,
+                                            'state': state, 'mode': 'replay'})
 
     def wait_for_command(self) -> None:
         deadline = time.monotonic() + self.timeout
@@ -213,6 +226,8 @@ class PlayerNode(Node):
             self.gate.publish(self.pubs[topic], data)   # the recorded CDR bytes, unchanged
             last_t = t_ns
             self.published += 1
+            if topic == TOPICS['joint_states']:
+                self.write_progress(t_ns * 1e-9, 'running')
             if self.make_clock and t_ns > last_clock:
                 self.pub_clock.publish(Clock(clock=stamp(t_ns * 1e-9)))
                 last_clock = t_ns
@@ -222,6 +237,7 @@ class PlayerNode(Node):
                 self.loop_executor.spin_once(timeout_sec=0.01)
         if not rclpy.ok():
             return
+        self.write_progress(last_t * 1e-9, 'done', force=True)
         if self.lockstep:
             self.publish_status(SimulatorStatus.DONE, self.samples, last_t * 1e-9)
             self.pubs[TOPICS['status']] = self.pub_status
