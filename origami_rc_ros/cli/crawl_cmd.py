@@ -21,7 +21,8 @@ def add_crawl_parser(sub, json_option) -> None:
     p.add_argument('--duration', type=DURATION, default=40.0,
                    help='gait from rest [s] (default 40)')
     p.add_argument('--turn', type=real(-1.0, 1.0), default=0.0,
-                   help='turning input in [-1, 1] (> 0: left), sets the two sides\' grip')
+                   help='turning input in [-1, 1] (> 0: left), into the reservoir\'s input '
+                        'creases (with --input-fraction 0: the two sides\' grip)')
     p.add_argument('--layout-seed', type=SEED, default=0, help='feedback crease draw (default 0)')
     p.add_argument('--mirrored', action=argparse.BooleanOptionalAction, default=True,
                    help='right strip the mirror image of the left, a mirror-symmetric robot '
