@@ -3,9 +3,10 @@ each anchor holds its bottom row's centre node in the ground plane while the row
 ramped in over 50 ms; trained as ``gait.ANCHOR_TRAINING['paper']``), over 8 layout seeds
 and both wave directions; Coulomb friction on the ground for the nodes no anchor holds; the
 variants (the whole row held, the vertical held, the smaller band, teacher noise and the
-grip's input weight, also turning, other ramp times); turning; and the seeds and turning once
-more with friction (``--friction-study``, mu 0.05).  Each row: the default training (100 s teacher
-forcing, 15 s washout, 10 s closed loop scored), then 40 s from total rest.
+grip's input weight, also turning, other ramp times); turning; other noise seeds of layout
+0; and the seeds and turning once more with friction (``--friction-study``, mu 0.05).  Each
+row: the default training (100 s teacher forcing, 15 s washout, 10 s closed loop scored),
+then 40 s from total rest.
 
     python bench/crawler_paper_anchors.py [--seeds 0 1 ...] [--out docs/crawler_paper_anchors.json]
 """
@@ -140,6 +141,9 @@ def main() -> None:
                                                                         settings=s))]
     out['turning_input_weight_0.1'] = show(crawl('turning, input weight 0.1 rad',
                                                  settings={'w_in': 0.1}, turns=(-0.9, 0.9)))
+    # layout seed 0 with other draws of the teacher and state noise (GaitSettings.noise_seed)
+    out['noise_seeds'] = [r for ns in (1, 2, 3, 4, 5) for r in show(crawl(
+        f'noise seed {ns}', settings={'noise_seed': ns}, turns=(0.0, 0.9, -0.9)))]
     out['turning'] = show(crawl('turning', turns=(-0.9, -0.45, 0.0, 0.25, 0.45, 0.7, 0.9)))
     if args.out:
         Path(args.out).write_text(json.dumps(out, indent=2) + '\n')

@@ -333,6 +333,8 @@ class GaitNode(Node):
                     and self.last_pose_k < out.step + PHASE_WAIT:
                 return                                   # its output may still come
             out.gait_phase, out.cycles = got if got is not None else (math.nan, math.nan)
+            for k in [k for k in self.phases if k < out.step]:    # of poses that never came
+                del self.phases[k]
             self.pending_states.popleft()
             self.last_state_k = out.step
             self.gate.publish(self.pub_state, out)
