@@ -20,12 +20,15 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from origami_rc_ros.crawler.gait import (CrawlerReservoir, GaitSettings,  # noqa: E402
                                          run_gait, train_gait)
-from origami_rc_ros.crawler.robot import PAPER_ANCHORS, CrawlerDesign  # noqa: E402
+from origami_rc_ros.crawler.robot import (PAPER_ANCHORS, CrawlerDesign,  # noqa: E402
+                                          build_crawler)
 from origami_rc_ros.physics.errors import SimulationDiverged  # noqa: E402
 
 PAPER_MSE = 3.9e-4
@@ -45,6 +48,7 @@ def crawl(label: str, seed: int = 0, design: dict | None = None, settings: dict 
           turns: tuple[float, ...] = (0.0,)) -> list[dict]:
     s = GaitSettings(seed=seed, **(settings or {}))         # the defaults: the paper's anchors
     d = CrawlerDesign(**(design or {}))
+    model = build_crawler(d).model
     row = {'label': label, 'seed': seed, 'design': design or {}, 'settings': settings or {}}
     t0 = time.perf_counter()
     try:
@@ -55,17 +59,30 @@ def crawl(label: str, seed: int = 0, design: dict | None = None, settings: dict 
     for turn in turns:
         r = {**row, 'turn': turn, 'closed_loop_mse': metrics['mse_combined']}
         try:
-            g = run_gait(CrawlerReservoir(s, d), weights, 40.0, turn=turn, x_every=1)['metrics']
+            g = run_gait(CrawlerReservoir(s, d), weights, 40.0, turn=turn, x_every=1)
         except SimulationDiverged as exc:
             rows.append({**r, 'diverged': str(exc)})
             continue
-        stride = g['displacement_per_cycle_mm'] * 1e-3
-        rows.append({**r, **{k: g[k] for k in (
+        m = g['metrics']
+        stride = m['displacement_per_cycle_mm'] * 1e-3
+        rows.append({**r, **{k: m[k] for k in (
             'distance_m', 'sideways_m', 'heading_change_deg', 'displacement_per_cycle_mm',
             'last_window_aligned_nmse', 'mse_from_rest', 'anchor_slip_m', 'cost_of_transport')},
-            'slip_of_stride': g['anchor_slip_m'] / stride if stride > 0 else None,
+            'slip_of_stride': m['anchor_slip_m'] / stride if stride > 0 else None,
+            **folding(g['record'], model),
             'wall_s': time.perf_counter() - t0})
     return rows
+
+
+def folding(rec: dict, model) -> dict:
+    """How much the sheet folds over the second half of a run (the median over the creases of
+    each crease's fold-angle range) and the largest bar strain of the run."""
+    phi = rec['phi'][len(rec['phi']) // 2:]
+    x = rec['x']
+    bars = model.bar_nodes
+    strain = max(float(np.abs(np.linalg.norm(x[k, bars[:, 0]] - x[k, bars[:, 1]], axis=1)
+                              / model.bar_l0 - 1.0).max()) for k in range(0, len(x), 10))
+    return {'fold_range_rad': float(np.median(np.ptp(phi, axis=0))), 'max_bar_strain': strain}
 
 
 def summary(rows: list[dict]) -> dict:

@@ -39,7 +39,7 @@ ANCHOR_AXES = ('xyz', 'xy', 'y')      # what a kinematic anchor may hold
 # The paper's ideal anchors, the default (docs/CRAWLER.md, "The paper's anchors"): each
 # anchor holds its bottom row's centre node fixed in the ground plane while the row is
 # folded, ramped in over 50 ms and let go at once.  Holding the whole row, or the vertical
-# too, locks the Miura-ori's folding there (the bars strain past the validity limit).
+# too, locks the Miura-ori's folding (measured: the wave dies, the robot stands).
 PAPER_ANCHORS = {'anchor_damping': 0.0, 'anchor_contact': 'centre', 'anchor_axes': 'xy',
                  'anchor_engage_time': 0.05, 'anchor_band': 0.03}
 # The viscous grip of the whole bottom row (the default until 2026-12-21): engaged anchors
