@@ -352,6 +352,25 @@ def test_mse_from_rest_aligns_the_phase_once_and_counts_the_start():
                                rtol=1e-6)
 
 
+def test_only_a_mirror_symmetric_layout_gets_a_symmetric_readout():
+    """train_gait and the readout node symmetrise the solved weights only when the robot and
+    its feedback layout are mirror images: a layout drawn per strip (bench/crawler_mirror.py's
+    robot_independent) or a translated robot keeps the weights as solved."""
+    res = CrawlerReservoir(QUICK)
+    assert res.symmetric
+    assert not CrawlerReservoir(QUICK, CrawlerDesign(mirrored=False)).symmetric
+    la = res.layout_arrays
+    nc = res.crawler.strip_creases
+    right = int(np.flatnonzero(la.feedback_ids >= nc)[0])
+    w = la.feedback_w.copy()
+    w[right] *= 1.5                        # one right-strip weight unlike its left twin
+    res.layout_arrays = la._replace(feedback_w=w)
+    assert not res.symmetric
+    res.layout_arrays = la
+    res.sensor_ids = res.sensor_ids[res.sensor_ids < nc]      # the left strip's sensors only
+    assert not res.symmetric
+
+
 def test_the_symmetric_readout_changes_nothing_while_the_robot_moves_symmetrically():
     from origami_rc_ros.crawler.gait import mirror_symmetric
     rng = np.random.default_rng(2)

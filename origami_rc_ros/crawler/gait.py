@@ -219,6 +219,24 @@ class CrawlerReservoir:
         self.t = 0.0
 
     @property
+    def symmetric(self) -> bool:
+        """The robot and its feedback layout are mirror-symmetric (the right strip's feedback
+        creases are the left's, with their groups and weights): only then is the solved readout
+        made symmetric (mirror_symmetric; a layout drawn per strip is not)."""
+        if not self.crawler.design.mirrored:
+            return False
+        nc = self.crawler.strip_creases
+        la = self.layout_arrays
+
+        def strip(right: bool) -> list:
+            on = (la.feedback_ids >= nc) == right
+            return sorted(zip((la.feedback_ids[on] % nc).tolist(),
+                              la.feedback_group[on].tolist(), la.feedback_w[on].tolist()))
+        sensors = np.sort(self.sensor_ids)
+        return strip(False) == strip(True) and np.array_equal(
+            sensors[sensors < nc] + nc, sensors[sensors >= nc])
+
+    @property
     def n_states(self) -> int:
         """The readout's states: the sensors, twice with a delay (delayed_states)."""
         return len(self.sensor_ids) * (2 if self.settings.delay_steps else 1)
@@ -472,7 +490,7 @@ def train_gait(res: CrawlerReservoir, anchors: bool = True,
     w1 = n - 1
     states = rec['states']
     weights = fit_readout(states[w0:w1], target[w0:w1], noise=s.state_noise, rng=rng)
-    if res.crawler.design.mirrored:
+    if res.symmetric:
         weights = mirror_symmetric(weights, res.crawler.strip_creases)
     z_last = Reservoir.output(weights, states[-1])
     cl = res.run(m, weights=weights, z_prev=z_last, anchors=anchors, progress=progress,

@@ -172,7 +172,7 @@ class ReadoutNode(Node):
             self.delay_steps = gait.delay_steps
             self.settings.update(delay=delay, reverse_wave=reverse, input_hold=hold)
             crawler = CrawlerReservoir(gait)
-            if crawler.crawler.design.mirrored:
+            if crawler.symmetric:
                 self.mirror_strip = crawler.crawler.strip_creases
             self.layout = crawler.layout()
             self.model = crawler.crawler.model
