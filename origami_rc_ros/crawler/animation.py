@@ -73,7 +73,7 @@ def animate_crawl_bag(path: str | Path, out: str | Path, frame_period: float = 0
     import matplotlib.pyplot as plt
     from matplotlib.collections import PolyCollection
 
-    crawler, frames, anchors, track = crawl_frames(path, frame_period, anchors)
+    crawler, frames, commands, track = crawl_frames(path, frame_period, anchors)
     tri = crawler.model.sheet.triangles
     allx = np.concatenate([x for _, x in frames])
     lo, hi = np.nanmin(allx, axis=0), np.nanmax(allx, axis=0)
@@ -92,7 +92,7 @@ def animate_crawl_bag(path: str | Path, out: str | Path, frame_period: float = 0
     (engaged,) = ax.plot([], [], 'o', color='crimson', ms=4, label='engaged anchors')
     ax.legend(loc='lower right', fontsize=7)
     title = ax.set_title('')
-    anchor_t = np.array([a[0] for a in anchors])
+    anchor_t = np.array([a[0] for a in commands])
 
     def draw(i: int):
         t, x = frames[i]
@@ -102,8 +102,8 @@ def animate_crawl_bag(path: str | Path, out: str | Path, frame_period: float = 0
         path_line.set_data(track[on, 1], track[on, 2])
         j = int(np.searchsorted(anchor_t, t + 1e-9)) - 1
         nodes = (np.concatenate([np.atleast_1d(crawler.anchor_nodes[g])
-                                 for g in np.flatnonzero(anchors[j][1])])
-                 if j >= 0 and anchors[j][1].any() else np.zeros(0, dtype=int))
+                                 for g in np.flatnonzero(commands[j][1])])
+                 if j >= 0 and commands[j][1].any() else np.zeros(0, dtype=int))
         engaged.set_data(x[nodes, 0], x[nodes, 1])
         title.set_text(f't = {t:5.1f} s')
         return facets, path_line, engaged, title

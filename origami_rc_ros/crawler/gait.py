@@ -57,7 +57,7 @@ class GaitSettings:
     feedback_fraction: float = 0.5  # of the front-half creases of a strip (then mirrored)
     w_fb: float = 0.5              # rad
     state_noise: float = 1e-5
-    teacher_noise: float = 0.01    # ANCHOR_TRAINING
+    teacher_noise: float = ANCHOR_TRAINING['paper']['teacher_noise']
     seed: int = 0
     noise_seed: int = 1
     dt: float = 1e-3
@@ -70,7 +70,7 @@ class GaitSettings:
     # held input_hold s at a time.  0: no input creases (turning through the grips, the
     # default until 2026-12-17).
     input_fraction: float = 0.5
-    w_in: float = 0.01             # rad (ANCHOR_TRAINING)
+    w_in: float = ANCHOR_TRAINING['paper']['w_in']      # rad
     input_hold: float = 10.0       # s
 
     def validate(self) -> None:

@@ -65,16 +65,18 @@ class CrawlerDesign:
     friction: float = 0.0                 # Coulomb coefficient (0: the anchors are the grip)
     friction_stiffness: float = 1000.0    # N/m, tangential spring to the stick point
     friction_damping: float = 1.0         # N s/m, tangential damper of a node in contact
-    # the anchors: PAPER_ANCHORS (GRIP_ANCHORS: the viscous grip)
-    anchor_band: float = 0.03             # rad: grip above +band, release below -band
-    anchor_damping: float = 0.0           # N s/m tangential grip per node; 0: kinematic
+    # the anchors, by default PAPER_ANCHORS (GRIP_ANCHORS: the viscous grip).  anchor_band
+    # [rad]: engage above +band, release below -band; anchor_damping [N s/m]: tangential grip
+    # per node, 0 kinematic; anchor_engage_time [s]: time constant of the grip (kinematic: the
+    # time the hold ramps in over); anchor_axes: what a kinematic anchor holds (ANCHOR_AXES);
+    # anchor_contact: the nodes it acts on, its bottom row's centre node or the whole 'row'
+    anchor_band: float = PAPER_ANCHORS['anchor_band']
+    anchor_damping: float = PAPER_ANCHORS['anchor_damping']
     anchor_stiffness: float = 0.0         # N/m tangential spring to the point where the anchor
                                           # engaged, ramped in with the grip (0: none)
-    anchor_engage_time: float = 0.05      # s, time constant of the grip (kinematic anchors:
-                                          # the time their hold ramps in over)
-    anchor_axes: str = 'xy'               # the axes a kinematic anchor holds: xyz, xy or y
-    anchor_contact: str = 'centre'        # the nodes an anchor acts on: its bottom row's
-                                          # centre node, or all its nodes ('row')
+    anchor_engage_time: float = PAPER_ANCHORS['anchor_engage_time']
+    anchor_axes: str = PAPER_ANCHORS['anchor_axes']
+    anchor_contact: str = PAPER_ANCHORS['anchor_contact']
     mirrored: bool = True                 # right strip the mirror image of the left (and a
                                           # cross-braced bridge); False: a translated copy
                                           # (the default until 2026-12-17)

@@ -36,8 +36,7 @@ from ..crawler.dynamics import update_anchors
 from ..crawler.gait import GAIT_PERIOD, turn_grip
 from ..crawler.robot import CrawlerDesign, build_crawler
 from ..crawler.state import (ActuatorWorkMeter, BodyTracker, CrawlerStateSample, GaitPhase,
-                             locomotion,
-                             steady_sample, transport_cost)
+                             locomotion, steady_sample, transport_cost)
 from ..errors import MessageRefused
 from ..physics.errors import OrigamiError, ParameterError
 from .common import (ACK_EVERY, AckGate, QOS_LOCKSTEP, QOS_REALTIME, QOS_STATUS, TOPICS,
