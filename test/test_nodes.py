@@ -205,6 +205,79 @@ def test_realtime_task_fits_while_teacher_forcing_goes_on(tmp_path):
     assert sum(timing['misses_per_s']) == timing['commands']['deadline_misses']
 
 
+def _stop_node_while(out_dir: Path, module: str, progress: Path, first: int, last: int,
+                     timeout: float = 120.0) -> dict:
+    """In a thread: SIGSTOPs the node process ``module`` whose command line names a file in
+    ``out_dir`` once the simulator's progress file passes step ``first``, and SIGCONTs it once
+    it passes ``last`` (a busy machine that keeps the node from the cores).  Returns what it
+    saw: the steps at which it stopped and resumed the node."""
+    import json
+    import signal
+    import threading
+    seen: dict = {}
+
+    def step() -> int:
+        try:
+            return int(json.loads(progress.read_text())['step'])
+        except (OSError, ValueError, KeyError):
+            return -1
+
+    def pid() -> int | None:
+        for entry in Path('/proc').iterdir():
+            try:
+                cmd = (entry / 'cmdline').read_bytes().split(b'\0')
+            except OSError:
+                continue
+            if module.encode() in cmd and any(str(out_dir).encode() in c for c in cmd):
+                return int(entry.name)
+        return None
+
+    def run() -> None:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and step() < first:
+            time.sleep(0.05)
+        target = pid()
+        if target is None:
+            return
+        os.kill(target, signal.SIGSTOP)
+        seen['stopped_at'] = step()
+        try:
+            while time.monotonic() < end and step() < last:
+                time.sleep(0.05)
+        finally:
+            os.kill(target, signal.SIGCONT)
+            seen['resumed_at'] = step()
+
+    threading.Thread(target=run, daemon=True).start()
+    return seen
+
+
+def test_realtime_fit_waits_for_teacher_signals_behind_the_plant(tmp_path):
+    """The task node SIGSTOPped from step 1000 to step 6000 of a real-time run, as a busy
+    machine may keep it (nice 19) from the cores: the plant runs on and overtakes the teacher
+    signals, so the fit window [2000, 5000) ends with its samples in and its targets not (at
+    filing, CI: "1127 of 3000 samples/targets of the fit window never arrived", the readout
+    exited 3).  The readout waits for them, the task node catches up once it runs again, the
+    fit runs on the window, the closed loop is scored, valid, and every command went out."""
+    design = tmp_path / 'small.yaml'
+    design.write_text('geometry: {n: 5, m: 5}\n')
+    spans = {'train': 20.0, 'washout': 2.0, 'fit': 8.0, 'closed_loop': 2.0}
+    seen = _stop_node_while(tmp_path, 'origami_rc_ros.nodes.task',
+                            tmp_path / 'van_der_pol_progress.json', 1000, 6000)
+    result = bringup('van_der_pol', tmp_path, str(design), timeout=600, domain_id=next_domain(),
+                     overrides=spans, realtime=True)
+    assert seen.get('stopped_at', -1) >= 1000 and seen.get('resumed_at', -1) >= 6000, seen
+    score = result['score']
+    assert score['valid'] and score['steps_scored'] == 2000, score
+    log = (tmp_path / 'readout.log').read_text()
+    assert re.search(r'the fit waits for \d+ targets of the fit window \[2000, 5000\)', log), log
+    began = int(re.search(r'in the background from step (\d+)', log).group(1))
+    assert seen['resumed_at'] - 600 <= began < 20000, (began, seen)
+    timing = result['realtime']
+    assert timing['commands']['commands'] == 22000       # late, but none lost
+    assert all(code == 0 for code in result['exit_codes'].values()), result['exit_codes']
+
+
 def test_failure_recovery_over_dds_is_bit_identical_to_in_process(tmp_path):
     """The failure test over DDS: the simulator injects the sensor and actuator failure
     (commands dropped, sensors read 0) and reports it; the closed-loop outputs, the MSE and the

@@ -229,3 +229,17 @@ def test_background_fit_is_the_in_process_fit():
     assert np.array_equal(w, want)
     fitted = want[0] + states @ want[1:]
     assert np.allclose(train_mse, 4.0 * np.mean((targets - fitted) ** 2, axis=0))
+
+
+def test_teacher_batches_catch_up_after_the_task_node_was_kept_from_the_cores():
+    """Real time: ten teacher signals per 5 ms tick; a tick that came late sends those of the
+    ticks it missed, and a plant that overtook the signals gets at once everything up to its
+    next command's, within TEACHER_BURST."""
+    from origami_rc_ros.nodes.task import TEACHER_BATCH, TEACHER_BURST, teacher_batch
+    assert teacher_batch(None, 0, -1) == TEACHER_BATCH
+    assert teacher_batch(0.0049, 500, 100) == TEACHER_BATCH        # on time, well ahead
+    assert teacher_batch(0.0051, 500, 100) == TEACHER_BATCH
+    assert teacher_batch(0.2, 500, 100) == 40 * TEACHER_BATCH      # 200 ms late: 40 ticks
+    assert teacher_batch(0.005, 3000, 3500) == 502                 # behind: up to step 3501
+    assert teacher_batch(5.0, 0, 100) == TEACHER_BURST
+    assert teacher_batch(0.005, 0, 9000) == TEACHER_BURST

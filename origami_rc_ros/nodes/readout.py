@@ -32,7 +32,7 @@ import multiprocessing
 import os
 import time
 from collections import deque
-from concurrent.futures import Future, ProcessPoolExecutor
+from multiprocessing.pool import AsyncResult, Pool
 
 import numpy as np
 import rclpy
@@ -234,6 +234,7 @@ class ReadoutNode(Node):
         self.samples = StepRows(len(self.layout.sensor_ids), rows)
         self.targets = StepRows(n_out, rows)
         self.teacher: dict[int, TeacherSignal] = {}
+        self.teacher_last = -1         # the newest teacher signal's step (they come in order)
         self.recent: dict[int, np.ndarray] = {}      # the last delay_steps + 1 samples
         self.first_sample: np.ndarray | None = None
         self.last_k = -1
@@ -248,15 +249,16 @@ class ReadoutNode(Node):
         # real time: the solve asked for (w0, w1, noise, ridge), waiting for its samples; the
         # fit running in the worker; the open-loop outputs of the samples before it finished
         self.pending_solve: tuple[int, int, float, float] | None = None
-        self.fit_future: Future | None = None
+        self.waiting_targets = False
+        self.fit_future: AsyncResult | None = None
         self.fit_window: tuple[int, int] = (0, 0)
-        self.fit_pool: ProcessPoolExecutor | None = None
+        self.fit_pool: Pool | None = None
         if self.realtime and self.weights is None and self.use_teacher:
             # started now (a fresh interpreter: forking a process that runs DDS threads is
             # unsafe), so that its imports do not compete with the plant at the solve
-            self.fit_pool = ProcessPoolExecutor(
-                1, mp_context=multiprocessing.get_context('spawn'), initializer=fit_worker_init)
-            self.fit_pool.submit(os.getpid).result()
+            self.fit_pool = multiprocessing.get_context('spawn').Pool(
+                1, initializer=fit_worker_init)
+            self.fit_pool.apply(os.getpid)
         self.backlog: deque[tuple[int, np.ndarray]] = deque()
 
     def wire(self) -> None:
@@ -329,7 +331,10 @@ class ReadoutNode(Node):
             if r is not None:
                 r.destroy()
         if self.fit_pool is not None:
-            self.fit_pool.shutdown(wait=False, cancel_futures=True)
+            # killed, not joined: at idle priority on a busy machine the worker may not get the
+            # core to finish a fit or read a sentinel, and the node's exit would wait for it
+            self.fit_pool.terminate()
+            self.fit_pool = None
         super().destroy_node()
 
     # -- callbacks (thin)
@@ -359,6 +364,7 @@ class ReadoutNode(Node):
             self.refuse(why)
             return
         self.teacher[k] = msg
+        self.teacher_last = max(self.teacher_last, k)
         if msg.step >= 1 and len(msg.teacher) and self.weights is None:
             self.targets.put(k - 1, msg.teacher)
         self.try_command()
@@ -437,28 +443,43 @@ class ReadoutNode(Node):
         once it is done (both in the node's loop, so the weights change between commands)."""
         if self.pending_solve is not None and self.last_k >= self.pending_solve[1] - 1:
             w0, w1, noise, ridge = self.pending_solve
-            self.pending_solve = None
             missing = self.missing_for_fit(w0, w1)
+            if len(missing) and self.teacher_last < w1 \
+                    and not len(self.missing_for_fit(w0, w1, targets=False)):
+                # the samples are in, some targets not yet: the task node's teacher signals
+                # came late (a busy machine); they come in order, so a target is lost only
+                # once a later signal has come
+                if not self.waiting_targets:
+                    self.waiting_targets = True
+                    self.get_logger().warn(
+                        f'the fit waits for {len(missing)} targets of the fit window '
+                        f'[{w0}, {w1}): the teacher signals are behind the plant (the newest '
+                        f'is for step {self.teacher_last}, the plant at step {self.last_k})')
+                return
+            self.pending_solve = None
             if len(missing):
                 raise OrigamiError(f'readout: {len(missing)} of {w1 - w0} samples/targets of the '
                                    f'fit window [{w0}, {w1}) never arrived (first: step '
                                    f'{missing[0]}); the readout cannot be solved')
             states, targets = self.fit_data(w0, w1)
             self.fit_window = (w0, w1)
-            self.fit_future = self.fit_pool.submit(fit_weights, states, targets, noise, ridge,
-                                                   self.rng, self.mirror_strip, self.scale)
+            self.fit_future = self.fit_pool.apply_async(
+                fit_weights, (states, targets, noise, ridge, self.rng, self.mirror_strip,
+                              self.scale))
             self.get_logger().info(f'fitting the readout on {w1 - w0} samples in the '
                                    f'background from step {self.last_k}')
-        if self.fit_future is not None and self.fit_future.done():
-            weights, train_mse = self.fit_future.result()     # a failed fit ends the node
+        if self.fit_future is not None and self.fit_future.ready():
+            weights, train_mse = self.fit_future.get()        # a failed fit ends the node
             self.fit_future = None
             self.install(weights, self.fit_window[1], train_mse)
 
-    def missing_for_fit(self, w0: int, w1: int) -> np.ndarray:
+    def missing_for_fit(self, w0: int, w1: int, targets: bool = True) -> np.ndarray:
         """The steps of the fit window [w0, w1) without their sample, delayed sample or
-        target."""
+        (with ``targets``) target."""
         ks = np.arange(w0, w1)
-        need = ~(self.samples.has(ks) & self.targets.has(ks))
+        need = ~self.samples.has(ks)
+        if targets:
+            need |= ~self.targets.has(ks)
         if self.delay_steps:
             need |= ~self.samples.has(np.maximum(ks - self.delay_steps, 0))
         return ks[need]

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import struct
+import time
 
 import numpy as np
 from rclpy.duration import Duration
@@ -41,7 +42,7 @@ from .common import (ACK_EVERY, AckGate, QOS_LOCKSTEP, QOS_REALTIME, QOS_STATUS,
 from .lockstep import LockstepCounts, lockstep_problems
 from .raw import RawReadoutOutput, stamp_step
 
-__all__ = ['TaskNode', 'main', 'solve_steps']
+__all__ = ['TaskNode', 'main', 'solve_steps', 'teacher_batch']
 
 
 LEAD = 200   # teacher signals published ahead of the simulator (QoS depth is 1000)
@@ -51,6 +52,22 @@ LEAD = 200   # teacher signals published ahead of the simulator (QoS depth is 10
 # readout, on two cores, feel as missed deadlines
 LEAD_REALTIME = 5000
 TEACHER_BATCH = 10
+TEACHER_PERIOD = 0.005
+# a timer kept from the cores (a busy machine) sends, once it runs, what it would have sent
+# meanwhile, up to this many: ten fixed per tick lost the lead and let the plant overtake the
+# teacher (the readout's fit window then lacked its targets)
+TEACHER_BURST = 1000
+
+
+def teacher_batch(elapsed: float | None, next_signal: int, plant_step: int) -> int:
+    """Real time: how many teacher signals the batch timer sends now, ``elapsed`` s after the
+    last batch (None: the first): TEACHER_BATCH per TEACHER_PERIOD that went by, and at least
+    enough that the signal of the plant's next command is out (the readout waits for it),
+    at most TEACHER_BURST."""
+    due = TEACHER_BATCH
+    if elapsed is not None:
+        due = max(due, int(elapsed / TEACHER_PERIOD) * TEACHER_BATCH)
+    return min(max(due, plant_step + 2 - next_signal), TEACHER_BURST)
 
 
 class TaskNode(Node):
@@ -156,6 +173,8 @@ class TaskNode(Node):
         self.finished = False          # set when the run is done: the spin loop ends
         self.next_signal = 0
         self.signal_target = -1        # real time: the last teacher signal to send by now
+        self.plant_step = -1           # real time: the newest sample the status reported
+        self.batch_sent_at: float | None = None
 
     def wire(self) -> None:
         """Publishers, subscriptions and the solve client."""
@@ -174,7 +193,7 @@ class TaskNode(Node):
         self.create_subscription(SimulatorStatus, TOPICS['status'], self.on_status, QOS_STATUS)
         self.solver = self.create_client(SolveReadout, TOPICS['solve'])
         if self.realtime:
-            self.create_timer(0.005, self.send_teacher_batch)
+            self.create_timer(TEACHER_PERIOD, self.send_teacher_batch)
 
     # -- callbacks
     def on_status(self, msg: SimulatorStatus) -> None:
@@ -193,6 +212,7 @@ class TaskNode(Node):
 
     def on_plant_step(self, k: int) -> None:
         """Real time: the simulator's status says it has published sample k."""
+        self.plant_step = max(self.plant_step, k)
         if k >= self.solve_trigger and not self.solved and not self.solving:
             self.solving = True
             self.solve(self.solve_step)
@@ -235,8 +255,14 @@ class TaskNode(Node):
             self.next_signal += 1
 
     def send_teacher_batch(self) -> None:
-        """Real time: the next few teacher signals up to the target publish_ahead set."""
-        for _ in range(TEACHER_BATCH):
+        """Real time: the next teacher signals up to the target publish_ahead set, ten per
+        TEACHER_PERIOD: as many more as the periods that went by since the last batch, and
+        at once up to the plant's step if it has overtaken them (the readout waits for them)."""
+        now = time.monotonic()
+        due = teacher_batch(None if self.batch_sent_at is None else now - self.batch_sent_at,
+                            self.next_signal, self.plant_step)
+        self.batch_sent_at = now
+        for _ in range(due):
             if self.next_signal > self.signal_target:
                 return
             self.publish_teacher(self.next_signal)
