@@ -428,12 +428,16 @@ def shut_down(node: Node | None) -> None:
     if node is not None:
         executor = getattr(node, 'loop_executor', None)
         if executor is not None:
-            for step in (lambda: executor.remove_node(node), executor.shutdown):
+            # node.executor too: the events executor's remove_node leaves it set, and
+            # destroy_node would wake the executor that is shut down by then (a gait node hung
+            # in destroy_node for the 30 s watchdog in CI, at the line that wakes it)
+            for step in (lambda: executor.remove_node(node),
+                         lambda: setattr(node, 'executor', None), executor.shutdown):
                 try:
                     step()
                 except Exception:        # noqa: BLE001 - already gone with the context
                     pass
-            node.loop_executor = None
+            node.loop_executor = executor = None
         try:
             node.destroy_node()
         except (_rclpy.RCLError, _rclpy.InvalidHandle, RuntimeError) as exc:
