@@ -205,12 +205,12 @@ def test_realtime_task_fits_while_teacher_forcing_goes_on(tmp_path):
     assert sum(timing['misses_per_s']) == timing['commands']['deadline_misses']
 
 
-def _stop_node_while(out_dir: Path, module: str, progress: Path, first: int, last: int,
+def _stop_node_while(out_dir: Path, module: str, progress: Path, stop_when, last: int,
                      timeout: float = 120.0) -> dict:
     """In a thread: SIGSTOPs the node process ``module`` whose command line names a file in
-    ``out_dir`` once the simulator's progress file passes step ``first``, and SIGCONTs it once
-    it passes ``last`` (a busy machine that keeps the node from the cores).  Returns what it
-    saw: the steps at which it stopped and resumed the node."""
+    ``out_dir`` once ``stop_when()`` returns, and SIGCONTs it once the simulator's progress
+    file passes step ``last`` (a busy machine that keeps the node from the cores).  Returns
+    what it saw: the plant's steps when it stopped and resumed the node."""
     import json
     import signal
     import threading
@@ -234,8 +234,7 @@ def _stop_node_while(out_dir: Path, module: str, progress: Path, first: int, las
 
     def run() -> None:
         end = time.monotonic() + timeout
-        while time.monotonic() < end and step() < first:
-            time.sleep(0.05)
+        stop_when()
         target = pid()
         if target is None:
             return
@@ -253,28 +252,43 @@ def _stop_node_while(out_dir: Path, module: str, progress: Path, first: int, las
 
 
 def test_realtime_fit_waits_for_teacher_signals_behind_the_plant(tmp_path):
-    """The task node SIGSTOPped from step 1000 to step 6000 of a real-time run, as a busy
-    machine may keep it (nice 19) from the cores: the plant runs on and overtakes the teacher
-    signals, so the fit window [2000, 5000) ends with its samples in and its targets not (at
+    """The task node SIGSTOPped in a real-time run from the plant's first steps until it is
+    past the fit window [500, 6500), as a busy machine may keep it (nice 19) from the cores:
+    its teacher signals are at most LEAD_REALTIME (5,000) steps ahead of the plant, so the
+    plant overtakes them, and the fit window ends with its samples in and its targets not (at
     filing, CI: "1127 of 3000 samples/targets of the fit window never arrived", the readout
     exited 3).  The readout waits for them, the task node catches up once it runs again, the
-    fit runs on the window, the closed loop is scored, valid, and every command went out."""
+    fit runs on the window, the closed loop is scored, valid, and every command went out.  The
+    plant at half speed (real_time_factor 0.5): on a loaded machine the readout must have the
+    headroom to work off the commands that piled up while it waited (at 1 kHz in CI it did
+    not)."""
+    from origami_rc_ros.nodes.task import LEAD_REALTIME
     design = tmp_path / 'small.yaml'
     design.write_text('geometry: {n: 5, m: 5}\n')
-    spans = {'train': 20.0, 'washout': 2.0, 'fit': 8.0, 'closed_loop': 2.0}
-    seen = _stop_node_while(tmp_path, 'origami_rc_ros.nodes.task',
-                            tmp_path / 'van_der_pol_progress.json', 1000, 6000)
+    spans = {'train': 22.0, 'washout': 0.5, 'fit': 6.0, 'closed_loop': 2.0}
+    progress = tmp_path / 'van_der_pol_progress.json'
+
+    def plant_running() -> None:
+        # the progress file is written every 0.5 s: the first step it shows is a few hundred
+        end = time.monotonic() + 120
+        while time.monotonic() < end and '"running"' not in (
+                progress.read_text() if progress.is_file() else ''):
+            time.sleep(0.02)
+
+    seen = _stop_node_while(tmp_path, 'origami_rc_ros.nodes.task', progress, plant_running,
+                            6600)
     result = bringup('van_der_pol', tmp_path, str(design), timeout=600, domain_id=next_domain(),
-                     overrides=spans, realtime=True)
-    assert seen.get('stopped_at', -1) >= 1000 and seen.get('resumed_at', -1) >= 6000, seen
+                     overrides=spans, realtime=True, real_time_factor=0.5)
+    assert 0 < seen.get('stopped_at', -1) < 6500 - LEAD_REALTIME - 200, seen
+    assert seen.get('resumed_at', -1) >= 6600, seen
     score = result['score']
     assert score['valid'] and score['steps_scored'] == 2000, score
     log = (tmp_path / 'readout.log').read_text()
-    assert re.search(r'the fit waits for \d+ targets of the fit window \[2000, 5000\)', log), log
+    assert re.search(r'the fit waits for \d+ targets of the fit window \[500, 6500\)', log), log
     began = int(re.search(r'in the background from step (\d+)', log).group(1))
-    assert seen['resumed_at'] - 600 <= began < 20000, (began, seen)
+    assert 6500 <= began < 22000, began
     timing = result['realtime']
-    assert timing['commands']['commands'] == 22000       # late, but none lost
+    assert timing['commands']['commands'] == 24000       # late, but none lost
     assert all(code == 0 for code in result['exit_codes'].values()), result['exit_codes']
 
 
