@@ -296,8 +296,11 @@ class TaskNode(Node):
             # samples; only one that stops sending is missing
             self.outputs_seen = len(self.outputs)
             return
+        why = (' (real time: the readout fell behind the plant and stopped sending; the '
+               "simulator's timing file shows the misses, and --real-time-factor below 1 gives "
+               'a machine that cannot keep the rate the time)' if self.realtime else '')
         raise OrigamiError(f'task: the simulator is done but {self.m - len(self.outputs)} of '
-                           f'{self.m} scored readout outputs never arrived')
+                           f'{self.m} scored readout outputs never arrived{why}')
 
     # -- logic
     def try_finish(self) -> None:
