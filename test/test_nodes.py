@@ -749,6 +749,8 @@ def _running(domain: int, timeout: float = 180.0) -> None:
 
 
 def _quiet_exit(name: str, code: int, out: str) -> None:
+    if code != 0:      # the whole output in the report (the assertion's repr is cut short)
+        print(f'--- {name} exited {code}:\n{out}')
     assert code == 0, (name, code, out[-3000:])
     for bad in ('Traceback', 'Segmentation', 'RCLError', 'InvalidHandle'):
         assert bad not in out, (name, bad, out[-3000:])

@@ -409,15 +409,42 @@ def run_node(factory: Callable[[], Node], spin: Callable[[Node], None] | None = 
         # (RCLError or InvalidHandle between a check of the context and a publish; once in a
         # CI run of 2026-12-17 a pybind11 "Unable to convert call argument '0' to Python
         # object" from the events executor handing over a message) is the requested end
-        if node is None or node.context.ok():
+        try:
+            alive = node is not None and context_stays_up(node)
+        except KeyboardInterrupt:
+            # rclpy's handler shut the context down before Python raised the Ctrl-C, which
+            # then lands here (a simulator exited -2 with both tracebacks in a loaded test run)
+            alive = False
+        if node is None or alive:
             raise
     finally:
-        # the teardown and the interpreter's exit must not hang the node (seen twice in CI,
-        # cause unknown: a readout 60 s after SIGINT, a task node in destroy_node): past
-        # SHUTDOWN_TIMEOUT_S every thread's traceback goes to stderr and the process exits 1
+        # the teardown and the interpreter's exit must not hang the node (seen in CI: a
+        # readout 60 s after SIGINT, task and gait nodes in destroy_node): past
+        # SHUTDOWN_TIMEOUT_S every thread's traceback goes to stderr and the process exits 1.
+        # gdb of a readout stuck so after SIGTERM beside two CPU hogs: Fast DDS 2.14 deleting
+        # the participant (rmw destroy_participant -> DomainParticipant::set_listener) spins
+        # in condition_variable::wait_until(time_point::max()), which returns at once in
+        # libstdc++, re-taking the mutex a discovery callback in flight waits for (docs/NODES.md,
+        # "Shutdown"); nothing on this side of rcl can end that loop but the watchdog
         faulthandler.dump_traceback_later(SHUTDOWN_TIMEOUT_S, exit=True)
-        shut_down(node)
+        try:
+            shut_down(node)
+        except KeyboardInterrupt:     # that Ctrl-C landing in the teardown: finish it
+            shut_down(node)
     return code
+
+
+def context_stays_up(node: Node, grace_s: float = 1.0) -> bool:
+    """Whether the node's context is still up ``grace_s`` s after an unexpected error: a
+    SIGTERM's shutdown may still be under way when the error it caused is raised (a readout's
+    take_message failed with pybind11's "Unable to convert call argument" while its context
+    still said ok, in a loaded test run)."""
+    end = time.monotonic() + grace_s
+    while node.context.ok():
+        if time.monotonic() > end:
+            return True
+        time.sleep(0.02)
+    return False
 
 
 def shut_down(node: Node | None) -> None:
