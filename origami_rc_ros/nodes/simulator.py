@@ -554,7 +554,20 @@ class SimulatorNode(Node):
             self.take_commands()        # also when behind the clock: no wait came before
             now = time.monotonic()
             self.free_step(k, now - slot, now)
+        if self.realtime and self.max_steps:
+            self.drain_last_commands()
         self.finish()
+
+    def drain_last_commands(self, limit_s: float = 2.0) -> None:
+        """Real time: the commands of the last steps still on their way when the plant's clock
+        ran out are taken (for at most ``limit_s``), so that the timing counts them as late
+        and never applied, not as never sent (a controller a few ms behind at the end)."""
+        last = self.max_steps - 1
+        end = time.monotonic() + limit_s
+        while rclpy.ok() and time.monotonic() < end and (
+                self.newest < last or (self.anchor_names and self.newest_anchor < last)):
+            self.command_wait.wait(0.01)
+            self.take_commands()
 
     def free_step(self, k: int, lateness: float, now: float) -> None:
         """One step on the newest command and anchor command (zero-order hold)."""
