@@ -456,8 +456,7 @@ def shut_down(node: Node | None) -> None:
         executor = getattr(node, 'loop_executor', None)
         if executor is not None:
             # node.executor too: the events executor's remove_node leaves it set, and
-            # destroy_node would wake the executor that is shut down by then (a gait node hung
-            # in destroy_node for the 30 s watchdog in CI, at the line that wakes it)
+            # destroy_node would wake the executor that is shut down by then
             for step in (lambda: executor.remove_node(node),
                          lambda: setattr(node, 'executor', None), executor.shutdown):
                 try:

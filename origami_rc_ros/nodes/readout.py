@@ -443,20 +443,22 @@ class ReadoutNode(Node):
         once it is done (both in the node's loop, so the weights change between commands)."""
         if self.pending_solve is not None and self.last_k >= self.pending_solve[1] - 1:
             w0, w1, noise, ridge = self.pending_solve
-            missing = self.missing_for_fit(w0, w1)
-            if len(missing) and self.teacher_last < w1 \
-                    and not len(self.missing_for_fit(w0, w1, targets=False)):
-                # the samples are in, some targets not yet: the task node's teacher signals
-                # came late (a busy machine); they come in order, so a target is lost only
-                # once a later signal has come
+            # target w1 - 1 comes with teacher signal w1: before it, the samples in (they are
+            # checked once: a sample that is not in by now never comes), the fit waits for the
+            # task node's late teacher signals (a busy machine); they come in order, so a
+            # target is lost only once a later signal has come
+            if self.teacher_last < w1 and (
+                    self.waiting_targets or not len(self.missing_for_fit(w0, w1, targets=False))):
                 if not self.waiting_targets:
                     self.waiting_targets = True
                     self.get_logger().warn(
-                        f'the fit waits for {len(missing)} targets of the fit window '
-                        f'[{w0}, {w1}): the teacher signals are behind the plant (the newest '
-                        f'is for step {self.teacher_last}, the plant at step {self.last_k})')
+                        f'the fit waits for {len(self.missing_for_fit(w0, w1))} targets of the '
+                        f'fit window [{w0}, {w1}): the teacher signals are behind the plant '
+                        f'(the newest is for step {self.teacher_last}, the plant at step '
+                        f'{self.last_k})')
                 return
             self.pending_solve = None
+            missing = self.missing_for_fit(w0, w1)
             if len(missing):
                 raise OrigamiError(f'readout: {len(missing)} of {w1 - w0} samples/targets of the '
                                    f'fit window [{w0}, {w1}) never arrived (first: step '
